@@ -1,0 +1,7 @@
+"""slam-ann: neural range correction for low-cost lidars, and a batched torch RBPF to measure it.
+
+Layers, one direction: ``slam_ann`` (this library) never imports ``training`` or ``export``; it
+imports neither Lightning nor onnxruntime at import time, and ``slam_ann.runtime`` imports no torch.
+"""
+
+__version__ = "0.1.0"

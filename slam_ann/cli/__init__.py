@@ -1,0 +1,1 @@
+"""Hydra command-line apps (``slam-ann-<verb>``); the only place in the library Hydra appears."""

@@ -1,0 +1,1 @@
+"""Occupancy grids: the grid geometry, batched ray casting into cells, the occupancy update."""

@@ -1,0 +1,182 @@
+"""Calibration tables: readings of a wall at known distances, as CSV (or Parquet) + JSON sidecar.
+
+Columns: ``true_distance`` (m, along the beam), ``reading`` (m, 0.0 = invalid, as the driver
+reports), ``beam_angle`` (rad), ``profile`` (sensor profile name), ``unit`` (sensor unit id). The
+sidecar ``<stem>.json`` holds how the table was made (sensor config, seed, protocol).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from slam_ann.errors import DataError, LogFormatError, MissingDependencyError, ShapeError
+from slam_ann.io.atomic import atomic_path, write_text_atomic
+
+COLUMNS = ("true_distance", "reading", "beam_angle", "profile", "unit")
+
+
+@dataclass(frozen=True, eq=False)
+class CalibrationTable:
+    """``M`` calibration readings. ``true_distance, reading, beam_angle: (M,)`` float64."""
+
+    true_distance: np.ndarray
+    reading: np.ndarray
+    beam_angle: np.ndarray
+    profile: str
+    unit: int
+    meta: dict[str, Any] = field(default_factory=dict)
+    source: str = "<memory>"
+
+    def __post_init__(self) -> None:
+        for name in ("true_distance", "reading", "beam_angle"):
+            object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=np.float64))
+        m = self.true_distance.shape
+        if len(m) != 1 or self.reading.shape != m or self.beam_angle.shape != m:
+            raise ShapeError(
+                f"{self.source}: calibration columns must be equal-length vectors, got "
+                f"true_distance {self.true_distance.shape}, reading {self.reading.shape}, "
+                f"beam_angle {self.beam_angle.shape}"
+            )
+
+    def __len__(self) -> int:
+        return int(self.true_distance.shape[0])
+
+    @property
+    def distances(self) -> np.ndarray:
+        """The distinct true distances (m), sorted."""
+        return np.unique(np.round(self.true_distance, 6))
+
+    def subset(self, mask: np.ndarray) -> CalibrationTable:
+        """Rows where ``mask (M,)`` is true."""
+        return CalibrationTable(
+            self.true_distance[mask],
+            self.reading[mask],
+            self.beam_angle[mask],
+            self.profile,
+            self.unit,
+            dict(self.meta),
+            self.source,
+        )
+
+
+def sidecar_path(path: str | Path) -> Path:
+    """The JSON sidecar next to a table: ``calibration.csv`` -> ``calibration.json``."""
+    return Path(path).with_suffix(".json")
+
+
+def write_calibration_table(table: CalibrationTable, path: str | Path) -> Path:
+    """Write ``table`` as CSV or Parquet (by suffix) plus its JSON sidecar, atomically."""
+    path = Path(path)
+    if path.suffix == ".parquet":
+        pa, pq = _pyarrow()
+        data = pa.table(
+            {
+                "true_distance": table.true_distance,
+                "reading": table.reading,
+                "beam_angle": table.beam_angle,
+                "profile": [table.profile] * len(table),
+                "unit": np.full(len(table), table.unit, dtype=np.int64),
+            }
+        )
+        with atomic_path(path) as tmp:
+            pq.write_table(data, tmp)
+    else:
+        with atomic_path(path) as tmp:
+            with open(tmp, "w", newline="") as f:
+                f.write(",".join(COLUMNS) + "\n")
+                tail = f",{table.profile},{table.unit}\n"
+                rows = np.stack([table.true_distance, table.reading, table.beam_angle], axis=1)
+                f.writelines(f"{d:.6f},{r:.6f},{a:.6f}{tail}" for d, r, a in rows)
+    meta = {"columns": list(COLUMNS), "rows": len(table), "profile": table.profile,
+            "unit": table.unit, **table.meta}
+    write_text_atomic(sidecar_path(path), json.dumps(meta, indent=2, default=str) + "\n")
+    return path
+
+
+def read_calibration_table(path: str | Path) -> CalibrationTable:
+    """Read a table written by ``write_calibration_table`` (or by hand, same columns).
+
+    Raises ``LogFormatError`` for a missing file or missing columns and ``DataError`` for rows
+    that are not finite numbers, naming the file, the row and the column.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise LogFormatError(f"{path}: calibration table not found")
+    if path.suffix == ".parquet":
+        _, pq = _pyarrow()
+        t = pq.read_table(path)
+        cols = {name: t.column(name).to_pylist() for name in t.column_names}
+        header = list(cols)
+        rows = None
+    else:
+        with open(path, newline="") as f:
+            reader = csv.reader(f)
+            try:
+                header = [h.strip() for h in next(reader)]
+            except StopIteration:
+                raise LogFormatError(f"{path}: empty calibration table (no header)") from None
+            rows = list(reader)
+    missing = [c for c in ("true_distance", "reading") if c not in header]
+    if missing:
+        raise LogFormatError(
+            f"{path}: calibration table lacks column(s) {missing}; found {header}, "
+            f"expected {list(COLUMNS)}"
+        )
+    if rows is not None:
+        cols = {}
+        for j, name in enumerate(header):
+            cols[name] = [r[j] if j < len(r) else "" for r in rows]
+    numeric = {}
+    for name in ("true_distance", "reading", "beam_angle"):
+        if name not in cols:
+            numeric[name] = np.zeros(len(cols["true_distance"]))
+            continue
+        try:
+            numeric[name] = np.array([float(v) for v in cols[name]], dtype=np.float64)
+        except ValueError:
+            bad = next(i for i, v in enumerate(cols[name]) if not _is_float(v))
+            raise DataError(
+                f"{path}: row {bad + 2} column {name!r} is not a number: {cols[name][bad]!r}"
+            ) from None
+        nonfinite = ~np.isfinite(numeric[name])
+        if nonfinite.any():
+            bad = int(np.argmax(nonfinite))
+            raise DataError(
+                f"{path}: {int(nonfinite.sum())} row(s) have non-finite {name!r}, first at row "
+                f"{bad + 2} (value {numeric[name][bad]!r}); drop or fix them"
+            )
+    profile = str(cols["profile"][0]) if "profile" in cols and len(cols["profile"]) else "unknown"
+    unit = int(float(cols["unit"][0])) if "unit" in cols and len(cols["unit"]) else 0
+    meta = {}
+    side = sidecar_path(path)
+    if side.is_file():
+        meta = json.loads(side.read_text())
+    return CalibrationTable(
+        numeric["true_distance"], numeric["reading"], numeric["beam_angle"], profile, unit,
+        meta, str(path),
+    )
+
+
+def _is_float(v: str) -> bool:
+    try:
+        float(v)
+        return True
+    except ValueError:
+        return False
+
+
+def _pyarrow():
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        raise MissingDependencyError(
+            'Parquet tables need pyarrow: pip install pyarrow (or write .csv instead)'
+        ) from None
+    return pa, pq
