@@ -1,0 +1,332 @@
+"""map_server maps: a PGM image plus a YAML sidecar, read and written as ROS's map_server does.
+
+YAML keys: ``image`` (relative to the YAML's folder, or absolute), ``resolution`` (m/cell),
+``origin [x, y, yaw]`` (the lower-left corner of the lower-left pixel; yaw must be 0),
+``negate``, ``occupied_thresh``, ``free_thresh`` and ``mode`` (``trinary`` default, ``scale``,
+``raw``). A pixel ``v`` (``negate`` turns it into ``maxval - v``) has occupancy
+``p = (maxval - v) / maxval``:
+
+* ``trinary``: occupied (1) where ``p > occupied_thresh``, free (0) where ``p < free_thresh``,
+  unknown (NaN) otherwise; written as 0 / 254 / 205 as map_saver does, so a trinary map round
+  trips exactly;
+* ``scale``: ``p`` itself, to 1/255; the pixel 205 marks unknown (a known cell that would land on
+  205 is written as 204 or 206, whichever is nearer);
+* ``raw``: the pixel is the occupancy in percent (0..100), anything above is unknown.
+
+PGM row 0 is the top of the map (largest y); ``OccupancyMap`` row 0 is the bottom, so rows are
+flipped at this boundary. Read: binary P5 (8 or 16 bit) and ASCII P2 PGMs, other images (PNG,
+...) through Pillow. Written: binary P5, 8 bit.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from slam_ann.errors import DataError, LogFormatError, MissingDependencyError
+from slam_ann.grid.spec import FREE_THRESH, OCCUPIED_THRESH, GridSpec, OccupancyMap
+from slam_ann.io.atomic import atomic_path
+
+MODES = ("trinary", "scale", "raw")
+# map_saver's pixel values (8 bit)
+PIXEL_OCCUPIED = 0
+PIXEL_FREE = 254
+PIXEL_UNKNOWN = 205
+MAXVAL_8 = 255
+RAW_UNKNOWN = 255  # raw mode: occupancy percent 0..100, -1 (255 as uint8) unknown
+PERCENT = 100.0
+PGM_MAGICS = (b"P5", b"P2")
+
+
+def _read_pgm(path: Path) -> tuple[np.ndarray, int]:
+    data = path.read_bytes()
+    magic = data[:2]
+    if magic not in PGM_MAGICS:
+        raise LogFormatError(f"{path}: not a PGM image (magic {magic!r}, expected P5 or P2)")
+    # header: magic, width, height, maxval, separated by whitespace, with '#' comments
+    fields: list[int] = []
+    pos = 2
+    token = re.compile(rb"\s*(?:#[^\n]*\n\s*)*(\d+)")
+    for name in ("width", "height", "maxval"):
+        m = token.match(data, pos)
+        if not m:
+            raise LogFormatError(f"{path}: PGM header is truncated or malformed: no {name}")
+        fields.append(int(m.group(1)))
+        pos = m.end()
+    width, height, maxval = fields
+    if not 0 < maxval < 65536 or width < 1 or height < 1:
+        raise LogFormatError(
+            f"{path}: PGM header has width {width}, height {height}, maxval {maxval}; expected "
+            "width, height >= 1 and 0 < maxval < 65536"
+        )
+    pos += 1  # exactly one whitespace byte ends the header
+    n = width * height
+    if magic == b"P5":
+        itemsize = 1 if maxval < 256 else 2
+        raster = data[pos : pos + n * itemsize]
+        if len(raster) < n * itemsize:
+            raise LogFormatError(
+                f"{path}: PGM raster is truncated: {len(raster)} of {n * itemsize} bytes "
+                f"({width}x{height}, maxval {maxval})"
+            )
+        img = np.frombuffer(raster, dtype=np.uint8 if itemsize == 1 else ">u2")
+    else:
+        values = data[pos:].split()
+        if len(values) < n:
+            raise LogFormatError(
+                f"{path}: ASCII PGM holds {len(values)} of {n} pixel values ({width}x{height})"
+            )
+        try:
+            img = np.array([int(v) for v in values[:n]], dtype=np.int64)
+        except ValueError:
+            raise LogFormatError(f"{path}: ASCII PGM pixel values must be integers") from None
+    img = img.reshape(height, width).astype(np.int64)
+    if img.max() > maxval:
+        raise LogFormatError(f"{path}: pixel value {int(img.max())} exceeds maxval {maxval}")
+    return img, maxval
+
+
+def _read_other_image(path: Path) -> tuple[np.ndarray, int, np.ndarray | None]:
+    try:
+        from PIL import Image
+    except ImportError:
+        raise MissingDependencyError(
+            "map images other than PGM need Pillow: pip install pillow"
+        ) from None
+    try:
+        with Image.open(path) as im:
+            im.load()
+            alpha = None
+            if im.mode in ("LA", "RGBA", "PA") or "transparency" in im.info:
+                rgba = np.asarray(im.convert("RGBA"), dtype=np.int64)
+                alpha = rgba[..., 3] < MAXVAL_8
+                gray = rgba[..., :3].mean(axis=-1)
+            elif im.mode in ("I;16", "I;16B", "I"):
+                gray = np.asarray(im, dtype=np.int64)
+                return gray, 65535, None
+            else:
+                gray = np.asarray(im.convert("RGB"), dtype=np.int64).mean(axis=-1)
+    except OSError as err:
+        raise LogFormatError(f"{path}: cannot read map image ({err})") from None
+    # map_server averages the colour channels
+    return np.rint(gray).astype(np.int64), MAXVAL_8, alpha
+
+
+def _yaml_float(yaml_path: Path, doc: dict, key: str, default: float | None = None) -> float:
+    if key not in doc:
+        if default is None:
+            raise LogFormatError(f"{yaml_path}: map YAML lacks the key {key!r}")
+        return default
+    try:
+        v = float(doc[key])
+    except (TypeError, ValueError):
+        raise LogFormatError(f"{yaml_path}: {key} must be a number, found {doc[key]!r}") from None
+    if not math.isfinite(v):
+        raise LogFormatError(f"{yaml_path}: {key} must be finite, found {v}")
+    return v
+
+
+def read_map_yaml(yaml_path: str | os.PathLike) -> dict[str, Any]:
+    """The parsed and checked YAML of a map, with ``image`` resolved to an absolute path."""
+    yaml_path = Path(yaml_path)
+    if not yaml_path.is_file():
+        raise LogFormatError(f"{yaml_path}: map YAML not found")
+    try:
+        doc = yaml.safe_load(yaml_path.read_text())
+    except yaml.YAMLError as err:
+        raise LogFormatError(f"{yaml_path}: not valid YAML ({err})".replace("\n", " ")) from None
+    if not isinstance(doc, dict):
+        raise LogFormatError(
+            f"{yaml_path}: a map YAML must be a mapping, found {type(doc).__name__}"
+        )
+    if "image" not in doc or not isinstance(doc["image"], str):
+        raise LogFormatError(f"{yaml_path}: map YAML needs an 'image' file name")
+    image = Path(doc["image"])
+    if not image.is_absolute():
+        image = yaml_path.parent / image
+    if not image.is_file():
+        raise LogFormatError(f"{yaml_path}: image {doc['image']!r} not found (looked for {image})")
+    res = _yaml_float(yaml_path, doc, "resolution")
+    if not res > 0:
+        raise LogFormatError(f"{yaml_path}: resolution must be > 0, found {res}")
+    origin = doc.get("origin")
+    if not isinstance(origin, list | tuple) or len(origin) not in (2, 3):
+        raise LogFormatError(f"{yaml_path}: origin must be [x, y, yaw], found {origin!r}")
+    try:
+        origin = [float(v) for v in origin] + [0.0] * (3 - len(origin))
+    except (TypeError, ValueError):
+        raise LogFormatError(f"{yaml_path}: origin must be numbers, found {origin!r}") from None
+    if origin[2] != 0.0:
+        raise LogFormatError(
+            f"{yaml_path}: origin yaw {origin[2]} is unsupported; only axis-aligned maps "
+            "(yaw 0) are read"
+        )
+    negate = doc.get("negate", 0)
+    if negate not in (0, 1, True, False):
+        raise LogFormatError(f"{yaml_path}: negate must be 0 or 1, found {negate!r}")
+    occ = _yaml_float(yaml_path, doc, "occupied_thresh", OCCUPIED_THRESH)
+    free = _yaml_float(yaml_path, doc, "free_thresh", FREE_THRESH)
+    if not 0 <= free <= occ <= 1:
+        raise LogFormatError(
+            f"{yaml_path}: need 0 <= free_thresh <= occupied_thresh <= 1, found "
+            f"free_thresh {free}, occupied_thresh {occ}"
+        )
+    mode = str(doc.get("mode", "trinary"))
+    if mode not in MODES:
+        raise LogFormatError(f"{yaml_path}: mode must be one of {list(MODES)}, found {mode!r}")
+    return {
+        "image": image,
+        "resolution": res,
+        "origin": origin,
+        "negate": int(negate),
+        "occupied_thresh": occ,
+        "free_thresh": free,
+        "mode": mode,
+    }
+
+
+def read_map(yaml_path: str | os.PathLike) -> OccupancyMap:
+    """Load a map_server map: ``occupancy (H, W)`` float32 (1 occupied, 0 free, NaN unknown for
+    trinary maps; probabilities for ``scale``), row 0 the bottom row (smallest y).
+
+    Raises ``LogFormatError`` naming the YAML (and the image) for a missing or malformed file.
+    """
+    info = read_map_yaml(yaml_path)
+    image: Path = info["image"]
+    alpha = None
+    if image.suffix.lower() == ".pgm" or image.read_bytes()[:2] in PGM_MAGICS:
+        img, maxval = _read_pgm(image)
+    else:
+        img, maxval, alpha = _read_other_image(image)
+    raw_pixels = img
+    v = (maxval - img) if info["negate"] else img
+    p = (maxval - v).astype(np.float64) / maxval
+    mode = info["mode"]
+    if mode == "trinary":
+        occ = np.full(img.shape, np.nan, dtype=np.float32)
+        occ[p > info["occupied_thresh"]] = 1.0
+        occ[p < info["free_thresh"]] = 0.0
+    elif mode == "scale":
+        occ = p.astype(np.float32)
+        unknown_pixel = round(PIXEL_UNKNOWN * maxval / MAXVAL_8)
+        occ[raw_pixels == unknown_pixel] = np.nan
+    else:
+        occ = np.where(v <= PERCENT, v / PERCENT, np.nan).astype(np.float32)
+    if alpha is not None:
+        occ[alpha] = np.nan
+    occ = occ[::-1].copy()  # PGM row 0 is the top
+    h, w = occ.shape
+    grid = GridSpec(info["origin"][0], info["origin"][1], info["resolution"], w, h)
+    return OccupancyMap(occ, grid)
+
+
+def map_pixels(
+    occ_map: OccupancyMap,
+    mode: str = "trinary",
+    occupied_thresh: float = OCCUPIED_THRESH,
+    free_thresh: float = FREE_THRESH,
+) -> np.ndarray:
+    """``(H, W)`` uint8 pixels of ``occ_map`` in PGM row order (row 0 = top), as ``write_map``
+    stores them."""
+    if mode not in MODES:
+        raise DataError(f"map mode must be one of {list(MODES)}, got {mode!r}")
+    p = occ_map.occupancy.astype(np.float64)
+    known = ~np.isnan(p)
+    if mode == "trinary":
+        pix = np.full(p.shape, PIXEL_UNKNOWN, dtype=np.uint8)
+        with np.errstate(invalid="ignore"):
+            pix[p > occupied_thresh] = PIXEL_OCCUPIED
+            pix[p < free_thresh] = PIXEL_FREE
+    elif mode == "scale":
+        level = np.where(known, (1.0 - np.clip(np.nan_to_num(p), 0, 1)) * MAXVAL_8, PIXEL_UNKNOWN)
+        pix = np.rint(level).astype(np.int64)
+        # a known cell must not land on the unknown marker: nudge it to the nearer neighbour
+        clash = known & (pix == PIXEL_UNKNOWN)
+        pix[clash] = np.where(level[clash] < PIXEL_UNKNOWN, PIXEL_UNKNOWN - 1, PIXEL_UNKNOWN + 1)
+        pix = pix.astype(np.uint8)
+    else:
+        pct = np.rint(np.clip(np.nan_to_num(p), 0, 1) * PERCENT)
+        pix = np.where(known, pct, RAW_UNKNOWN).astype(np.uint8)
+    return pix[::-1]
+
+
+def write_map(
+    occ_map: OccupancyMap,
+    yaml_path: str | os.PathLike,
+    mode: str = "trinary",
+    occupied_thresh: float = OCCUPIED_THRESH,
+    free_thresh: float = FREE_THRESH,
+) -> Path:
+    """Write ``occ_map`` as ``<stem>.pgm`` (binary P5) next to ``yaml_path`` plus the YAML
+    (``image:`` relative), both atomically: on error neither file is left. Returns the YAML path.
+    """
+    yaml_path = Path(yaml_path)
+    if not 0 <= free_thresh <= occupied_thresh <= 1:
+        raise DataError(
+            f"need 0 <= free_thresh <= occupied_thresh <= 1, got {free_thresh}, {occupied_thresh}"
+        )
+    pix = map_pixels(occ_map, mode, occupied_thresh, free_thresh)
+    h, w = pix.shape
+    pgm_path = yaml_path.with_suffix(".pgm")
+    g = occ_map.grid
+    text = (
+        f"image: {pgm_path.name}\n"
+        f"mode: {mode}\n"
+        f"resolution: {float(g.resolution)!r}\n"
+        f"origin: [{float(g.origin_x)!r}, {float(g.origin_y)!r}, 0.0]\n"
+        "negate: 0\n"
+        f"occupied_thresh: {float(occupied_thresh)!r}\n"
+        f"free_thresh: {float(free_thresh)!r}\n"
+    )
+    header = f"P5\n# slam_ann map, mode {mode}\n{w} {h}\n{MAXVAL_8}\n".encode("ascii")
+    # YAML outermost: the PGM is renamed into place first, so a YAML never names a missing image
+    with atomic_path(yaml_path) as tmp_yaml, atomic_path(pgm_path) as tmp_pgm:
+        tmp_pgm.write_bytes(header + np.ascontiguousarray(pix).tobytes())
+        tmp_yaml.write_text(text)
+    return yaml_path
+
+
+def save_map_png(
+    occ_map: OccupancyMap,
+    path: str | os.PathLike,
+    trajectory: Any = None,
+    dpi: int = 100,
+    title: str | None = None,
+) -> Path:
+    """A PNG preview of ``occ_map`` (white free, black occupied, grey unknown, metres on the
+    axes), with an optional ``trajectory`` (a ``Trajectory`` or ``(T, 3)`` / ``(T, 2)`` poses)
+    drawn on top. Written atomically; returns ``path``."""
+    from matplotlib.figure import Figure
+
+    path = Path(path)
+    occ = occ_map.occupancy
+    gray = np.where(np.isnan(occ), PIXEL_UNKNOWN / MAXVAL_8, 1.0 - np.nan_to_num(occ))
+    h, w = occ.shape
+    fig = Figure(figsize=(max(3.0, w / dpi), max(3.0, h / dpi)), dpi=dpi)
+    ax = fig.add_subplot()
+    ax.imshow(
+        gray,
+        cmap="gray",
+        vmin=0,
+        vmax=1,
+        origin="lower",
+        extent=occ_map.grid.extent,
+        interpolation="nearest",
+    )
+    if trajectory is not None:
+        poses = np.asarray(getattr(trajectory, "poses", trajectory), dtype=np.float64)
+        ax.plot(poses[:, 0], poses[:, 1], "-", color="tab:red", linewidth=1)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    return path

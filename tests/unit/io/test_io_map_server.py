@@ -1,0 +1,161 @@
+"""map_server maps: the Turtlebot3 world's counts, exact trinary round trip, modes, bad files."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from slam_ann.errors import LogFormatError
+from slam_ann.grid.spec import GridSpec, OccupancyMap
+from slam_ann.io import map_server
+from slam_ann.io.map_server import read_map, save_map_png, write_map
+
+TB3_COUNTS = (6546, 7934, 13600)  # occupied / free / unknown, ../shared/worlds/README.md
+
+
+def counts(m: OccupancyMap) -> tuple[int, int, int]:
+    o = m.occupancy
+    return int((o == 1).sum()), int((o == 0).sum()), int(np.isnan(o).sum())
+
+
+def small_map(seed: int = 0, h: int = 7, w: int = 11) -> OccupancyMap:
+    rng = np.random.default_rng(seed)
+    occ = rng.choice(np.array([0.0, 1.0, np.nan], dtype=np.float32), size=(h, w))
+    return OccupancyMap(occ, GridSpec(-1.234, 5.678, 0.05, w, h))
+
+
+def write_yaml(path, image, extra: str = "") -> None:
+    path.write_text(
+        f"image: {image}\nresolution: 0.1\norigin: [1.0, 2.0, 0.0]\nnegate: 0\n"
+        f"occupied_thresh: 0.65\nfree_thresh: 0.196\n{extra}"
+    )
+
+
+def test_turtlebot3_world_counts(data_dir):
+    m = read_map(data_dir / "turtlebot3_world.yaml")
+    assert counts(m) == TB3_COUNTS
+    assert m.grid == GridSpec(-3.8, -3.9, 0.05, 180, 156)
+
+
+def test_trinary_round_trip_exact(tmp_path, data_dir):
+    m = read_map(data_dir / "turtlebot3_world.yaml")
+    out = write_map(m, tmp_path / "world.yaml")
+    back = read_map(out)
+    assert np.array_equal(back.occupancy, m.occupancy, equal_nan=True)
+    assert back.grid == m.grid
+    # the image is the map_saver image pixel for pixel
+    raster = 180 * 156
+    assert (tmp_path / "world.pgm").read_bytes()[-raster:] == (
+        data_dir / "turtlebot3_world.pgm"
+    ).read_bytes()[-raster:]
+    text = out.read_text()
+    assert "image: world.pgm\n" in text and "origin: [-3.8, -3.9, 0.0]" in text
+    sm = small_map()
+    back = read_map(write_map(sm, tmp_path / "small.yaml"))
+    assert np.array_equal(back.occupancy, sm.occupancy, equal_nan=True) and back.grid == sm.grid
+
+
+def test_rows_flip_at_the_boundary(tmp_path):
+    occ = np.zeros((3, 4), np.float32)
+    occ[0, 0] = 1.0  # bottom-left cell (smallest x, smallest y)
+    write_map(OccupancyMap(occ, GridSpec(0, 0, 1.0, 4, 3)), tmp_path / "m.yaml")
+    pix = np.frombuffer((tmp_path / "m.pgm").read_bytes()[-12:], np.uint8).reshape(3, 4)
+    assert pix[2, 0] == 0 and (pix == 254).sum() == 11  # PGM: last row is the bottom
+
+
+def test_scale_mode_keeps_probabilities(tmp_path):
+    p = np.linspace(0, 1, 256, dtype=np.float32).reshape(16, 16)
+    p[3, 3] = np.nan
+    p[4, 4] = 1 - 205 / 255  # would land exactly on the unknown marker
+    m = OccupancyMap(p, GridSpec(0, 0, 0.05, 16, 16))
+    back = read_map(write_map(m, tmp_path / "s.yaml", mode="scale"))
+    assert np.isnan(back.occupancy[3, 3]) and np.isnan(back.occupancy).sum() == 1
+    known = ~np.isnan(p)
+    err = np.abs(back.occupancy - p)[known]
+    # half a level of rounding; a full level where a cell was nudged off the unknown marker
+    nudged = (np.rint((1 - p) * 255) == 205)[known]
+    assert nudged.sum() == 2
+    assert err[~nudged].max() <= 0.5 / 255 + 1e-7 and err[nudged].max() <= 1 / 255 + 1e-7
+
+
+def test_raw_mode_round_trip(tmp_path):
+    m = small_map(seed=2)
+    occ = m.occupancy.copy()
+    occ[~np.isnan(occ)] = np.random.default_rng(0).uniform(0, 1, (~np.isnan(occ)).sum())
+    m = OccupancyMap(occ, m.grid)
+    back = read_map(write_map(m, tmp_path / "r.yaml", mode="raw"))
+    assert np.array_equal(np.isnan(back.occupancy), np.isnan(occ))
+    assert np.nanmax(np.abs(back.occupancy - occ)) <= 0.005 + 1e-7
+
+
+def test_negate_p2_and_16_bit(tmp_path):
+    # 2 x 3 image, top row first: 0 = black, 255 = white, 205 = grey
+    (tmp_path / "a.pgm").write_text("P2\n# ascii\n3 2\n255\n0 255 205\n255 255 0\n")
+    write_yaml(tmp_path / "a.yaml", "a.pgm")
+    m = read_map(tmp_path / "a.yaml")
+    expect = np.array([[0, 0, 1], [1, 0, np.nan]], np.float32)  # bottom row first
+    assert np.array_equal(m.occupancy, expect, equal_nan=True)
+    assert m.grid == GridSpec(1.0, 2.0, 0.1, 3, 2)
+    write_yaml(tmp_path / "n.yaml", "a.pgm", "")
+    (tmp_path / "n.yaml").write_text(
+        (tmp_path / "n.yaml").read_text().replace("negate: 0", "negate: 1")
+    )
+    neg = read_map(tmp_path / "n.yaml")
+    # negate: v -> 255 - v, so grey 205 reads as 50, i.e. p = 0.80: occupied
+    assert np.array_equal(neg.occupancy, np.array([[1, 1, 0], [0, 1, 1]], np.float32))
+    img16 = np.array([[0, 65535, 52428]], dtype=">u2")
+    (tmp_path / "w.pgm").write_bytes(b"P5 3 1 65535\n" + img16.tobytes())
+    write_yaml(tmp_path / "w.yaml", str(tmp_path / "w.pgm"))  # absolute image path
+    m16 = read_map(tmp_path / "w.yaml")
+    assert np.array_equal(m16.occupancy, np.array([[1, 0, np.nan]], np.float32), equal_nan=True)
+
+
+def test_yaml_pointing_to_missing_pgm(tmp_path):
+    write_yaml(tmp_path / "m.yaml", "gone.pgm")
+    with pytest.raises(LogFormatError) as err:
+        read_map(tmp_path / "m.yaml")
+    msg = str(err.value)
+    assert str(tmp_path / "m.yaml") in msg and "'gone.pgm' not found" in msg
+    assert "\n" not in msg
+
+
+def test_bad_yaml_and_pgm(tmp_path):
+    (tmp_path / "a.pgm").write_bytes(b"P5\n4 4\n255\n" + bytes(10))
+    write_yaml(tmp_path / "t.yaml", "a.pgm")
+    with pytest.raises(LogFormatError, match="raster is truncated: 10 of 16 bytes"):
+        read_map(tmp_path / "t.yaml")
+    (tmp_path / "ok.pgm").write_bytes(b"P5\n1 1\n255\n\x00")
+    write_yaml(tmp_path / "y.yaml", "ok.pgm")
+    (tmp_path / "y.yaml").write_text(
+        (tmp_path / "y.yaml").read_text().replace("[1.0, 2.0, 0.0]", "[1.0, 2.0, 0.5]")
+    )
+    with pytest.raises(LogFormatError, match="origin yaw 0.5 is unsupported"):
+        read_map(tmp_path / "y.yaml")
+    (tmp_path / "k.yaml").write_text("image: ok.pgm\norigin: [0, 0, 0]\n")
+    with pytest.raises(LogFormatError, match="lacks the key 'resolution'"):
+        read_map(tmp_path / "k.yaml")
+    (tmp_path / "p.yaml").write_text("image: ok.pgm\nresolution: [0.05\n")
+    with pytest.raises(LogFormatError, match="not valid YAML"):
+        read_map(tmp_path / "p.yaml")
+    with pytest.raises(LogFormatError, match="not found"):
+        read_map(tmp_path / "none.yaml")
+
+
+def test_failed_write_leaves_nothing(tmp_path, monkeypatch):
+    m = small_map()
+
+    def boom(self, *a, **k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(map_server.Path, "write_text", boom)
+    with pytest.raises(OSError):
+        write_map(m, tmp_path / "m.yaml")
+    monkeypatch.undo()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_png_preview(tmp_path, data_dir):
+    m = read_map(data_dir / "turtlebot3_world.yaml")
+    out = save_map_png(m, tmp_path / "m.png", trajectory=np.array([[-2, -0.5, 0], [0, 0, 0]]))
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["m.png"]
