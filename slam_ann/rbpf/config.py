@@ -1,0 +1,136 @@
+"""Typed RBPF configuration: GMapping's parameters under their own names (snake_case, SI units).
+
+Values live in ``configs/slam/*.yaml`` (``gmapping`` = the gfs defaults, ``gmapping_carmen`` = the
+same for the classic CARMEN logs, ``turtlebot3`` = the Turtlebot3 package's LDS-01 tuning); this
+dataclass holds their meaning and checks them. Where slam-ann departs from GMapping the field says
+so (see also ``../shared/GMAPPING.md`` and README's "Where we differ").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+from slam_ann.errors import ConfigError
+
+
+class Interpolation(Enum):
+    """How the match field is read at a beam endpoint."""
+
+    bilinear = "bilinear"
+    nearest = "nearest"
+
+
+class OnOutside(Enum):
+    """What to do when a scan reaches beyond the map."""
+
+    grow = "grow"
+    error = "error"
+
+
+@dataclass(frozen=True)
+class GMappingConfig:
+    """One RBPF's parameters. Lengths in m, angles in rad, times in s.
+
+    (No field may be annotated ``str``: the GMapping field named ``str`` shadows the builtin when
+    annotations are resolved; choices are Enums, which also validate at compose time.)
+
+    GMapping's names: ``particles``, ``delta`` (cell size), ``max_range`` (readings above are
+    dropped), ``max_urange`` (usable range: longer readings only clear free space up to it),
+    ``sigma`` (score kernel, m^2), ``kernel_size`` (cells), ``lstep``/``astep`` (first hill-climb
+    steps), ``iterations`` (step halvings), ``lsigma`` (likelihood scale, m^2), ``ogain`` (weight
+    smoothing), ``lskip`` (beams skipped), ``minimum_score`` (accept a match above it), motion
+    noise ``srr``/``srt``/``str``/``stt``, gates ``linear_update``/``angular_update``/
+    ``temporal_update`` (< 0: off), ``resample_threshold`` (Neff / N), map extent
+    ``xmin..ymax`` (all four null: computed from the log). ``llsamplerange``, ``llsamplestep``,
+    ``lasamplerange``, ``lasamplestep`` are accepted for tuning carried over from GMapping and, as
+    in GMapping's scan-matching path, unused.
+
+    Ours: ``fullness_threshold`` (GMapping's hard-coded 0.1: a cell is occupied for matching when
+    hits/visits exceed it), ``occ_thresh`` (slam_gmapping's threshold for the published map),
+    ``max_rounds`` (cap on batched hill-climb rounds), ``interpolation`` (``bilinear`` or
+    ``nearest`` lookup of the match field), ``deskew`` (undo a spinning head's motion skew from
+    per-beam times), ``map_margin`` (m added around the computed extent), ``on_outside``
+    (``grow``/``error`` when data leave the map), ``chunk_samples`` (ray samples per map-update
+    chunk, bounds temporary memory).
+    """
+
+    particles: int = 30
+    delta: float = 0.05
+    max_range: float = 80.0
+    max_urange: float = 80.0
+    sigma: float = 0.05
+    kernel_size: int = 1
+    lstep: float = 0.05
+    astep: float = 0.05
+    iterations: int = 5
+    lsigma: float = 0.075
+    ogain: float = 3.0
+    lskip: int = 0
+    minimum_score: float = 0.0
+    srr: float = 0.1
+    srt: float = 0.1
+    str: float = 0.1  # noqa: A003 - GMapping's name (translation noise from rotation)
+    stt: float = 0.1
+    linear_update: float = 1.0
+    angular_update: float = 0.5
+    temporal_update: float = -1.0
+    resample_threshold: float = 0.5
+    xmin: float | None = None
+    ymin: float | None = None
+    xmax: float | None = None
+    ymax: float | None = None
+    llsamplerange: float = 0.01
+    llsamplestep: float = 0.01
+    lasamplerange: float = 0.005
+    lasamplestep: float = 0.005
+    fullness_threshold: float = 0.1
+    occ_thresh: float = 0.25
+    max_rounds: int = 40
+    interpolation: Interpolation = Interpolation.bilinear
+    deskew: bool = True
+    map_margin: float = 5.0
+    on_outside: OnOutside = OnOutside.grow
+    chunk_samples: int = 4_000_000
+
+    def __post_init__(self) -> None:
+        def need(cond: bool, key: str, what: str) -> None:
+            if not cond:
+                raise ConfigError(f"slam.{key} must be {what}, got {getattr(self, key)!r}")
+
+        need(self.particles >= 1, "particles", ">= 1")
+        need(self.delta > 0, "delta", "> 0")
+        need(self.max_range > 0, "max_range", "> 0")
+        need(0 < self.max_urange, "max_urange", "> 0")
+        need(self.sigma > 0, "sigma", "> 0")
+        need(0 <= self.kernel_size <= 3, "kernel_size", "in 0..3 (the 4-bit match field)")
+        need(self.lstep > 0, "lstep", "> 0")
+        need(self.astep > 0, "astep", "> 0")
+        need(self.iterations >= 0, "iterations", ">= 0")
+        need(self.lsigma > 0, "lsigma", "> 0")
+        need(self.ogain > 0, "ogain", "> 0")
+        need(self.lskip >= 0, "lskip", ">= 0")
+        for key in ("srr", "srt", "str", "stt"):
+            need(getattr(self, key) >= 0, key, ">= 0")
+        need(self.linear_update >= 0, "linear_update", ">= 0")
+        need(self.angular_update >= 0, "angular_update", ">= 0")
+        need(0 <= self.resample_threshold <= 1, "resample_threshold", "in [0, 1]")
+        need(0 < self.fullness_threshold < 1, "fullness_threshold", "in (0, 1)")
+        need(0 < self.occ_thresh < 1, "occ_thresh", "in (0, 1)")
+        need(self.max_rounds >= self.iterations + 1, "max_rounds", ">= iterations + 1")
+        need(self.map_margin >= 0, "map_margin", ">= 0")
+        need(self.chunk_samples >= 1, "chunk_samples", ">= 1")
+        extent = (self.xmin, self.ymin, self.xmax, self.ymax)
+        if any(v is None for v in extent) and not all(v is None for v in extent):
+            raise ConfigError(
+                f"slam.xmin/ymin/xmax/ymax must be all set or all null, got {list(extent)}"
+            )
+        if self.xmin is not None and not (self.xmin < self.xmax and self.ymin < self.ymax):
+            raise ConfigError(f"slam map extent must have xmin < xmax and ymin < ymax, got {extent}")
+
+    @property
+    def fixed_extent(self) -> tuple[float, float, float, float] | None:
+        """``(xmin, ymin, xmax, ymax)`` when the config fixes the map extent, else None."""
+        if self.xmin is None:
+            return None
+        return (self.xmin, self.ymin, self.xmax, self.ymax)

@@ -1,0 +1,395 @@
+"""The batched RBPF: GMapping's per-reading loop, with every particle of every trial as one tensor.
+
+Per reading (Grisetti, Stachniss, Burgard 2007; ``../shared/GMAPPING.md``): sample motion for all
+particles; if the robot moved ``linear_update`` / ``angular_update`` (or ``temporal_update`` s
+passed) since the last processed scan, process it: (1) scan-match every particle against its own
+map (the improved proposal), (2) add the log-likelihood at the chosen pose to its weight (eq. 6),
+(3) resample the trials whose Neff fell below ``resample_threshold * N`` (eq. 7), (4) integrate
+the scan into every particle's map (eq. 8). The first reading is only integrated.
+
+Trials are independent filters run side by side: trial ``k`` draws from its own generator seeded
+``seed + k``, so a batch of K trials gives the same results as K runs with those seeds.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import defaultdict
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from slam_ann.errors import ConfigError, ShapeError, SlamAnnError
+from slam_ann.geometry import relative
+from slam_ann.grid.cells import field_table, occupancy
+from slam_ann.grid.spec import GridSpec, OccupancyMap
+from slam_ann.io.log import LaserInfo, ScanLog
+from slam_ann.rbpf.config import GMappingConfig, OnOutside
+from slam_ann.rbpf.extent import BORDER_CELLS, extent_around, extent_from_log
+from slam_ann.rbpf.kernels import Kernels, compiler_available
+from slam_ann.rbpf.motion import sample_motion
+from slam_ann.rbpf.resample import (
+    effective_sample_size,
+    keep_survivors_in_place,
+    normalized_log_weights,
+    systematic_resample,
+)
+from slam_ann.rbpf.result import ScanRecord, SlamResult
+from slam_ann.rbpf.scan import prepare_scan
+from slam_ann.rbpf.state import FilterState, zero_words
+from slam_ann.trajectory import Trajectory
+
+STAGES = ("motion", "prepare", "scan_match", "likelihood", "resample", "map_update")
+
+
+def resolve_device(device: str | torch.device) -> torch.device:
+    """``auto`` -> CUDA when available, else CPU; ``cuda`` without a GPU is a ConfigError."""
+    name = str(device)
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"device={name} was asked for, but torch sees no CUDA device")
+    if name not in ("cpu",) and not name.startswith("cuda"):
+        raise ConfigError(f"device must be auto, cpu or cuda[:i], got {name!r}")
+    return torch.device(name)
+
+
+@dataclass
+class _History:
+    stamps: list[float]
+    frames: list[int]
+    poses: list[torch.Tensor]  # each (K, N, 3), on CPU
+    parents: list[torch.Tensor]  # each (K, N): slot at the previous processed scan
+
+
+class RBPF:
+    """A batch of K GMapping-style filters of N particles each.
+
+    ``RBPF(config, laser, angles, trials=K, seed=s).run(log) -> SlamResult`` offline, or
+    ``step(ranges, odom, stamp)`` per reading online. ``angles (B,)``: beam directions in the
+    laser frame; ``laser``: band, timing and mount (``slam_ann.io.log.LaserInfo``);
+    ``use_compile``: fuse the hot loops with ``torch.compile`` (True, False or ``"auto"``).
+    """
+
+    def __init__(
+        self,
+        config: GMappingConfig,
+        laser: LaserInfo,
+        angles: np.ndarray,
+        trials: int = 1,
+        seed: int = 0,
+        device: str | torch.device = "cpu",
+        grid: GridSpec | None = None,
+        copy_budget_bytes: int = 64 << 20,
+        use_compile: bool | str = False,
+    ):
+        if trials < 1:
+            raise ConfigError(f"trials must be >= 1, got {trials}")
+        self.cfg = config
+        self.laser = laser
+        self.angles = np.asarray(angles, dtype=np.float64)
+        self.trials = int(trials)
+        self.seed = int(seed)
+        self.device = resolve_device(device)
+        self.grid = grid
+        self.copy_budget = int(copy_budget_bytes)
+        self.table = field_table(config.kernel_size, config.delta, config.sigma, config.lsigma)
+        if use_compile == "auto":
+            use_compile = compiler_available(self.device)
+        self.kernels = Kernels(config, self.table, self.device, bool(use_compile))
+        self.generators = [
+            torch.Generator(device=self.device).manual_seed(self.seed + k) for k in range(trials)
+        ]
+        self.state: FilterState | None = None
+        self.history = _History([], [], [], [])
+        self.records: list[ScanRecord] = []
+        self.timings: dict[str, float] = defaultdict(float)
+        self.readings = 0
+        self._last_odom: np.ndarray | None = None
+        self._last_stamp: float | None = None
+        self._last_processed_stamp = -math.inf
+        self._linear = 0.0
+        self._angular = 0.0
+        self._count = 0
+
+    # ------------------------------------------------------------------ timing
+    @contextmanager
+    def _timed(self, stage: str):
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
+        t0 = time.perf_counter()
+        yield
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
+        self.timings[stage] += time.perf_counter() - t0
+
+    # ------------------------------------------------------------------ setup
+    def _init_state(self, pose: np.ndarray, reach: float) -> None:
+        K, N = self.trials, self.cfg.particles
+        grid = self.grid or extent_around(pose, reach, self.cfg)
+        dev = self.device
+        poses = torch.as_tensor(pose, dtype=torch.float64, device=dev).expand(K, N, 3).clone()
+        zeros = torch.zeros(K, N, dtype=torch.float64, device=dev)
+        words = zero_words((K, N, grid.height, grid.width), dev)
+        self.state = FilterState(poses, zeros.clone(), zeros.clone(), words, grid)
+        self.grid = grid
+
+    # ------------------------------------------------------------------ per reading
+    def step(
+        self, ranges: np.ndarray, odom: np.ndarray, stamp: float, frame: int | None = None
+    ) -> ScanRecord | None:
+        """Feed one reading: ``ranges (B,)`` metres, ``odom (3,)`` odometry pose of the robot base
+        at ``stamp`` (s). Returns the scan's record when it was processed, else None."""
+        ranges = np.asarray(ranges)
+        if ranges.shape != self.angles.shape:
+            raise ShapeError(
+                f"scan has {ranges.shape} ranges, the filter was built for {self.angles.shape}"
+            )
+        odom = np.asarray(odom, dtype=np.float64)
+        frame = self.readings if frame is None else frame
+        self.readings += 1
+        velocity = None
+        if self._last_odom is not None:
+            delta = relative(self._last_odom, odom)
+            dt = stamp - self._last_stamp
+            if dt > 0:
+                velocity = delta / dt
+            with self._timed("motion"):
+                self._sample_motion(delta)
+            self._linear += float(math.hypot(delta[0], delta[1]))
+            self._angular += abs(float(delta[2]))
+        self._last_odom, self._last_stamp = odom, stamp
+        cfg = self.cfg
+        due = (
+            self._count == 0
+            or self._linear >= cfg.linear_update
+            or self._angular >= cfg.angular_update
+            or (cfg.temporal_update >= 0 and stamp - self._last_processed_stamp > cfg.temporal_update)
+        )
+        if not due:
+            return None
+        with self._timed("prepare"):
+            scan = prepare_scan(ranges, self.angles, self.laser, cfg, velocity, self.device)
+        if self.state is None:
+            self._init_state(odom, scan.reach)
+        record = self._process(scan, stamp, frame)
+        self._linear = self._angular = 0.0
+        self._last_processed_stamp = stamp
+        self._count += 1
+        return record
+
+    def _sample_motion(self, delta: np.ndarray) -> None:
+        if self.state is None:
+            return
+        N = self.cfg.particles
+        noise = torch.stack(
+            [
+                torch.randn(N, 3, generator=g, dtype=torch.float64, device=self.device)
+                for g in self.generators
+            ]
+        )
+        d = torch.as_tensor(delta, dtype=torch.float64, device=self.device)
+        self.state.poses = sample_motion(self.state.poses, d, self.cfg, noise)
+
+    def _process(self, scan, stamp: float, frame: int) -> ScanRecord:
+        st, cfg = self.state, self.cfg
+        K, N = st.trials, st.particles
+        P = K * N
+        ids = torch.arange(P, device=self.device)
+        resampled = torch.zeros(K, dtype=torch.bool, device=self.device)
+        parents = torch.arange(N, device=self.device).expand(K, N).clone()
+        score = torch.zeros(P, dtype=torch.float32, device=self.device)
+        accepted = torch.ones(P, dtype=torch.bool, device=self.device)
+        rounds = 0
+        if self._count > 0 and scan.match_points.shape[0] > 0:
+            flat = st.words.view(-1)
+            poses = st.poses.reshape(P, 3)
+            with self._timed("scan_match"):
+                matched, score, rounds = self.kernels.scan_match(
+                    flat, st.grid, poses, scan.match_points
+                )
+                accepted = score > cfg.minimum_score
+                poses = torch.where(accepted[:, None], matched, poses)
+            with self._timed("likelihood"):
+                ll = self.kernels.score(flat, st.grid, ids, poses, scan.match_points, loglik=True)
+                ll = ll.to(torch.float64).reshape(K, N)
+                st.poses = poses.reshape(K, N, 3)
+                st.log_weights = st.log_weights + ll
+                st.weight_sums = st.weight_sums + ll
+            with self._timed("resample"):
+                log_wn = normalized_log_weights(st.log_weights, 1.0 / (cfg.ogain * N))
+                neff = effective_sample_size(log_wn)
+                resampled = neff < cfg.resample_threshold * N
+                if bool(resampled.any()):
+                    parents = self._resample(log_wn, resampled)
+        else:
+            log_wn = normalized_log_weights(st.log_weights, 1.0 / (cfg.ogain * N))
+            neff = effective_sample_size(log_wn)
+        with self._timed("map_update"):
+            self._integrate(scan)
+        self.history.stamps.append(float(stamp))
+        self.history.frames.append(int(frame))
+        self.history.poses.append(st.poses.detach().to("cpu", copy=True))
+        self.history.parents.append(parents.to("cpu"))
+        record = ScanRecord(
+            frame=int(frame),
+            stamp=float(stamp),
+            neff=neff.cpu().numpy(),
+            resampled=resampled.cpu().numpy(),
+            best_weight=torch.exp(log_wn.max(dim=1).values).cpu().numpy(),
+            match_score=score.reshape(K, N).mean(dim=1).cpu().numpy(),
+            accepted=accepted.reshape(K, N).to(torch.float32).mean(dim=1).cpu().numpy(),
+            rounds=int(rounds),
+        )
+        self.records.append(record)
+        return record
+
+    def _resample(self, log_wn: torch.Tensor, which: torch.Tensor) -> torch.Tensor:
+        st = self.state
+        K, N = st.trials, st.particles
+        offsets = torch.zeros(K, dtype=torch.float64, device=self.device)
+        for k in torch.nonzero(which).flatten().tolist():
+            offsets[k] = torch.rand(
+                (), generator=self.generators[k], dtype=torch.float64, device=self.device
+            )
+        idx = keep_survivors_in_place(systematic_resample(log_wn, offsets))
+        identity = torch.arange(N, device=self.device).expand(K, N)
+        idx = torch.where(which[:, None], idx, identity)
+        st.gather(idx, reset=which, copy_budget_bytes=self.copy_budget)
+        return idx
+
+    # ------------------------------------------------------------------ map update
+    def _integrate(self, scan) -> None:
+        st = self.state
+        K, N = st.trials, st.particles
+        P = K * N
+        self._ensure_inside(scan.reach)
+        words = st.words.view(P, st.grid.height, st.grid.width)
+        self.kernels.integrate(words, st.grid, st.poses.reshape(P, 3), scan.free_points,
+                               scan.hit_points, BORDER_CELLS)
+
+    def _ensure_inside(self, reach: float) -> None:
+        """Grow the map (or fail) so every particle's rays of this scan stay inside it."""
+        st = self.state
+        grid = st.grid
+        xy = st.poses[..., :2].reshape(-1, 2)
+        lo = (xy.min(dim=0).values - reach).tolist()
+        hi = (xy.max(dim=0).values + reach).tolist()
+        res, b = grid.resolution, BORDER_CELLS
+        ix0 = math.floor((lo[0] - grid.origin_x) / res)
+        iy0 = math.floor((lo[1] - grid.origin_y) / res)
+        ix1 = math.floor((hi[0] - grid.origin_x) / res) + 1
+        iy1 = math.floor((hi[1] - grid.origin_y) / res) + 1
+        if ix0 < b or iy0 < b or ix1 > grid.width - b or iy1 > grid.height - b:
+            if self.cfg.on_outside is OnOutside.error:
+                raise SlamAnnError(
+                    f"scan at x {lo[0]:.2f}..{hi[0]:.2f}, y {lo[1]:.2f}..{hi[1]:.2f} m leaves the "
+                    f"map {grid.extent} (slam.on_outside=error; use grow or a larger extent)"
+                )
+            self._grow(ix0, iy0, ix1, iy1)
+            grid = st.grid
+            ix0 = math.floor((lo[0] - grid.origin_x) / res)
+            iy0 = math.floor((lo[1] - grid.origin_y) / res)
+            ix1 = math.floor((hi[0] - grid.origin_x) / res) + 1
+            iy1 = math.floor((hi[1] - grid.origin_y) / res) + 1
+        box = (max(ix0, 0), max(iy0, 0), min(ix1, grid.width), min(iy1, grid.height))
+        if st.used is None:
+            st.used = box
+        else:
+            u = st.used
+            st.used = (min(u[0], box[0]), min(u[1], box[1]), max(u[2], box[2]), max(u[3], box[3]))
+
+    def _grow(self, ix0: int, iy0: int, ix1: int, iy1: int) -> None:
+        st = self.state
+        g = st.grid
+        b = BORDER_CELLS
+        step = max(1, math.ceil(self.cfg.map_margin / g.resolution))
+        left = max(0, b - ix0) + (step if ix0 < b else 0)
+        bottom = max(0, b - iy0) + (step if iy0 < b else 0)
+        right = max(0, ix1 - (g.width - b)) + (step if ix1 > g.width - b else 0)
+        top = max(0, iy1 - (g.height - b)) + (step if iy1 > g.height - b else 0)
+        new_grid = GridSpec(
+            round(g.origin_x - left * g.resolution, 9),
+            round(g.origin_y - bottom * g.resolution, 9),
+            g.resolution,
+            g.width + left + right,
+            g.height + bottom + top,
+        )
+        K, N = st.trials, st.particles
+        words = zero_words((K, N, new_grid.height, new_grid.width), self.device)
+        if st.used is not None:
+            x0, y0, x1, y1 = st.used
+            words[..., y0 + bottom : y1 + bottom, x0 + left : x1 + left] = st.words[..., y0:y1, x0:x1]
+            st.used = (x0 + left, y0 + bottom, x1 + left, y1 + bottom)
+        st.words = words
+        st.grid = new_grid
+        self.grid = new_grid
+
+    # ------------------------------------------------------------------ results
+    def best_particles(self) -> np.ndarray:
+        """``(K,)`` index of each trial's best particle (largest accumulated ``weight_sums``)."""
+        return self.state.weight_sums.argmax(dim=1).cpu().numpy()
+
+    def trajectory(self, trial: int, particle: int) -> Trajectory:
+        """One particle's ancestry as poses at every processed scan (oldest first)."""
+        h = self.history
+        n = int(particle)
+        poses = []
+        for t in range(len(h.poses) - 1, -1, -1):
+            poses.append(h.poses[t][trial, n].numpy())
+            n = int(h.parents[t][trial, n])
+        return Trajectory(np.array(h.stamps), np.array(poses[::-1]))
+
+    def occupancy_map(self, trial: int, particle: int) -> OccupancyMap:
+        """The particle's map as occupancy probability (hits / visits, NaN where unvisited)."""
+        occ = occupancy(self.state.words[trial, particle]).cpu().numpy()
+        return OccupancyMap(occ, self.state.grid)
+
+    def run(self, log: ScanLog, progress: bool = False) -> SlamResult:
+        """Run every reading of ``log`` and return the best particle's map and path per trial."""
+        if log.num_beams != self.angles.shape[0]:
+            raise ShapeError(
+                f"{log.source}: log has {log.num_beams} beams, the filter expects "
+                f"{self.angles.shape[0]}"
+            )
+        if self.grid is None:
+            self.grid = extent_from_log(log, self.cfg)
+        t0 = time.perf_counter()
+        frames = range(log.num_scans)
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(frames, desc="slam", unit="scan", dynamic_ncols=True, mininterval=0.5)
+            frames = bar
+        for t in frames:
+            rec = self.step(log.ranges[t], log.odom[t], float(log.stamps[t]), frame=t)
+            if bar is not None and rec is not None:
+                bar.set_postfix(processed=self._count, neff=f"{float(rec.neff.mean()):.1f}")
+        if bar is not None:
+            bar.close()
+        return self.result(time.perf_counter() - t0, log.num_scans)
+
+    def result(self, wall_time: float = 0.0, readings: int | None = None) -> SlamResult:
+        """Collect the best particle of each trial into a ``SlamResult``."""
+        if self.state is None:
+            raise SlamAnnError("the filter has processed no scan yet")
+        best = self.best_particles()
+        trajs = [self.trajectory(k, int(best[k])) for k in range(self.trials)]
+        maps = [self.occupancy_map(k, int(best[k])) for k in range(self.trials)]
+        return SlamResult(
+            grid=self.state.grid,
+            trajectories=trajs,
+            maps=maps,
+            best_particles=best,
+            records=list(self.records),
+            timings=dict(self.timings),
+            readings=self.readings if readings is None else readings,
+            processed=self._count,
+            wall_time=wall_time,
+            occ_thresh=self.cfg.occ_thresh,
+            seeds=[self.seed + k for k in range(self.trials)],
+        )

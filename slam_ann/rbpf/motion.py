@@ -1,0 +1,41 @@
+"""GMapping's odometry motion model (``MotionModel::drawFromMotion``), batched over particles.
+
+Grisetti et al. 2007 sample ``x_t ~ p(x_t | x_{t-1}, u_t)`` (their eq. 5's proposal before
+matching): the odometry increment ``delta = odom_{t-1} ⊖ odom_t`` gets independent Gaussian noise
+per component, then is composed onto each particle's pose.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from slam_ann.geometry import compose, wrap_angle
+from slam_ann.rbpf.config import GMappingConfig
+
+
+def motion_std(delta: torch.Tensor, cfg: GMappingConfig) -> torch.Tensor:
+    """Per-component noise std of GMapping's model. ``delta: (..., 3)`` -> ``(..., 3)``.
+
+    x: ``srr|dx| + str|dθ| + 0.3 srr|dy|``; y: ``srr|dy| + str|dθ| + 0.3 srr|dx|``;
+    θ: ``stt|dθ| + srt sqrt(dx² + dy²)``.
+    """
+    dx, dy, dth = delta[..., 0].abs(), delta[..., 1].abs(), delta[..., 2].abs()
+    sxy = 0.3 * cfg.srr
+    sx = cfg.srr * dx + cfg.str * dth + sxy * dy
+    sy = cfg.srr * dy + cfg.str * dth + sxy * dx
+    sth = cfg.stt * dth + cfg.srt * torch.sqrt(delta[..., 0] ** 2 + delta[..., 1] ** 2)
+    return torch.stack([sx, sy, sth], dim=-1)
+
+
+def sample_motion(
+    poses: torch.Tensor, delta: torch.Tensor, cfg: GMappingConfig, noise: torch.Tensor
+) -> torch.Tensor:
+    """Advance every particle by a noisy odometry increment.
+
+    ``poses: (K, N, 3)`` float64, ``delta: (3,)`` the odometry increment in the previous odometry
+    frame, ``noise: (K, N, 3)`` standard-normal draws (each trial's from its own generator, so a
+    batch of trials equals separate runs). Returns ``(K, N, 3)``.
+    """
+    noisy = delta + motion_std(delta, cfg) * noise
+    noisy = torch.cat([noisy[..., :2], wrap_angle(noisy[..., 2:])], dim=-1)
+    return compose(poses, noisy)

@@ -1,0 +1,63 @@
+"""The improved proposal as GMapping runs it: a hill climb per particle (``ScanMatcher::optimize``),
+here batched over all particles of all trials.
+
+Each round every still-active particle tries six moves from its current pose, ``±ldelta`` in x and
+y (map frame) and ``±adelta`` in yaw, all scored in one call; it takes the best move if that raises
+its score. A round with no gain halves both steps (a "refinement"); a particle stops after
+``iterations`` refinements and a round without gain. Converged particles leave the batch, so late
+rounds cost little. ``max_rounds`` caps the loop (GMapping has no cap).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from slam_ann.rbpf.likelihood import pose_scores
+
+# GMapping's move order (Front, Back, Left, Right, TurnLeft, TurnRight): ties go to the first.
+MOVES = ((1.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 1.0, 0.0),
+         (0.0, 0.0, 1.0), (0.0, 0.0, -1.0))
+
+
+def climb_round(
+    flat_words: torch.Tensor,
+    ids: torch.Tensor,
+    cur: torch.Tensor,
+    cur_score: torch.Tensor,
+    best: torch.Tensor,
+    steps: torch.Tensor,
+    refinements: torch.Tensor,
+    points: torch.Tensor,
+    origin: torch.Tensor,
+    resolution: float,
+    lut: torch.Tensor,
+    width: int,
+    height: int,
+    bilinear: bool,
+    iterations: int,
+):
+    """One round of the batched hill climb for ``A`` active particles (pure: returns new state).
+
+    ``ids (A,)`` map of each particle, ``cur (A, 3)`` float64 pose, ``cur_score (A,)`` its score,
+    ``best (A,)`` the score at the start of the previous round, ``steps (A, 3)`` current
+    (ldelta, ldelta, adelta), ``refinements (A,)`` int64. Returns
+    ``(cur, cur_score, best, steps, refinements, keep)`` with ``keep (A,)`` bool: still climbing.
+    """
+    A = cur.shape[0]
+    halve = best >= cur_score
+    refinements = refinements + halve.to(refinements.dtype)
+    steps = torch.where(halve[:, None], steps * 0.5, steps)
+    best = cur_score
+    moves = torch.tensor(MOVES, dtype=cur.dtype, device=cur.device)
+    cand = cur[:, None, :] + moves[None, :, :] * steps[:, None, :]  # (A, 6, 3)
+    scores = pose_scores(
+        flat_words, ids.repeat_interleave(6), cand.reshape(A * 6, 3), points, origin,
+        resolution, lut, width, height, bilinear,
+    ).reshape(A, 6)
+    top, arg = scores.max(dim=1)
+    gain = top > cur_score
+    picked = torch.gather(cand, 1, arg[:, None, None].expand(A, 1, 3))[:, 0]
+    cur = torch.where(gain[:, None], picked, cur)
+    cur_score = torch.where(gain, top, cur_score)
+    keep = (cur_score > best) | (refinements < iterations)
+    return cur, cur_score, best, steps, refinements, keep
