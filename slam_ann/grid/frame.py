@@ -5,6 +5,18 @@ from __future__ import annotations
 import torch
 
 
+def to_cells(points: torch.Tensor, rot: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
+    """Robot-frame ``points (B, 2)`` -> cell units ``(R, B, 2)`` for each of R poses.
+
+    Written elementwise on purpose: a batched matmul with a 2x2 inner product is a poor BLAS call,
+    while these four multiply-adds fuse into the caller's loop under ``torch.compile``.
+    """
+    px, py = points[:, 0], points[:, 1]
+    u = px * rot[:, 0, 0, None] + py * rot[:, 1, 0, None] + shift[:, :, 0]
+    v = px * rot[:, 0, 1, None] + py * rot[:, 1, 1, None] + shift[:, :, 1]
+    return torch.stack([u, v], dim=-1)
+
+
 def grid_transform(
     poses: torch.Tensor, origin: torch.Tensor, resolution: float
 ) -> tuple[torch.Tensor, torch.Tensor]:

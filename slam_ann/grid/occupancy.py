@@ -28,7 +28,7 @@ from slam_ann.grid.cells import (
     pack,
     unpack,
 )
-from slam_ann.grid.frame import grid_transform
+from slam_ann.grid.frame import grid_transform, to_cells
 
 
 def map_cells(
@@ -47,7 +47,7 @@ def map_cells(
     the filter grows the map before data reach its edge).
     """
     rot, shift = grid_transform(poses, origin, resolution)
-    uv = torch.baddbmm(shift, points.expand(poses.shape[0], -1, -1), rot)
+    uv = to_cells(points, rot, shift)
     ix = uv[..., 0].floor().clamp(border, width - 1 - border).to(torch.int64)
     iy = uv[..., 1].floor().clamp(border, height - 1 - border).to(torch.int64)
     maps = torch.arange(poses.shape[0], device=poses.device, dtype=torch.int64) + first_map

@@ -50,7 +50,8 @@ class GMappingConfig:
     hits/visits exceed it), ``occ_thresh`` (slam_gmapping's threshold for the published map),
     ``max_rounds`` (cap on batched hill-climb rounds), ``interpolation`` (``bilinear`` or
     ``nearest`` lookup of the match field), ``deskew`` (undo a spinning head's motion skew from
-    per-beam times), ``map_margin`` (m added around the computed extent), ``on_outside``
+    per-beam times), ``map_margin`` (m added around the computed extent: on CPU the maps are
+    zeroed lazily, so a generous extent costs address space, not RAM), ``on_outside``
     (``grow``/``error`` when data leave the map), ``chunk_samples`` (ray samples per map-update
     chunk, bounds temporary memory).
     """
@@ -89,7 +90,7 @@ class GMappingConfig:
     max_rounds: int = 40
     interpolation: Interpolation = Interpolation.bilinear
     deskew: bool = True
-    map_margin: float = 5.0
+    map_margin: float = 20.0
     on_outside: OnOutside = OnOutside.grow
     chunk_samples: int = 4_000_000
 

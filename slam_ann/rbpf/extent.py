@@ -9,8 +9,9 @@ from slam_ann.grid.spec import GridSpec
 from slam_ann.io.log import ScanLog
 from slam_ann.rbpf.config import GMappingConfig
 
-# Cells kept free of data on every side, so the match-field window never leaves the grid.
-BORDER_CELLS = 4
+# Cells kept free of data on every side, so match-field windows (and the windows of their cells,
+# 2 * kernel_size <= 6 away) never leave the grid.
+BORDER_CELLS = 8
 
 
 def extent_from_log(log: ScanLog, cfg: GMappingConfig, stride: int = 1) -> GridSpec:

@@ -25,11 +25,12 @@ import torch
 from slam_ann.errors import ConfigError, ShapeError, SlamAnnError
 from slam_ann.geometry import relative
 from slam_ann.grid.cells import field_table, occupancy
+from slam_ann.grid.frame import grid_transform, to_cells
 from slam_ann.grid.spec import GridSpec, OccupancyMap
 from slam_ann.io.log import LaserInfo, ScanLog
 from slam_ann.rbpf.config import GMappingConfig, OnOutside
 from slam_ann.rbpf.extent import BORDER_CELLS, extent_around, extent_from_log
-from slam_ann.rbpf.kernels import Kernels, compiler_available
+from slam_ann.rbpf.kernels import make_kernels
 from slam_ann.rbpf.motion import sample_motion
 from slam_ann.rbpf.resample import (
     effective_sample_size,
@@ -71,7 +72,9 @@ class RBPF:
     ``RBPF(config, laser, angles, trials=K, seed=s).run(log) -> SlamResult`` offline, or
     ``step(ranges, odom, stamp)`` per reading online. ``angles (B,)``: beam directions in the
     laser frame; ``laser``: band, timing and mount (``slam_ann.io.log.LaserInfo``);
-    ``use_compile``: fuse the hot loops with ``torch.compile`` (True, False or ``"auto"``).
+    ``backend``: ``auto`` (native C kernels on CPU when a compiler is present, tensor programs
+    otherwise and on CUDA), ``native``, ``torch`` (eager tensor programs) or ``compile`` (the tensor
+    programs fused by ``torch.compile``).
     """
 
     def __init__(
@@ -83,8 +86,7 @@ class RBPF:
         seed: int = 0,
         device: str | torch.device = "cpu",
         grid: GridSpec | None = None,
-        copy_budget_bytes: int = 64 << 20,
-        use_compile: bool | str = False,
+        backend: str = "auto",
     ):
         if trials < 1:
             raise ConfigError(f"trials must be >= 1, got {trials}")
@@ -95,11 +97,8 @@ class RBPF:
         self.seed = int(seed)
         self.device = resolve_device(device)
         self.grid = grid
-        self.copy_budget = int(copy_budget_bytes)
         self.table = field_table(config.kernel_size, config.delta, config.sigma, config.lsigma)
-        if use_compile == "auto":
-            use_compile = compiler_available(self.device)
-        self.kernels = Kernels(config, self.table, self.device, bool(use_compile))
+        self.kernels, self.backend = make_kernels(backend, config, self.table, self.device)
         self.generators = [
             torch.Generator(device=self.device).manual_seed(self.seed + k) for k in range(trials)
         ]
@@ -258,7 +257,7 @@ class RBPF:
         idx = keep_survivors_in_place(systematic_resample(log_wn, offsets))
         identity = torch.arange(N, device=self.device).expand(K, N)
         idx = torch.where(which[:, None], idx, identity)
-        st.gather(idx, reset=which, copy_budget_bytes=self.copy_budget)
+        st.gather(idx, reset=which)
         return idx
 
     # ------------------------------------------------------------------ map update
@@ -266,41 +265,41 @@ class RBPF:
         st = self.state
         K, N = st.trials, st.particles
         P = K * N
-        self._ensure_inside(scan.reach)
+        self._ensure_inside(scan.extent_points)
         words = st.words.view(P, st.grid.height, st.grid.width)
         self.kernels.integrate(words, st.grid, st.poses.reshape(P, 3), scan.free_points,
                                scan.hit_points, BORDER_CELLS)
 
-    def _ensure_inside(self, reach: float) -> None:
-        """Grow the map (or fail) so every particle's rays of this scan stay inside it."""
+    def _ensure_inside(self, points: torch.Tensor) -> None:
+        """Grow the map (or fail) so every cell this scan touches, seen from every particle, lies
+        inside it; then widen the box of used cells. ``points (E, 2)``: the scan's extent points."""
         st = self.state
-        grid = st.grid
-        xy = st.poses[..., :2].reshape(-1, 2)
-        lo = (xy.min(dim=0).values - reach).tolist()
-        hi = (xy.max(dim=0).values + reach).tolist()
-        res, b = grid.resolution, BORDER_CELLS
-        ix0 = math.floor((lo[0] - grid.origin_x) / res)
-        iy0 = math.floor((lo[1] - grid.origin_y) / res)
-        ix1 = math.floor((hi[0] - grid.origin_x) / res) + 1
-        iy1 = math.floor((hi[1] - grid.origin_y) / res) + 1
+        P = st.trials * st.particles
+
+        def cell_box() -> tuple[int, int, int, int]:
+            g = st.grid
+            origin = torch.tensor([g.origin_x, g.origin_y], dtype=torch.float64,
+                                  device=self.device)
+            rot, shift = grid_transform(st.poses.reshape(P, 3), origin, g.resolution)
+            uv = to_cells(points, rot, shift).reshape(-1, 2)
+            lo = uv.min(dim=0).values.floor().tolist()
+            hi = uv.max(dim=0).values.floor().tolist()
+            return int(lo[0]), int(lo[1]), int(hi[0]) + 1, int(hi[1]) + 1
+
+        ix0, iy0, ix1, iy1 = cell_box()
+        b, grid = BORDER_CELLS, st.grid
         if ix0 < b or iy0 < b or ix1 > grid.width - b or iy1 > grid.height - b:
             if self.cfg.on_outside is OnOutside.error:
                 raise SlamAnnError(
-                    f"scan at x {lo[0]:.2f}..{hi[0]:.2f}, y {lo[1]:.2f}..{hi[1]:.2f} m leaves the "
-                    f"map {grid.extent} (slam.on_outside=error; use grow or a larger extent)"
+                    f"a scan reaches cells x {ix0}..{ix1}, y {iy0}..{iy1} outside the "
+                    f"{grid.width}x{grid.height} map at {grid.extent} m "
+                    "(slam.on_outside=error; use grow or a larger extent)"
                 )
             self._grow(ix0, iy0, ix1, iy1)
-            grid = st.grid
-            ix0 = math.floor((lo[0] - grid.origin_x) / res)
-            iy0 = math.floor((lo[1] - grid.origin_y) / res)
-            ix1 = math.floor((hi[0] - grid.origin_x) / res) + 1
-            iy1 = math.floor((hi[1] - grid.origin_y) / res) + 1
-        box = (max(ix0, 0), max(iy0, 0), min(ix1, grid.width), min(iy1, grid.height))
-        if st.used is None:
-            st.used = box
-        else:
-            u = st.used
-            st.used = (min(u[0], box[0]), min(u[1], box[1]), max(u[2], box[2]), max(u[3], box[3]))
+            ix0, iy0, ix1, iy1 = cell_box()
+        box = (ix0, iy0, ix1, iy1)
+        u = st.used or box
+        st.used = (min(u[0], box[0]), min(u[1], box[1]), max(u[2], box[2]), max(u[3], box[3]))
 
     def _grow(self, ix0: int, iy0: int, ix1: int, iy1: int) -> None:
         st = self.state
@@ -363,7 +362,8 @@ class RBPF:
         if progress:
             from tqdm.auto import tqdm
 
-            bar = tqdm(frames, desc="slam", unit="scan", dynamic_ncols=True, mininterval=0.5)
+            bar = tqdm(frames, desc="slam", unit="scan", dynamic_ncols=True, mininterval=1.0,
+                       disable=None)
             frames = bar
         for t in frames:
             rec = self.step(log.ranges[t], log.odom[t], float(log.stamps[t]), frame=t)

@@ -18,6 +18,7 @@ import warnings
 import torch
 
 from slam_ann.grid.cells import FieldTable
+from slam_ann.grid.frame import grid_transform
 from slam_ann.grid.occupancy import apply_field_updates, hit_words, map_cells, visit_words
 from slam_ann.grid.spec import GridSpec
 from slam_ann.rbpf.config import GMappingConfig, Interpolation
@@ -53,6 +54,9 @@ class Kernels:
 
     @staticmethod
     def _compile(fn):
+        # Sizes that happen to coincide (30 particles, 30 rows) must not become a guard, or each
+        # new active-set size recompiles.
+        torch.fx.experimental._config.use_duck_shape = False
         compiled = torch.compile(fn, dynamic=True)
         state = {"fn": compiled}
 
@@ -95,6 +99,9 @@ class Kernels:
         rounds = 0
         while ids.numel() and rounds < cfg.max_rounds:
             rounds += 1
+            if ids.numel() == 1:  # a compiled kernel specialises size 1; run the last one twice
+                ids, cur, cur_score = ids.repeat(2), cur.repeat(2, 1), cur_score.repeat(2)
+                best, steps, refinements = best.repeat(2), steps.repeat(2, 1), refinements.repeat(2)
             cur, cur_score, best, steps, refinements, keep = self._round(
                 flat_words, ids, cur, cur_score, best, steps, refinements, points, origin,
                 *args, cfg.iterations,
@@ -134,3 +141,101 @@ class Kernels:
             new_hit, occ_hit = self._hit(flat[hit], full)
             flat[hit] = new_hit
             apply_field_updates(flat, free, hit, occ0, occ1, occ_hit, self.table, full, grid.width)
+
+
+def _ptr(t: torch.Tensor) -> int:
+    return t.data_ptr()
+
+
+class NativeKernels:
+    """The same three kernels as ``Kernels``, run by the hand-fused C library (CPU only).
+
+    ``lib`` comes from ``slam_ann.rbpf.native.load()``. Results match the tensor programs: map
+    updates bit for bit, scores to float32 summation order.
+    """
+
+    compiled = False
+
+    def __init__(self, cfg: GMappingConfig, table: FieldTable, lib):
+        self.cfg = cfg
+        self.table = table
+        self.lib = lib
+        self.device = torch.device("cpu")
+        self.score_lut = table.score.contiguous()
+        self.loglik_lut = table.loglik.contiguous()
+        self.bilinear = int(cfg.interpolation is Interpolation.bilinear)
+        self.offsets = table.offsets.to(torch.int32).contiguous()
+        self.offset_near = table.offset_near.to(torch.int32).contiguous()
+
+    @staticmethod
+    def _threads() -> int:
+        return max(1, torch.get_num_threads())
+
+    def _frames(self, grid: GridSpec, poses: torch.Tensor):
+        origin = torch.tensor([grid.origin_x, grid.origin_y], dtype=torch.float64)
+        rot, shift = grid_transform(poses, origin, grid.resolution)
+        return rot.reshape(-1, 4).contiguous(), shift.reshape(-1, 2).contiguous()
+
+    def score(self, flat_words, grid: GridSpec, map_ids, poses, points, loglik: bool = False):
+        """``(R,)`` score (or log-likelihood) of ``poses (R, 3)`` against maps ``map_ids (R,)``."""
+        rot, shift = self._frames(grid, poses)
+        ids = map_ids.to(torch.int64).contiguous()
+        pts = points.contiguous()
+        out = torch.empty(poses.shape[0], dtype=torch.float32)
+        lut = self.loglik_lut if loglik else self.score_lut
+        self.lib.score_poses(_ptr(flat_words), grid.height, grid.width, _ptr(ids), _ptr(rot),
+                             _ptr(shift), poses.shape[0], _ptr(pts), pts.shape[0], _ptr(lut),
+                             self.bilinear, _ptr(out), self._threads())
+        return out
+
+    def scan_match(self, flat_words, grid: GridSpec, poses, points):
+        """Hill-climb ``poses (P, 3)``; returns ``(matched (P, 3), score (P,), rounds)``."""
+        cfg = self.cfg
+        out = poses.to(torch.float64).contiguous().clone()
+        P = out.shape[0]
+        origin = torch.tensor([grid.origin_x, grid.origin_y], dtype=torch.float64)
+        pts = points.contiguous()
+        score = torch.empty(P, dtype=torch.float32)
+        rounds = torch.empty(P, dtype=torch.int32)
+        self.lib.climb(_ptr(flat_words), grid.height, grid.width, P, _ptr(out), _ptr(origin),
+                       grid.resolution, _ptr(pts), pts.shape[0], _ptr(self.score_lut),
+                       self.bilinear, cfg.lstep, cfg.astep, cfg.iterations, cfg.max_rounds,
+                       _ptr(score), _ptr(rounds), self._threads())
+        return out, score, int(rounds.max()) if P else 0
+
+    def integrate(self, words: torch.Tensor, grid: GridSpec, poses, free_points, hit_points,
+                  border: int) -> None:
+        """Integrate one scan into maps ``words (P, H, W)`` seen from ``poses (P, 3)`` (in place)."""
+        if not words.is_contiguous():
+            raise ValueError("native integrate needs contiguous maps")
+        rot, shift = self._frames(grid, poses)
+        free, hit = free_points.contiguous(), hit_points.contiguous()
+        self.lib.integrate(_ptr(words), grid.height, grid.width, poses.shape[0], _ptr(rot),
+                           _ptr(shift), _ptr(free), free.shape[0], _ptr(hit), hit.shape[0],
+                           _ptr(self.offsets), _ptr(self.offset_near), self.offsets.shape[0],
+                           self.cfg.fullness_threshold, border, self._threads())
+
+
+BACKENDS = ("auto", "native", "torch", "compile")
+
+
+def make_kernels(backend: str, cfg: GMappingConfig, table: FieldTable, device: torch.device):
+    """Pick the kernels for ``backend`` on ``device``; returns ``(kernels, resolved backend)``."""
+    from slam_ann.errors import ConfigError
+    from slam_ann.rbpf import native
+
+    if backend not in BACKENDS:
+        raise ConfigError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
+    if backend in ("auto", "native") and device.type == "cpu":
+        lib = native.load()
+        if lib is not None:
+            return NativeKernels(cfg, table, lib), "native"
+        if backend == "native":
+            raise ConfigError(
+                "backend=native needs a C compiler (cc/gcc/clang) to build slam_ann/rbpf/native/"
+                "kernels.c; none worked here (use backend=torch)"
+            )
+    if backend == "native":
+        raise ConfigError(f"backend=native runs on the CPU only, the device is {device}")
+    use_compile = backend == "compile" and compiler_available(device)
+    return Kernels(cfg, table, device, use_compile), ("compile" if use_compile else "torch")

@@ -19,7 +19,7 @@ from __future__ import annotations
 import torch
 
 from slam_ann.grid.cells import NEAR_MASK
-from slam_ann.grid.frame import grid_transform
+from slam_ann.grid.frame import grid_transform, to_cells
 
 
 def endpoint_values(
@@ -77,6 +77,6 @@ def pose_scores(
     ``points: (B, 2)`` float32 robot-frame endpoints -> ``(R,)`` float32.
     """
     rot, shift = grid_transform(poses, origin, resolution)
-    uv = torch.baddbmm(shift, points.expand(poses.shape[0], -1, -1), rot)
+    uv = to_cells(points, rot, shift)
     base = (map_ids.to(torch.int64) * (width * height))[:, None]
     return endpoint_values(flat_words, base, uv, lut, width, height, bilinear)

@@ -28,12 +28,15 @@ class PreparedScan:
     ``max_urange``, every ``(lskip+1)``-th beam). ``free_points (L, 2)``: samples along every valid
     beam (range clipped to ``max_urange``), one per cell length, the endpoint excluded.
     ``hit_points (Bh, 2)``: endpoints of valid beams shorter than ``max_urange``.
-    ``reach (float)``: the longest ray (m) from the robot origin, for map-extent checks.
+    ``extent_points (E, 2)``: ray origins and (clipped) ends of every valid beam; every cell the
+    scan touches lies in their bounding box. ``reach (float)``: the longest ray (m) from the robot
+    origin.
     """
 
     match_points: torch.Tensor
     free_points: torch.Tensor
     hit_points: torch.Tensor
+    extent_points: torch.Tensor
     reach: float
 
 
@@ -96,4 +99,5 @@ def prepare_scan(
     def tensor(x: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(np.ascontiguousarray(x, dtype=np.float32), device=device)
 
-    return PreparedScan(tensor(ends[use]), tensor(free), tensor(ends[hit]), reach)
+    extent = np.concatenate([lpose[[0, -1], :2], ends[valid]])
+    return PreparedScan(tensor(ends[use]), tensor(free), tensor(ends[hit]), tensor(extent), reach)

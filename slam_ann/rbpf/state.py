@@ -47,12 +47,12 @@ class FilterState:
         """N."""
         return int(self.poses.shape[1])
 
-    def gather(self, idx: torch.Tensor, reset: torch.Tensor, copy_budget_bytes: int) -> None:
+    def gather(self, idx: torch.Tensor, reset: torch.Tensor) -> None:
         """Resample in place: new slot ``n`` of trial ``k`` becomes a copy of particle
         ``idx[k, n]``. ``idx (K, N)`` must keep survivors in their own slots
         (``resample.keep_survivors_in_place``); ``reset (K,)`` bool marks trials whose
-        log-weights restart at 0. Maps are copied only inside the used box, in chunks of at most
-        ``copy_budget_bytes``.
+        log-weights restart at 0. Maps are copied only inside the used box, map by map from views,
+        so no temporary copy of a map is ever made.
         """
         K, N = idx.shape
         self.poses = torch.gather(self.poses, 1, idx[..., None].expand(K, N, 3))
@@ -65,11 +65,6 @@ class FilterState:
             return
         kk, dst = torch.nonzero(moved, as_tuple=True)
         src = idx[kk, dst]
-        flat = self.words.view(K * N, self.grid.height, self.grid.width)
         x0, y0, x1, y1 = self.used
-        per_map = max(1, (x1 - x0) * (y1 - y0) * 2)
-        chunk = max(1, copy_budget_bytes // per_map)
-        d_all, s_all = (kk * N + dst), (kk * N + src)
-        for i in range(0, d_all.numel(), chunk):
-            d, s = d_all[i : i + chunk], s_all[i : i + chunk]
-            flat[d, y0:y1, x0:x1] = flat[s, y0:y1, x0:x1]
+        for k, d, s in zip(kk.tolist(), dst.tolist(), src.tolist(), strict=True):
+            self.words[k, d, y0:y1, x0:x1].copy_(self.words[k, s, y0:y1, x0:x1])

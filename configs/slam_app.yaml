@@ -1,0 +1,19 @@
+# slam-ann-slam: the batched RBPF on a bag or CARMEN log.
+#   slam-ann-slam input=<bag dir|.bag|.clf[.gz]> out=<dir> [slam=gmapping|gmapping_carmen|turtlebot3]
+#                 [slam.particles=30] [trials=K] [corrector=<model.onnx>] [seed=0] [device=auto]
+defaults:
+  - slam_app_schema
+  - run_dir: default
+  - slam: gmapping
+  - input_opts: default
+  - _self_
+input: ???
+out: outputs/slam/${now:%Y-%m-%d_%H-%M-%S}
+corrector: null
+trials: 1
+seed: 0
+device: auto        # auto | cpu | cuda
+backend: auto       # auto (native C kernels on CPU, tensor programs on CUDA) | native | torch | compile
+threads: null       # torch/OpenMP threads; null: torch's default
+progress: true
+tensorboard: true

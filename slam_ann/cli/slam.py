@@ -1,0 +1,122 @@
+"""``slam-ann-slam``: run the batched RBPF on a bag or CARMEN log and save maps and paths.
+
+``slam-ann-slam input=<bag dir|.bag|.clf[.gz]> out=<dir> [slam=<config>] [slam.particles=N]
+[trials=K] [corrector=<model.onnx>] [seed=S] [device=auto]`` writes ``<dir>/map.pgm`` +
+``map.yaml``, ``trajectory.tum``, ``scans.csv`` and ``map.png`` for the best particle of trial 0,
+``<dir>/trial_<k>/`` with the same for each trial when K > 1, ``slam.json`` (timings, counts) and
+TensorBoard logs under ``<dir>/tensorboard``.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig
+
+from slam_ann.cli.common import register_schema, run_app, to_object
+from slam_ann.errors import ConfigError
+from slam_ann.io.config import InputConfig
+from slam_ann.rbpf.config import GMappingConfig
+
+log = logging.getLogger("slam_ann.slam")
+
+
+@dataclass(frozen=True)
+class SlamAppConfig:
+    """``slam-ann-slam``'s configuration (``configs/slam_app.yaml``).
+
+    ``input``: the log; ``corrector``: an exported range corrector (``.onnx``) or a training
+    checkpoint (``.ckpt``) applied to every beam first, or null; ``trials``: K filters in one batch
+    (seeds ``seed .. seed+K-1``); ``device``: auto|cpu|cuda; ``backend``: auto|native|torch|compile
+    (see ``slam_ann.rbpf.filter.RBPF``); ``threads``: torch/OpenMP threads (null: torch's default);
+    ``progress``: a progress bar; ``tensorboard``: write TensorBoard logs.
+    """
+
+    input: str = "???"
+    out: str = "outputs/slam/${now:%Y-%m-%d_%H-%M-%S}"
+    slam: GMappingConfig = field(default_factory=GMappingConfig)
+    input_opts: InputConfig = field(default_factory=InputConfig)
+    corrector: str | None = None
+    trials: int = 1
+    seed: int = 0
+    device: str = "auto"
+    backend: str = "auto"
+    threads: int | None = None
+    progress: bool = True
+    tensorboard: bool = True
+
+    def __post_init__(self) -> None:
+        if self.trials < 1:
+            raise ConfigError(f"trials must be >= 1, got {self.trials}")
+        if self.threads is not None and self.threads < 1:
+            raise ConfigError(f"threads must be >= 1 or null, got {self.threads}")
+
+
+register_schema("slam_app_schema", SlamAppConfig)
+
+
+def run_slam(cfg: SlamAppConfig):
+    """Load the log, apply the corrector, run the filter, save the results; returns the result."""
+    import torch
+
+    from slam_ann.io.open import open_log
+    from slam_ann.rbpf.filter import RBPF
+    from slam_ann.sensor.apply import correct_log
+
+    if cfg.threads is not None:
+        torch.set_num_threads(cfg.threads)
+    scan_log = open_log(cfg.input, cfg.input_opts)
+    if cfg.corrector:
+        scan_log = correct_log(scan_log, cfg.corrector)
+    rbpf = RBPF(cfg.slam, scan_log.laser, scan_log.angles, trials=cfg.trials, seed=cfg.seed,
+                device=cfg.device, backend=cfg.backend)
+    log.info("%s: %d scans of %d beams; %d trial(s) x %d particles on %s (%s kernels)",
+             cfg.input, scan_log.num_scans, scan_log.num_beams, cfg.trials, cfg.slam.particles,
+             rbpf.device, rbpf.backend)
+    result = rbpf.run(scan_log, progress=cfg.progress)
+    out = Path(cfg.out)
+    result.save(out)
+    if cfg.tensorboard:
+        write_tensorboard(result, out / "tensorboard")
+    return result
+
+
+def write_tensorboard(result, log_dir: Path) -> None:
+    """Per-scan Neff, best weight, match score and resampling of trial 0, and every trial's map."""
+    import numpy as np
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(str(log_dir))
+    try:
+        for i, rec in enumerate(result.records):
+            writer.add_scalar("slam/neff", float(rec.neff[0]), i)
+            writer.add_scalar("slam/best_weight", float(rec.best_weight[0]), i)
+            writer.add_scalar("slam/match_score", float(rec.match_score[0]), i)
+            writer.add_scalar("slam/resampled", float(rec.resampled[0]), i)
+            writer.add_scalar("slam/hill_climb_rounds", rec.rounds, i)
+        for k in range(result.trials):
+            occ = result.trinary_map(k).occupancy
+            img = np.where(np.isnan(occ), 0.5, 1.0 - occ)[::-1].astype(np.float32)
+            writer.add_image(f"map/trial_{k}", img[None], 0)
+    finally:
+        writer.close()
+
+
+@hydra.main(version_base=None, config_path="pkg://configs", config_name="slam_app")
+@run_app
+def main(cfg: DictConfig) -> None:
+    """Console entry point ``slam-ann-slam``."""
+    app = to_object(cfg)
+    result = run_slam(app)
+    per_scan = 1000 * result.wall_time / max(1, result.processed)
+    print(
+        f"processed {result.processed} of {result.readings} scans in {result.wall_time:.1f} s "
+        f"({per_scan:.1f} ms per processed scan); wrote {app.out}/map.yaml, trajectory.tum"
+    )
+
+
+if __name__ == "__main__":
+    main()
