@@ -1,0 +1,455 @@
+"""Typed configuration of the simulator: worlds, routes, the robot's drive and the two apps.
+
+YAML holds the values (``configs/world/*.yaml``, ``configs/drive/*.yaml``, ``configs/calibration/``,
+``configs/simulate.yaml``, ``configs/calibrate.yaml``), these frozen dataclasses their meaning;
+``__post_init__`` rejects what a schema cannot express, naming the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from slam_ann.errors import ConfigError, WorldError
+from slam_ann.sensor.spec import SensorConfig
+
+BUILTIN_WORLDS = ("turtlebot3_world", "turtlebot3_house", "corridor_loop")
+MAP_WORLD = "map"  # WorldConfig.name of a world loaded from a map_server PGM + YAML
+
+
+def _positive(prefix: str, obj: Any, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not value > 0:
+            raise ConfigError(f"{prefix}.{name} must be > 0, got {value}")
+
+
+def _tuple(obj: Any, name: str, length: int, prefix: str) -> None:
+    value = tuple(float(v) for v in getattr(obj, name))
+    if len(value) != length:
+        raise ConfigError(f"{prefix}.{name} must have {length} values, got {list(value)}")
+    object.__setattr__(obj, name, value)
+
+
+@dataclass(frozen=True)
+class CorridorLoopConfig:
+    """The generated office wing: a rectangular corridor loop around a block of rooms.
+
+    The outer wall's inner faces span ``[0, length] x [0, width]``; a corridor of
+    ``corridor_width`` runs all round inside it, around an inner block split into
+    ``rooms_per_side`` rooms along each long side. Rooms not listed in ``closed_rooms`` (numbered
+    0..rooms_per_side-1 along the south side, then the north side, west to east) open onto the
+    corridor through a doorway of ``doorway_width``; each room holds a desk. Pilasters of
+    ``pilaster_size`` (along the wall, depth into the corridor) stand on the outer wall every
+    ``pilaster_spacing`` so that a 3.5 m lidar sees features along the corridor's axis.
+    The default route starts ``start_offset`` east of the south-west corner on the south
+    corridor's centre line, drives the loop once anticlockwise and ``route_overlap`` beyond its
+    start so that the loop closes.
+    """
+
+    length: float = 43.0
+    width: float = 16.0
+    corridor_width: float = 2.0
+    wall_thickness: float = 0.2
+    rooms_per_side: int = 8
+    doorway_width: float = 0.9
+    closed_rooms: tuple[int, ...] = (2, 5, 9, 14)
+    pilaster_spacing: float = 3.0
+    pilaster_size: tuple[float, float] = (0.3, 0.15)
+    desk_size: tuple[float, float] = (1.2, 0.6)
+    start_offset: float = 4.0
+    route_overlap: float = 8.0
+
+    def __post_init__(self) -> None:
+        p = "world.corridor"
+        _positive(p, self, "length", "width", "corridor_width", "wall_thickness", "doorway_width")
+        _positive(p, self, "pilaster_spacing", "rooms_per_side", "start_offset")
+        _tuple(self, "pilaster_size", 2, p)
+        _tuple(self, "desk_size", 2, p)
+        object.__setattr__(self, "closed_rooms", tuple(int(i) for i in self.closed_rooms))
+        if self.route_overlap < 0:
+            raise ConfigError(f"{p}.route_overlap must be >= 0, got {self.route_overlap}")
+        block_depth = self.width - 2.0 * self.corridor_width
+        if block_depth <= 2.0 * self.wall_thickness or self.length <= 2 * self.corridor_width:
+            raise ConfigError(
+                f"{p}: length {self.length} and width {self.width} leave no room for the inner "
+                f"block inside corridors of {self.corridor_width} m"
+            )
+        room_w = (self.length - 2.0 * self.corridor_width) / self.rooms_per_side
+        if self.doorway_width >= room_w - 2.0 * self.wall_thickness:
+            raise ConfigError(
+                f"{p}.doorway_width {self.doorway_width} m does not fit rooms {room_w:.2f} m wide"
+            )
+        if self.pilaster_size[1] >= self.corridor_width / 2:
+            raise ConfigError(
+                f"{p}.pilaster_size depth {self.pilaster_size[1]} m blocks half the corridor"
+            )
+        bad = [i for i in self.closed_rooms if not 0 <= i < 2 * self.rooms_per_side]
+        if bad:
+            raise ConfigError(
+                f"{p}.closed_rooms must be in [0, {2 * self.rooms_per_side - 1}], got {bad}"
+            )
+        if self.start_offset >= self.length - self.corridor_width:
+            raise ConfigError(f"{p}.start_offset {self.start_offset} m is beyond the corridor")
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Which world to simulate.
+
+    ``name``: a built-in world (``turtlebot3_world``, ``turtlebot3_house``, ``corridor_loop``)
+    or ``map``, with ``map`` the path of a map_server YAML (its PGM beside it). ``resolution``
+    and ``margin`` (m) set the ground-truth grid; ``corridor`` holds corridor_loop's parameters.
+    """
+
+    name: str = "turtlebot3_world"
+    map: str | None = None
+    resolution: float = 0.05
+    margin: float = 0.5
+    corridor: CorridorLoopConfig = field(default_factory=CorridorLoopConfig)
+
+    def __post_init__(self) -> None:
+        _positive("world", self, "resolution")
+        if self.margin < 0:
+            raise ConfigError(f"world.margin must be >= 0, got {self.margin}")
+        if self.name == MAP_WORLD:
+            if not self.map:
+                raise ConfigError("world.name is 'map' but world.map (a map_server YAML) is unset")
+        elif self.name not in BUILTIN_WORLDS:
+            raise ConfigError(
+                f"world {self.name!r} is neither a built-in world {list(BUILTIN_WORLDS)} nor a "
+                "map_server YAML path (world=<path/to/map.yaml>)"
+            )
+
+
+@dataclass(frozen=True)
+class RouteConfig:
+    """A route: the robot starts at ``start_pose (3,)`` ``(x, y, yaw)`` and visits
+    ``waypoints (P, 2)`` in order, turning in place where needed. ``source`` names its file."""
+
+    start_pose: tuple[float, float, float]
+    waypoints: tuple[tuple[float, float], ...]
+    source: str = "<memory>"
+
+    def __post_init__(self) -> None:
+        where = self.source
+        try:
+            start = tuple(float(v) for v in self.start_pose)
+            wps = tuple((float(w[0]), float(w[1])) for w in self.waypoints if len(w) == 2)
+        except (TypeError, ValueError, IndexError):
+            raise WorldError(
+                f"{where}: start_pose must be [x, y, yaw] and waypoints [[x, y], ...] numbers, "
+                f"got start_pose {self.start_pose!r}"
+            ) from None
+        if len(start) != 3:
+            raise WorldError(f"{where}: start_pose must be [x, y, yaw], got {list(start)}")
+        if len(wps) != len(self.waypoints):
+            bad = next(i for i, w in enumerate(self.waypoints) if len(w) != 2)
+            raise WorldError(f"{where}: waypoint {bad} must be [x, y], got {self.waypoints[bad]!r}")
+        if not wps:
+            raise WorldError(f"{where}: the route has no waypoints")
+        if not all(math.isfinite(v) for v in start + sum(wps, ())):
+            raise WorldError(f"{where}: start_pose and waypoints must be finite numbers")
+        object.__setattr__(self, "start_pose", start)
+        object.__setattr__(self, "waypoints", wps)
+
+    @property
+    def points(self) -> np.ndarray:
+        """``(P + 1, 2)`` the start position followed by the waypoints."""
+        return np.array([self.start_pose[:2], *self.waypoints], dtype=np.float64)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-type dict, the layout of a route YAML."""
+        return {"start_pose": list(self.start_pose), "waypoints": [list(w) for w in self.waypoints]}
+
+
+def load_route(path: str | Path) -> RouteConfig:
+    """Read a route YAML (``start_pose: [x, y, yaw]``, ``waypoints: [[x, y], ...]``).
+
+    Raises ``WorldError`` naming the file for a missing file or a malformed route.
+    """
+    import yaml
+
+    path = Path(path)
+    if not path.is_file():
+        raise WorldError(f"{path}: route file not found")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        raise WorldError(f"{path}: not valid YAML ({str(err).splitlines()[0]})") from None
+    if not isinstance(data, dict) or "start_pose" not in data or "waypoints" not in data:
+        found = sorted(data) if isinstance(data, dict) else type(data).__name__
+        raise WorldError(f"{path}: a route needs keys start_pose and waypoints, found {found}")
+    wps = data["waypoints"]
+    if not isinstance(wps, list) or not all(isinstance(w, list | tuple) for w in wps):
+        raise WorldError(f"{path}: waypoints must be a list of [x, y], got {wps!r}")
+    if not isinstance(data["start_pose"], list | tuple):
+        raise WorldError(f"{path}: start_pose must be [x, y, yaw], got {data['start_pose']!r}")
+    return RouteConfig(tuple(data["start_pose"]), tuple(tuple(w) for w in wps), str(path))
+
+
+@dataclass(frozen=True)
+class OdometryNoise:
+    """Wheel-encoder odometry errors (fractions are dimensionless).
+
+    ``slip_std``: random slip of each wheel; the error of a wheel's measured travel over a stretch
+    ``s`` has std ``slip_std * sqrt(s * 1 m)`` (independent per wheel and per stretch, so it grows
+    like a random walk). ``radius_error``: systematic scale error of the left and right wheel's
+    measured travel (odometry's wheel radius is off by this fraction). ``separation_error``: the
+    fraction by which odometry's wheel separation differs from the true one (rotation scale).
+    """
+
+    slip_std: float = 0.0
+    radius_error: tuple[float, float] = (0.0, 0.0)
+    separation_error: float = 0.0
+
+    def __post_init__(self) -> None:
+        _tuple(self, "radius_error", 2, "drive.odometry")
+        if self.slip_std < 0:
+            raise ConfigError(f"drive.odometry.slip_std must be >= 0, got {self.slip_std}")
+        if not all(abs(e) < 0.5 for e in self.radius_error) or abs(self.separation_error) >= 0.5:
+            raise ConfigError(
+                "drive.odometry.radius_error / separation_error are fractions and must be within "
+                f"(-0.5, 0.5), got {list(self.radius_error)} / {self.separation_error}"
+            )
+
+
+@dataclass(frozen=True)
+class DriveConfig:
+    """A differential-drive robot following a route, and its wheel-encoder odometry.
+
+    Geometry (m): ``wheel_radius``, ``wheel_separation``, ``robot_radius`` (the footprint's
+    circumscribed radius, kept clear of walls). Limits: ``max_linear_speed`` (m/s, also each
+    wheel's surface speed), ``max_angular_speed`` (rad/s), ``linear_accel`` (m/s^2),
+    ``angular_accel`` (rad/s^2). Route following: ``cruise_speed`` (m/s) on straights,
+    ``turn_speed`` (rad/s) turning in place, which happens when the heading error exceeds
+    ``turn_in_place_threshold`` (rad) and ends within ``heading_tolerance`` (rad); a waypoint is
+    reached within ``waypoint_tolerance`` (m). While driving the robot steers with gain
+    ``heading_gain`` (1/s) at a point ``lookahead`` (m) ahead on the segment and slows with
+    ``approach_gain`` (1/s) before a waypoint where it must turn. ``clearance`` (m): extra
+    margin beyond ``robot_radius`` the route check demands. ``encoder_ticks_per_rev``: encoder
+    resolution. ``physics_rate_hz``: integration rate; ``odom_rate_hz``: the /odom stream's rate.
+    ``stall_margin`` (s): how much longer than planned a waypoint may take before the run fails.
+    """
+
+    name: str = "turtlebot3_burger"
+    wheel_radius: float = 0.033
+    wheel_separation: float = 0.160
+    robot_radius: float = 0.105
+    max_linear_speed: float = 0.22
+    max_angular_speed: float = 2.84
+    linear_accel: float = 0.5
+    angular_accel: float = 3.0
+    cruise_speed: float = 0.12
+    turn_speed: float = 0.5
+    turn_in_place_threshold: float = 0.35
+    heading_tolerance: float = 0.02
+    waypoint_tolerance: float = 0.03
+    heading_gain: float = 2.0
+    lookahead: float = 0.3
+    approach_gain: float = 1.0
+    clearance: float = 0.0
+    encoder_ticks_per_rev: int = 4096
+    physics_rate_hz: float = 100.0
+    odom_rate_hz: float = 30.0
+    stall_margin: float = 60.0
+    odometry: OdometryNoise = field(default_factory=OdometryNoise)
+
+    def __post_init__(self) -> None:
+        _positive(
+            "drive",
+            self,
+            "wheel_radius",
+            "wheel_separation",
+            "robot_radius",
+            "max_linear_speed",
+            "max_angular_speed",
+            "linear_accel",
+            "angular_accel",
+            "cruise_speed",
+            "turn_speed",
+            "turn_in_place_threshold",
+            "heading_tolerance",
+            "waypoint_tolerance",
+            "heading_gain",
+            "lookahead",
+            "approach_gain",
+            "encoder_ticks_per_rev",
+            "physics_rate_hz",
+            "odom_rate_hz",
+            "stall_margin",
+        )
+        if self.cruise_speed > self.max_linear_speed:
+            raise ConfigError(
+                f"drive.cruise_speed {self.cruise_speed} m/s exceeds max_linear_speed "
+                f"{self.max_linear_speed} m/s"
+            )
+        if self.turn_speed > self.max_angular_speed:
+            raise ConfigError(
+                f"drive.turn_speed {self.turn_speed} rad/s exceeds max_angular_speed "
+                f"{self.max_angular_speed} rad/s"
+            )
+        if self.heading_tolerance >= self.turn_in_place_threshold:
+            raise ConfigError(
+                "drive.heading_tolerance must be below turn_in_place_threshold, got "
+                f"{self.heading_tolerance} >= {self.turn_in_place_threshold}"
+            )
+        if self.clearance < 0:
+            raise ConfigError(f"drive.clearance must be >= 0, got {self.clearance}")
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """The wall-calibration protocol (Jamaludin et al.'s, in simulation).
+
+    The laser faces a flat wall with beam 0 perpendicular to it, at each distance (m, laser to
+    wall) of ``distances``: ``grid`` = ``start, start + step, ..., stop`` plus
+    ``extra_distances``; ``heldout`` = ``heldout_start, ..., heldout_stop`` (same step: the
+    points between the grid's); ``both`` = their union. ``readings_per_distance`` revolutions are
+    recorded at each distance; each gives one reading per used beam: beam 0 and, if
+    ``beam_half_width_deg`` > 0, every beam within that angle of it (true distance
+    ``D / cos(angle)``). With ``write_heldout`` the app also writes ``heldout.csv`` (the held-out
+    distances, an independent draw) unless ``distances`` is already ``heldout``.
+    ``format``: ``csv`` or ``parquet``.
+    """
+
+    distances: str = "grid"
+    start: float = 0.1
+    stop: float = 3.5
+    step: float = 0.1
+    extra_distances: tuple[float, ...] = ()
+    heldout_start: float = 0.15
+    heldout_stop: float = 3.45
+    readings_per_distance: int = 2000
+    beam_half_width_deg: float = 0.0
+    write_heldout: bool = True
+    format: str = "csv"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "extra_distances", tuple(float(d) for d in self.extra_distances))
+        _positive("calibration", self, "start", "stop", "step", "readings_per_distance")
+        _positive("calibration", self, "heldout_start", "heldout_stop")
+        if self.distances not in ("grid", "heldout", "both"):
+            raise ConfigError(
+                f"calibration.distances must be grid, heldout or both, got {self.distances!r}"
+            )
+        if self.start > self.stop or self.heldout_start > self.heldout_stop:
+            raise ConfigError(
+                "calibration: start must not exceed stop, got "
+                f"{self.start} > {self.stop} or {self.heldout_start} > {self.heldout_stop}"
+            )
+        if any(not d > 0 for d in self.extra_distances):
+            raise ConfigError(
+                f"calibration.extra_distances must be > 0, got {list(self.extra_distances)}"
+            )
+        if not 0 <= self.beam_half_width_deg < 90:
+            raise ConfigError(
+                "calibration.beam_half_width_deg must be in [0, 90), got "
+                f"{self.beam_half_width_deg}"
+            )
+        if self.format not in ("csv", "parquet"):
+            raise ConfigError(f"calibration.format must be csv or parquet, got {self.format!r}")
+
+    def _lattice(self, start: float, stop: float) -> np.ndarray:
+        n = int(math.floor((stop - start) / self.step + 1e-6)) + 1
+        # Round to the micrometre so that 0.1 + 2 * 0.1 is written 0.3, not 0.30000000000000004.
+        return np.round(start + self.step * np.arange(n), 6)
+
+    def grid_distances(self) -> np.ndarray:
+        """``(D,)`` sorted grid distances (m), extras included."""
+        grid = self._lattice(self.start, self.stop)
+        return np.unique(np.round(np.concatenate([grid, self.extra_distances]), 6))
+
+    def heldout_distances(self) -> np.ndarray:
+        """``(D,)`` the held-out distances (m), between the grid points."""
+        return self._lattice(self.heldout_start, self.heldout_stop)
+
+    def selected_distances(self) -> np.ndarray:
+        """``(D,)`` the distances ``distances`` selects (m)."""
+        if self.distances == "grid":
+            return self.grid_distances()
+        if self.distances == "heldout":
+            return self.heldout_distances()
+        return np.unique(np.concatenate([self.grid_distances(), self.heldout_distances()]))
+
+
+@dataclass(frozen=True)
+class SimulateAppConfig:
+    """``slam-ann-simulate``: drive ``world`` along ``route`` (a YAML path; None = the world's
+    default route) with ``sensor`` and ``drive`` for ``duration_s`` seconds (None = until the
+    route ends; the run stops at whichever comes first), seeded by ``seed``. Writes into ``out``:
+    ``bag/`` (ROS 2) or ``run.bag`` (``bag_format=ros1``), ``gt_map.pgm`` + ``gt_map.yaml`` and
+    ``gt_trajectory.tum``. ``start_stamp``: time of the first scan (s; not 0, which ROS reads as
+    "latest"). ``device``: torch device for ray casting. ``progress``: show a progress bar."""
+
+    world: WorldConfig = field(default_factory=WorldConfig)
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    drive: DriveConfig = field(default_factory=DriveConfig)
+    route: str | None = None
+    duration_s: float | None = None
+    seed: int = 0
+    bag_format: str = "ros2"
+    start_stamp: float = 1.0
+    device: str = "cpu"
+    progress: bool = True
+    out: str = "outputs/simulate/${now:%Y-%m-%d_%H-%M-%S}"
+
+    def __post_init__(self) -> None:
+        if self.bag_format not in ("ros2", "ros1"):
+            raise ConfigError(f"bag_format must be ros2 or ros1, got {self.bag_format!r}")
+        if self.duration_s is not None and not self.duration_s > 0:
+            raise ConfigError(f"duration_s must be > 0, got {self.duration_s}")
+        if not self.start_stamp > 0:
+            raise ConfigError(
+                f"start_stamp must be > 0 (ROS reads 0 as 'latest'), got {self.start_stamp}"
+            )
+
+
+@dataclass(frozen=True)
+class CalibrateAppConfig:
+    """``slam-ann-calibrate``: record the wall-calibration table of ``sensor`` under
+    ``calibration``'s protocol, seeded by ``seed``, into ``out/calibration.csv`` (+ sidecar)."""
+
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
+    seed: int = 0
+    out: str = "outputs/calibrate/${now:%Y-%m-%d_%H-%M-%S}"
+
+
+def config_from_dict(schema: type, data: dict[str, Any], where: str = "<config>") -> Any:
+    """Build the frozen dataclass ``schema`` from plain YAML data (nested dataclasses recurse,
+    lists become tuples where the field is a tuple). Unknown keys raise ``ConfigError`` naming
+    ``where`` and the key; the schema's ``__post_init__`` validates the values."""
+    hints = typing.get_type_hints(schema)
+    names = {f.name for f in dataclasses.fields(schema)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown} for {schema.__name__}")
+    kwargs = {}
+    for name, value in data.items():
+        hint = hints[name]
+        if dataclasses.is_dataclass(hint) and isinstance(value, dict):
+            value = config_from_dict(hint, value, f"{where}: {name}")
+        elif isinstance(value, list) and typing.get_origin(hint) is tuple:
+            value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
+        kwargs[name] = value
+    return schema(**kwargs)
+
+
+def builtin_config(schema: type, group: str, name: str) -> Any:
+    """A config group option of the package's ``configs/`` (``configs/<group>/<name>.yaml``) as
+    ``schema``, without Hydra: e.g. ``builtin_config(DriveConfig, "drive", "turtlebot3_burger")``
+    or ``builtin_config(SensorConfig, "sensor", "lds01")``."""
+    import yaml
+
+    path = resources.files("configs").joinpath(group, f"{name}.yaml")
+    if not path.is_file():
+        raise ConfigError(f"no config {group}/{name}.yaml in the package's configs/")
+    return config_from_dict(schema, yaml.safe_load(path.read_text()) or {}, f"{group}/{name}.yaml")

@@ -1,0 +1,1 @@
+"""Package data: the built-in worlds (polygons, ground-truth maps, default routes)."""
