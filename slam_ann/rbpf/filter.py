@@ -203,7 +203,8 @@ class RBPF:
         score = torch.zeros(P, dtype=torch.float32, device=self.device)
         accepted = torch.ones(P, dtype=torch.bool, device=self.device)
         rounds = 0
-        if self._count > 0 and scan.match_points.shape[0] > 0:
+        # minimum_score = inf: mapping at given poses (odometry trusted), no matching at all.
+        if self._count > 0 and scan.match_points.shape[0] > 0 and math.isfinite(cfg.minimum_score):
             flat = st.words.view(-1)
             poses = st.poses.reshape(P, 3)
             with self._timed("scan_match"):
