@@ -1,55 +1,75 @@
-"""The packed map cell: GMapping's hit/visit counts and a match-field code in one int16.
+"""The map cell and the map layout: GMapping's counts and a mean-hit match field, in tiles.
 
-A particle's map is an ``int16`` grid ``(H, W)``; all particles of all trials are one tensor
-``words (K, N, H, W)``. Each word holds, from the top bit down::
+A particle's map is ``int32`` words in 32x32-cell tiles; all particles of all trials are one
+tensor ``words (P, TH*TW*1024)`` (``P = K * N``). Each word holds, from the top bit down::
 
-    bits 15..8  visits  (0..255)  beams that passed through or ended in the cell
-    bits  7..4  hits    (0..15)   beams that ended in the cell
-    bits  3..0  near    (0..15)   how close the nearest occupied cell is (the match field)
+    bits 31..24  visits  (0..255)  beams that crossed or ended in the cell this far
+    bits 23..20  hits    (0..15)   beams that ended in the cell
+    bit  16      target            the word holds a target point (below)
+    bits 15..8   tx      (int8)    target point - cell centre, x, in 1/32 cell
+    bits  7..0   ty      (int8)    ... y
 
-Why this layout:
+Occupancy is GMapping's ``hits / visits`` (unknown while ``visits == 0``); counts saturate by
+halving both, which keeps the ratio. The target is what GMapping's scan matcher searches for at
+every beam endpoint (``ScanMatcher::score``): an *occupied* cell (``hits/visits >
+fullness_threshold``) holds its own mean hit point; any other cell holds the mean hit point of the
+occupied cell in its ``(2k+1)^2`` window nearest to its centre, or no target. A beam endpoint
+``p`` then scores ``exp(-|p - target|^2 / sigma)`` with one lookup, and the mean hit points give
+the sub-cell precision GMapping gets from them.
 
-* Occupancy is GMapping's ``hits / visits`` (unknown while ``visits == 0``). Counts saturate by
-  halving both when either would overflow, which keeps the ratio (and lets old evidence fade, as a
-  saturating count must). Hits rarely exceed a few per visit window, so 4 bits keep the ratio to
-  1/15 where it matters (walls, hits ~ visits).
-* The match field is what scan matching and the weight read: for a cell ``c``, with ``j`` the
-  index of the smallest distance ``|q - c|`` (cells, sorted distinct values) to a cell ``q`` inside
-  the ``(2k+1)^2`` window whose occupancy is above ``fullness_threshold``, ``near = 15 - j``;
-  ``near = 0`` (``NEAR_NONE``) when the window holds no occupied cell. Keeping it in the same word
-  means one gather per lookup and one tensor to copy on resampling: 2 bytes per cell per particle.
-* An empty cell is the all-zero word, so a map allocated as zeroed memory costs no RAM until a
-  page is written (Linux maps untouched calloc pages lazily): a generous map extent is cheap.
-* Putting ``near`` in the low bits makes ``max`` over words with the same counts equal to the word
-  with the closest occupied cell, which the field update relies on.
+Tiles (32x32 cells, 4 KiB: one memory page): an empty cell is the all-zero word and maps are
+allocated as zeroed memory, so on CPU a tile nobody wrote costs no RAM, and resampling copies only
+tiles a particle touched. Memory follows the area mapped, not the map's bounding box.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
 
-VISITS_SHIFT = 8
-HITS_SHIFT = 4
+TILE_SHIFT = 5
+TILE = 1 << TILE_SHIFT  # cells per tile side
+TILE_CELLS = TILE * TILE
+VISITS_SHIFT = 24
+HITS_SHIFT = 20
+TARGET_BIT = 1 << 16
 MAX_VISITS = 255
 MAX_HITS = 15
-NEAR_MASK = 0xF
-NEAR_NONE = 0
-NEAR_MAX = 15
-EMPTY_WORD = 0  # no visits, no hits, no occupied cell near
+SUBCELL = 32  # target units per cell
+EMPTY_WORD = 0
 
 
-def unpack(words: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """``(visits, hits, near)`` as int32 tensors of the words' shape."""
+def tiles_for(width: int, height: int) -> tuple[int, int]:
+    """``(TW, TH)``: tiles covering a ``width x height`` cell grid."""
+    return (width + TILE - 1) >> TILE_SHIFT, (height + TILE - 1) >> TILE_SHIFT
+
+
+def flat_index(ix: torch.Tensor, iy: torch.Tensor, tiles_x: int) -> torch.Tensor:
+    """Word index inside one map of the cell ``(ix, iy)`` (int64 tensors)."""
+    tile = (iy >> TILE_SHIFT) * tiles_x + (ix >> TILE_SHIFT)
+    return (tile << (2 * TILE_SHIFT)) | ((iy & (TILE - 1)) << TILE_SHIFT) | (ix & (TILE - 1))
+
+
+def unpack(words: torch.Tensor):
+    """``(visits, hits, has_target, tx, ty)`` int32 tensors of the words' shape."""
     w = words.to(torch.int32)
-    return (w >> VISITS_SHIFT) & 0xFF, (w >> HITS_SHIFT) & MAX_HITS, w & NEAR_MASK
+    visits = (w >> VISITS_SHIFT) & 0xFF
+    hits = (w >> HITS_SHIFT) & MAX_HITS
+    has = (w & TARGET_BIT) != 0
+    tx = ((w >> 8) & 0xFF) ^ 0x80
+    ty = (w & 0xFF) ^ 0x80
+    return visits, hits, has, tx - 0x80, ty - 0x80
 
 
-def pack(visits: torch.Tensor, hits: torch.Tensor, near: torch.Tensor) -> torch.Tensor:
-    """Inverse of ``unpack`` (int32 inputs in range); returns int16 words (two's complement)."""
-    return ((visits << VISITS_SHIFT) | (hits << HITS_SHIFT) | near).to(torch.int16)
+def pack(visits, hits, has, tx, ty) -> torch.Tensor:
+    """Inverse of ``unpack`` (in-range integer inputs, ``has`` bool) -> int32 words."""
+    # int64 so visits >= 128 shift into bit 31 without signed overflow; the cast wraps.
+    v = visits.to(torch.int64)
+    flag = has.to(torch.int64) * TARGET_BIT
+    word = (v << VISITS_SHIFT) | (hits.to(torch.int64) << HITS_SHIFT) | flag
+    word = word | ((tx.to(torch.int64) & 0xFF) << 8) | (ty.to(torch.int64) & 0xFF)
+    return word.to(torch.int32)
 
 
 def is_occupied(visits: torch.Tensor, hits: torch.Tensor, fullness_threshold: float) -> torch.Tensor:
@@ -57,49 +77,71 @@ def is_occupied(visits: torch.Tensor, hits: torch.Tensor, fullness_threshold: fl
     return (visits > 0) & (hits.to(torch.float32) > fullness_threshold * visits.to(torch.float32))
 
 
-def occupancy(words: torch.Tensor) -> torch.Tensor:
-    """Occupancy probability ``hits / visits`` as float32, NaN where never visited."""
-    visits, hits, _ = unpack(words)
-    v = visits.to(torch.float32)
-    return torch.where(visits > 0, hits.to(torch.float32) / v.clamp(min=1), float("nan"))
+def dense(words: torch.Tensor, width: int, height: int) -> torch.Tensor:
+    """One map's tiled words ``(TH*TW*1024,)`` as a dense ``(H, W)`` grid (row 0 = bottom)."""
+    tw, th = tiles_for(width, height)
+    grid = words.view(th, tw, TILE, TILE).permute(0, 2, 1, 3).reshape(th * TILE, tw * TILE)
+    return grid[:height, :width]
+
+
+def from_dense(grid: torch.Tensor) -> torch.Tensor:
+    """Inverse of ``dense``: ``(H, W)`` int32 words -> tiled ``(TH*TW*1024,)`` (zero padded)."""
+    height, width = grid.shape
+    tw, th = tiles_for(width, height)
+    padded = torch.zeros(th * TILE, tw * TILE, dtype=grid.dtype, device=grid.device)
+    padded[:height, :width] = grid
+    return padded.view(th, TILE, tw, TILE).permute(0, 2, 1, 3).reshape(-1).contiguous()
+
+
+def occupancy(words: torch.Tensor, width: int, height: int) -> torch.Tensor:
+    """``(H, W)`` occupancy probability ``hits / visits`` (float32, NaN where never visited)."""
+    w = dense(words, width, height)
+    visits = ((w >> VISITS_SHIFT) & 0xFF).to(torch.float32)
+    hits = ((w >> HITS_SHIFT) & MAX_HITS).to(torch.float32)
+    del w
+    return (hits / visits).masked_fill_(visits == 0, float("nan"))
 
 
 @dataclass(frozen=True)
 class FieldTable:
-    """Window geometry and per-``near`` values of the match field for one ``kernel_size``.
+    """The match-field window for one ``kernel_size`` and the per-beam scoring constants.
 
-    ``offsets (O, 2)`` int (dx, dy) of the window, ``offset_near (O,)`` the ``near`` value an
-    occupied cell at that offset gives, ``distances (C,)`` cells per class, ``score (16,)`` and
-    ``loglik (16,)`` float32 per ``near`` value: GMapping's per-beam ``exp(-|mu|^2 / sigma)`` and
-    ``-|mu|^2 / lsigma`` with ``|mu|`` the class distance in metres; ``NEAR_NONE`` scores 0 and
-    has GMapping's null likelihood ``-0.5 / lsigma``.
+    ``offsets (O, 2)`` int64 ``(dx, dy)`` of the window in GMapping's scan order;
+    ``score_scale`` and ``loglik_scale`` turn a squared distance in cells^2 into GMapping's
+    ``-|mu|^2 / sigma`` and ``-|mu|^2 / lsigma``; ``null_loglik`` is its ``-0.5 / lsigma`` for a
+    beam with no target.
     """
 
     offsets: torch.Tensor
-    offset_near: torch.Tensor
-    distances: tuple[float, ...]
-    score: torch.Tensor
-    loglik: torch.Tensor
+    score_scale: float
+    loglik_scale: float
+    null_loglik: float
 
 
 def field_table(
     kernel_size: int, resolution: float, sigma: float, lsigma: float, null_likelihood: float = -0.5
 ) -> FieldTable:
-    """Build the field's window and lookup tables (see ``FieldTable``).
-
-    Raises ``ValueError`` when the window has more distance classes than the 4-bit code holds.
-    """
+    """Build the window and scoring constants (``kernel_size`` <= 3 fits the 8-bit target)."""
     k = int(kernel_size)
-    pairs = [(dx, dy) for dy in range(-k, k + 1) for dx in range(-k, k + 1)]
-    sq = sorted({dx * dx + dy * dy for dx, dy in pairs})
-    if len(sq) > NEAR_MAX:
-        raise ValueError(f"kernel_size {k} has {len(sq)} distance classes; at most {NEAR_MAX} fit")
-    offsets = torch.tensor(pairs, dtype=torch.int64)
-    near = torch.tensor([NEAR_MAX - sq.index(dx * dx + dy * dy) for dx, dy in pairs])
-    score = torch.zeros(16, dtype=torch.float32)
-    loglik = torch.full((16,), null_likelihood / lsigma, dtype=torch.float32)
-    for j, d2 in enumerate(sq):
-        mu2 = d2 * resolution * resolution
-        score[NEAR_MAX - j] = math.exp(-mu2 / sigma)
-        loglik[NEAR_MAX - j] = -mu2 / lsigma
-    return FieldTable(offsets, near, tuple(math.sqrt(v) for v in sq), score, loglik)
+    if not 0 <= k <= 3:
+        raise ValueError(f"kernel_size must be in 0..3 (the 8-bit target offsets), got {k}")
+    pairs = [(dx, dy) for dx in range(-k, k + 1) for dy in range(-k, k + 1)]
+    cell2 = resolution * resolution
+    return FieldTable(
+        offsets=torch.tensor(pairs, dtype=torch.int64),
+        score_scale=-cell2 / sigma,
+        loglik_scale=-cell2 / lsigma,
+        null_loglik=null_likelihood / lsigma,
+    )
+
+
+def window_radius(table: FieldTable) -> int:
+    """``k``: the window's half-size in cells."""
+    return int(table.offsets.abs().max()) if table.offsets.numel() else 0
+
+
+def quantize(frac: torch.Tensor) -> torch.Tensor:
+    """Sub-cell position ``frac`` in [0, 1) (cell units from the cell's low corner) -> the target
+    offset from the centre in 1/32 cell, as int32 in [-16, 16]; rounds half up."""
+    return torch.floor((frac - 0.5) * SUBCELL + 0.5).to(torch.int32)
+

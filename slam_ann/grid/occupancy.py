@@ -1,181 +1,231 @@
-"""Batched occupancy update (GMapping's ``registerScan``, Grisetti et al. 2007 eq. 8) and the
-match field kept in step with it.
+"""Batched occupancy update (GMapping's ``registerScan``, Grisetti et al. 2007 eq. 8) with mean hit
+points and the match field kept in step, as tensor programs (the reference and the GPU path; the
+CPU's hand-fused twin is ``slam_ann/rbpf/native/kernels.c``).
 
-All particles of all trials are one ``words (P, H, W)`` int16 tensor (``P = K * N``; see
-``slam_ann.grid.cells`` for the word layout). A scan is given as pose-independent sample points in
-the robot frame (``slam_ann.rbpf.scan.PreparedScan``); each particle's pose maps them to cells.
+All particles of all trials are one ``words (P, MW)`` int32 tensor (``P = K * N``, ``MW`` words
+per tiled map; layout in ``slam_ann.grid.cells``). A scan is given as pose-independent robot-frame
+sample points (``slam_ann.rbpf.scan.PreparedScan``); each particle's pose maps them to cells.
 
 Counting rule (STYLE: a cell changes at most once per scan per particle): every cell crossed by
 any beam of the scan, or holding an endpoint, gains one visit; every endpoint cell of a beam shorter
-than ``max_urange`` also gains one hit. Reads happen before writes and duplicate indices write
-identical values, so duplicates need no sort/unique and the result is deterministic on any device.
-
-``map_cells``, ``visit_words`` and ``hit_words`` are pure (``slam_ann.rbpf.kernels`` may fuse them
-with ``torch.compile``); ``integrate_scan`` composes them eagerly.
+than ``max_urange`` gains one hit, and an occupied cell moves its mean hit point toward the mean of
+this scan's hits in it (weight 1 / hits). Reads happen before writes and duplicate indices write
+identical values, so the result is deterministic on any device.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import torch
 
 from slam_ann.grid.cells import (
     MAX_HITS,
     MAX_VISITS,
-    NEAR_MASK,
-    NEAR_NONE,
+    SUBCELL,
+    TILE,
+    TILE_CELLS,
+    TILE_SHIFT,
     FieldTable,
+    flat_index,
     is_occupied,
     pack,
+    quantize,
+    tiles_for,
     unpack,
 )
 from slam_ann.grid.frame import grid_transform, to_cells
 
 
-def map_cells(
-    poses: torch.Tensor,
-    points: torch.Tensor,
-    origin: torch.Tensor,
-    resolution: float,
-    width: int,
-    height: int,
-    border: int,
-    first_map: int,
-) -> torch.Tensor:
-    """Flat cell indices ``(P, L)`` int64 of robot-frame ``points (L, 2)`` seen from each of
-    ``poses (P, 3)``, into a ``(.., H, W)`` map stack whose ``poses[i]`` map is number
-    ``first_map + i``. Clamped to keep ``border`` cells free on each side (memory safety only:
-    the filter grows the map before data reach its edge).
-    """
+@dataclass(frozen=True)
+class MapGeometry:
+    """Cell grid ``width x height`` stored as ``tiles_x x tiles_y`` tiles of 32x32 cells."""
+
+    width: int
+    height: int
+
+    @property
+    def tiles_x(self) -> int:
+        """TW."""
+        return tiles_for(self.width, self.height)[0]
+
+    @property
+    def tiles_y(self) -> int:
+        """TH."""
+        return tiles_for(self.width, self.height)[1]
+
+    @property
+    def tiles(self) -> int:
+        """Tiles per map."""
+        return self.tiles_x * self.tiles_y
+
+    @property
+    def map_words(self) -> int:
+        """Words per map (MW)."""
+        return self.tiles * TILE_CELLS
+
+
+def cell_coords(
+    poses: torch.Tensor, points: torch.Tensor, origin: torch.Tensor, resolution: float,
+    geom: MapGeometry, border: int,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Robot-frame ``points (L, 2)`` seen from each of ``poses (P, 3)``: ``uv (P, L, 2)`` float32
+    continuous cell coordinates and ``cell (P, L, 2)`` float32 their cells, clamped to keep
+    ``border`` cells free on each side (memory safety only: the filter grows the map first)."""
     rot, shift = grid_transform(poses, origin, resolution)
     uv = to_cells(points, rot, shift)
-    ix = uv[..., 0].floor().clamp(border, width - 1 - border).to(torch.int64)
-    iy = uv[..., 1].floor().clamp(border, height - 1 - border).to(torch.int64)
-    maps = torch.arange(poses.shape[0], device=poses.device, dtype=torch.int64) + first_map
-    return maps[:, None] * (width * height) + iy * width + ix
+    cx = uv[..., 0].floor().clamp(border, geom.width - 1 - border)
+    cy = uv[..., 1].floor().clamp(border, geom.height - 1 - border)
+    return uv, torch.stack([cx, cy], dim=-1)
 
 
-def visit_words(words: torch.Tensor, fullness: float):
-    """One visit for each touched cell: ``words (F,)`` int16 -> ``(new (F,), occupied_before (F,),
-    occupied_after (F,))``. A full visit count halves both counts, which keeps their ratio."""
-    v, h, near = unpack(words)
+def word_indices(cell: torch.Tensor, geom: MapGeometry, first_map: int = 0) -> torch.Tensor:
+    """Flat word indices ``(P, L)`` int64 of ``cell (P, L, 2)`` in maps ``first_map + p``."""
+    ix, iy = cell[..., 0].to(torch.int64), cell[..., 1].to(torch.int64)
+    maps = torch.arange(cell.shape[0], device=cell.device, dtype=torch.int64) + first_map
+    return maps[:, None] * geom.map_words + flat_index(ix, iy, geom.tiles_x)
+
+
+def index_to_cell(idx: torch.Tensor, geom: MapGeometry):
+    """Inverse of ``word_indices``: flat indices -> ``(map, ix, iy)`` int64 tensors."""
+    m = idx // geom.map_words
+    local = idx % geom.map_words
+    tile, inner = local >> (2 * TILE_SHIFT), local & (TILE_CELLS - 1)
+    ix = (tile % geom.tiles_x) * TILE + (inner & (TILE - 1))
+    iy = (tile // geom.tiles_x) * TILE + (inner >> TILE_SHIFT)
+    return m, ix, iy
+
+
+def integrate_scan(
+    flat: torch.Tensor,
+    geom: MapGeometry,
+    poses: torch.Tensor,
+    origin: torch.Tensor,
+    resolution: float,
+    free_points: torch.Tensor,
+    hit_points: torch.Tensor,
+    table: FieldTable,
+    fullness: float,
+    border: int,
+    tile_mask: torch.Tensor,
+    first_map: int = 0,
+) -> None:
+    """Integrate one scan into maps ``first_map .. first_map + P - 1`` of ``flat`` (in place).
+
+    ``flat: (P_all * MW,)`` int32 words; ``poses: (P, 3)`` float64 world poses;
+    ``free_points (F, 2)`` and ``hit_points (E, 2)`` float32 robot-frame points (samples along the
+    beams, endpoints of beams shorter than ``max_urange``); ``tile_mask (P_all * TT,)`` bool, set
+    for every tile written.
+    """
+    _, fcell = cell_coords(poses, free_points, origin, resolution, geom, border)
+    huv, hcell = cell_coords(poses, hit_points, origin, resolution, geom, border)
+    free_idx = word_indices(fcell, geom, first_map).reshape(-1)
+    hit_idx = word_indices(hcell, geom, first_map).reshape(-1)
+    all_idx = torch.cat([free_idx, hit_idx])
+
+    # Visit pass.
+    v, h, has, tx, ty = unpack(flat[all_idx])
     occ0 = is_occupied(v, h, fullness)
     v1 = v + 1
     sat = v1 > MAX_VISITS
     v1 = torch.where(sat, v1 >> 1, v1)
     h1 = torch.where(sat, h >> 1, h)
-    return pack(v1, h1, near), occ0, is_occupied(v1, h1, fullness)
+    flat[all_idx] = pack(v1, h1, has, tx, ty)
+    tile_mask[(all_idx // geom.map_words) * geom.tiles + ((all_idx % geom.map_words) >> 10)] = True
+
+    # Hit pass: one hit per endpoint cell, this scan's mean sub-cell hit position per cell.
+    dirty = [all_idx[occ0 & ~is_occupied(v1, h1, fullness)]]
+    if hit_idx.numel():
+        q = quantize(huv - hcell).reshape(-1, 2).clamp(-SUBCELL // 2, SUBCELL // 2)
+        cells, inv = torch.unique(hit_idx, return_inverse=True)
+        U = cells.shape[0]
+        count = torch.zeros(U, dtype=torch.int32, device=flat.device)
+        count.scatter_add_(0, inv, torch.ones_like(inv, dtype=torch.int32))
+        sums = torch.zeros(U, 2, dtype=torch.int32, device=flat.device)
+        sums.index_add_(0, inv, q)
+        mean = torch.div(sums, count[:, None], rounding_mode="trunc")
+        before = torch.zeros(U, dtype=torch.bool, device=flat.device)
+        before.scatter_(0, inv, occ0[free_idx.shape[0]:])
+        v, h, has, tx, ty = unpack(flat[cells])
+        hh = h + 1
+        sat = hh > MAX_HITS
+        hh = torch.where(sat, (hh + 1) >> 1, hh)
+        vv = torch.where(sat, (v + 1) >> 1, v)
+        occ = is_occupied(vv, hh, fullness)
+        ntx = torch.where(before, tx + torch.div(mean[:, 0] - tx, hh, rounding_mode="trunc"),
+                          mean[:, 0])
+        nty = torch.where(before, ty + torch.div(mean[:, 1] - ty, hh, rounding_mode="trunc"),
+                          mean[:, 1])
+        flat[cells] = pack(vv, hh, has | occ, torch.where(occ, ntx, tx), torch.where(occ, nty, ty))
+        moved = occ & (~before | (ntx != tx) | (nty != ty))
+        dirty.append(cells[moved | (~occ & before)])
+    dirty_idx = torch.cat(dirty)
+    if dirty_idx.numel():
+        recompute_targets(flat, geom, dirty_idx, table, fullness, tile_mask)
 
 
-def hit_words(words: torch.Tensor, fullness: float):
-    """One hit for each endpoint cell: ``words (E,)`` -> ``(new (E,), occupied_after (E,))``.
-    A full hit count halves both counts."""
-    v, h, near = unpack(words)
-    h1 = h + 1
-    sat = h1 > MAX_HITS
-    h1 = torch.where(sat, (h1 + 1) >> 1, h1)
-    v1 = torch.where(sat, (v + 1) >> 1, v)
-    return pack(v1, h1, near), is_occupied(v1, h1, fullness)
-
-
-def apply_field_updates(
-    flat: torch.Tensor,
-    free_idx: torch.Tensor,
-    hit_idx: torch.Tensor,
-    occ_before: torch.Tensor,
-    occ_after_visit: torch.Tensor,
-    occ_after_hit: torch.Tensor,
-    table: FieldTable,
-    fullness: float,
-    width: int,
+def recompute_targets(
+    flat: torch.Tensor, geom: MapGeometry, changed: torch.Tensor, table: FieldTable,
+    fullness: float, tile_mask: torch.Tensor,
 ) -> None:
-    """Bring the match field in line with the counts after a scan's visit and hit passes.
-
-    ``occ_before (F + E,)`` and ``occ_after_visit (F + E,)`` are over ``cat(free_idx, hit_idx)``,
-    ``occ_after_hit (E,)`` over ``hit_idx``. Newly occupied cells raise ``near`` in their window;
-    cells that stopped being occupied make their window recompute it from scratch.
-    """
-    n_free = free_idx.shape[0]
-    occ0_hit = occ_before[n_free:]
-    newly_occupied = hit_idx[occ_after_hit & ~occ0_hit]
-    # Candidates only: a crossed cell that is also an endpoint this scan may be listed though it
-    # stays occupied; the exact recomputation makes that harmless.
-    newly_free = torch.cat([
-        free_idx[occ_before[:n_free] & ~occ_after_visit[:n_free]],
-        hit_idx[occ0_hit & ~occ_after_hit],
-    ])
-    if newly_occupied.numel():
-        _raise_near(flat, newly_occupied, table, width)
-    if newly_free.numel():
-        _recompute_near(flat, newly_free, table, fullness, width)
-
-
-def integrate_scan(
-    words: torch.Tensor,
-    free_idx: torch.Tensor,
-    hit_idx: torch.Tensor,
-    table: FieldTable,
-    fullness_threshold: float,
-    width: int,
-) -> None:
-    """Update counts and match field in place for one scan.
-
-    ``words: (P, H, W)`` int16 contiguous; ``free_idx: (F,)`` flat indices of cells crossed by
-    beams (any order, duplicates allowed); ``hit_idx: (E,)`` flat indices of endpoint cells of
-    beams shorter than ``max_urange``. ``width`` is W (to step between rows).
-    """
-    flat = words.view(-1)
-    all_idx = torch.cat([free_idx, hit_idx])
-    new, occ0, occ1 = visit_words(flat[all_idx], fullness_threshold)
-    flat[all_idx] = new
-    new_hit, occ_hit = hit_words(flat[hit_idx], fullness_threshold)
-    flat[hit_idx] = new_hit
-    apply_field_updates(flat, free_idx, hit_idx, occ0, occ1, occ_hit, table, fullness_threshold,
-                        width)
+    """Every non-occupied cell in the window of a ``changed (D,)`` cell takes as its target the mean
+    hit point, nearest to its centre, of an occupied cell in its own window (none if there is
+    none). Occupied cells keep their own mean."""
+    offs = table.offsets.to(flat.device)
+    m, ix, iy = index_to_cell(changed, geom)
+    cx = (ix[:, None] + offs[None, :, 0]).reshape(-1)
+    cy = (iy[:, None] + offs[None, :, 1]).reshape(-1)
+    mm = m[:, None].expand(-1, offs.shape[0]).reshape(-1)
+    cells = torch.unique(mm * geom.map_words + flat_index(cx, cy, geom.tiles_x))
+    m, cx, cy = index_to_cell(cells, geom)
+    v, h, *_ = unpack(flat[cells])
+    free = ~is_occupied(v, h, fullness)
+    cells, m, cx, cy = cells[free], m[free], cx[free], cy[free]
+    if not cells.numel():
+        return
+    nx = cx[:, None] + offs[None, :, 0]
+    ny = cy[:, None] + offs[None, :, 1]
+    nq = m[:, None] * geom.map_words + flat_index(nx, ny, geom.tiles_x)
+    qv, qh, _, qtx, qty = unpack(flat[nq])
+    occupied = is_occupied(qv, qh, fullness)
+    vx = offs[None, :, 0].to(torch.int32) * SUBCELL + qtx
+    vy = offs[None, :, 1].to(torch.int32) * SUBCELL + qty
+    d2 = torch.where(occupied, vx * vx + vy * vy, torch.full_like(vx, 1 << 30))
+    pick = d2.argmin(dim=1, keepdim=True)
+    found = occupied.any(dim=1)
+    v, h, *_ = unpack(flat[cells])
+    zero = torch.zeros_like(v)
+    flat[cells] = pack(v, h, found, torch.where(found, vx.gather(1, pick)[:, 0], zero),
+                       torch.where(found, vy.gather(1, pick)[:, 0], zero))
+    tile_mask[m * geom.tiles + (flat_index(cx, cy, geom.tiles_x) >> 10)] = True
 
 
-def _flat_offsets(table: FieldTable, width: int, device) -> torch.Tensor:
-    return (table.offsets[:, 1] * width + table.offsets[:, 0]).to(device)
+def rebuild_targets(dense_words: torch.Tensor, table: FieldTable, fullness: float) -> torch.Tensor:
+    """Reference: the targets of one dense ``(H, W)`` map recomputed from scratch (occupied cells
+    keep theirs), as ``(has (H, W) bool, tx, ty (H, W) int32)``. For tests."""
+    v, h, has, tx, ty = unpack(dense_words)
+    occ = is_occupied(v, h, fullness)
+    H, W = dense_words.shape
+    best = torch.full((H, W), 1 << 30, dtype=torch.int32, device=dense_words.device)
+    bx = torch.zeros_like(best)
+    by = torch.zeros_like(best)
 
+    def shifted(t, dx, dy, fill):
+        out = torch.full_like(t, fill)
+        ys, yd = slice(max(dy, 0), H + min(dy, 0)), slice(max(-dy, 0), H + min(-dy, 0))
+        xs, xd = slice(max(dx, 0), W + min(dx, 0)), slice(max(-dx, 0), W + min(-dx, 0))
+        out[yd, xd] = t[ys, xs]
+        return out
 
-def _raise_near(flat: torch.Tensor, occupied: torch.Tensor, table: FieldTable, width: int) -> None:
-    # Each window cell c = q + o learns q is occupied: near(c) = max(near(c), near(o)). One pass
-    # per offset, so within a pass distinct q give distinct c and duplicates of q agree.
-    offs = _flat_offsets(table, width, flat.device)
-    for o, near_o in zip(offs.tolist(), table.offset_near.tolist(), strict=True):
-        cells = occupied + o
-        w = flat[cells].to(torch.int32)
-        raised = torch.where((w & NEAR_MASK) < near_o, (w & ~NEAR_MASK) | near_o, w)
-        flat[cells] = raised.to(torch.int16)
+    for dx, dy in table.offsets.tolist():
+        o = shifted(occ, dx, dy, False)
+        cvx = dx * SUBCELL + shifted(tx, dx, dy, 0)
+        cvy = dy * SUBCELL + shifted(ty, dx, dy, 0)
+        d2 = torch.where(o, cvx * cvx + cvy * cvy, torch.full_like(cvx, 1 << 30))
+        better = d2 < best
+        best = torch.where(better, d2, best)
+        bx = torch.where(better, cvx, bx)
+        by = torch.where(better, cvy, by)
+    found = best < (1 << 30)
+    return (torch.where(occ, has, found), torch.where(occ, tx, bx), torch.where(occ, ty, by))
 
-
-def _recompute_near(
-    flat: torch.Tensor, changed: torch.Tensor, table: FieldTable, fullness: float, width: int
-) -> None:
-    # A cell stopped being occupied: every cell of its window recomputes near from scratch.
-    offs = _flat_offsets(table, width, flat.device)
-    cells = (changed[:, None] + offs[None, :]).reshape(-1)
-    best = torch.full_like(cells, NEAR_NONE, dtype=torch.int32)
-    for o, near_o in zip(offs.tolist(), table.offset_near.tolist(), strict=True):
-        v, h, _ = unpack(flat[cells + o])
-        hit = is_occupied(v, h, fullness)
-        best = torch.where(hit & (best < near_o), torch.full_like(best, near_o), best)
-    w = flat[cells].to(torch.int32)
-    flat[cells] = ((w & ~NEAR_MASK) | best).to(torch.int16)
-
-
-def rebuild_field(words: torch.Tensor, table: FieldTable, fullness_threshold: float) -> torch.Tensor:
-    """The match field computed from scratch: ``words (..., H, W)`` -> ``near (..., H, W)`` int32.
-
-    Reference implementation for tests and for maps loaded from elsewhere; cells within the window
-    of the border see only in-grid neighbours.
-    """
-    v, h, _ = unpack(words)
-    occ = is_occupied(v, h, fullness_threshold)
-    k = int(table.offsets.abs().max()) if table.offsets.numel() else 0
-    padded = torch.nn.functional.pad(occ.to(torch.int8), (k, k, k, k))
-    H, W = words.shape[-2], words.shape[-1]
-    best = torch.full(words.shape, NEAR_NONE, dtype=torch.int32, device=words.device)
-    for (dx, dy), near_o in zip(table.offsets.tolist(), table.offset_near.tolist(), strict=True):
-        shifted = padded[..., k + dy : k + dy + H, k + dx : k + dx + W].bool()
-        best = torch.where(shifted & (best < near_o), torch.full_like(best, near_o), best)
-    return best

@@ -14,13 +14,6 @@ from enum import Enum
 from slam_ann.errors import ConfigError
 
 
-class Interpolation(Enum):
-    """How the match field is read at a beam endpoint."""
-
-    bilinear = "bilinear"
-    nearest = "nearest"
-
-
 class OnOutside(Enum):
     """What to do when a scan reaches beyond the map."""
 
@@ -48,8 +41,7 @@ class GMappingConfig:
 
     Ours: ``fullness_threshold`` (GMapping's hard-coded 0.1: a cell is occupied for matching when
     hits/visits exceed it), ``occ_thresh`` (slam_gmapping's threshold for the published map),
-    ``max_rounds`` (cap on batched hill-climb rounds), ``interpolation`` (``bilinear`` or
-    ``nearest`` lookup of the match field), ``deskew`` (undo a spinning head's motion skew from
+    ``max_rounds`` (cap on batched hill-climb rounds), ``deskew`` (undo a spinning head's motion skew from
     per-beam times), ``map_margin`` (m added around the computed extent: on CPU the maps are
     zeroed lazily, so a generous extent costs address space, not RAM), ``on_outside``
     (``grow``/``error`` when data leave the map), ``chunk_samples`` (ray samples per map-update
@@ -88,7 +80,6 @@ class GMappingConfig:
     fullness_threshold: float = 0.1
     occ_thresh: float = 0.25
     max_rounds: int = 40
-    interpolation: Interpolation = Interpolation.bilinear
     deskew: bool = True
     map_margin: float = 20.0
     on_outside: OnOutside = OnOutside.grow

@@ -24,7 +24,7 @@ import torch
 
 from slam_ann.errors import ConfigError, ShapeError, SlamAnnError
 from slam_ann.geometry import relative
-from slam_ann.grid.cells import field_table, occupancy
+from slam_ann.grid.cells import TILE, TILE_CELLS, field_table, occupancy, tiles_for
 from slam_ann.grid.frame import grid_transform, to_cells
 from slam_ann.grid.spec import GridSpec, OccupancyMap
 from slam_ann.io.log import LaserInfo, ScanLog
@@ -132,8 +132,10 @@ class RBPF:
         dev = self.device
         poses = torch.as_tensor(pose, dtype=torch.float64, device=dev).expand(K, N, 3).clone()
         zeros = torch.zeros(K, N, dtype=torch.float64, device=dev)
-        words = zero_words((K, N, grid.height, grid.width), dev)
-        self.state = FilterState(poses, zeros.clone(), zeros.clone(), words, grid)
+        tw, th = tiles_for(grid.width, grid.height)
+        words = zero_words((K, N, tw * th * TILE_CELLS), dev)
+        mask = torch.zeros(K, N, tw * th, dtype=torch.bool, device=dev)
+        self.state = FilterState(poses, zeros.clone(), zeros.clone(), words, mask, grid)
         self.grid = grid
 
     # ------------------------------------------------------------------ per reading
@@ -258,7 +260,7 @@ class RBPF:
         idx = keep_survivors_in_place(systematic_resample(log_wn, offsets))
         identity = torch.arange(N, device=self.device).expand(K, N)
         idx = torch.where(which[:, None], idx, identity)
-        st.gather(idx, reset=which)
+        st.gather(idx, reset=which, copy_tiles=self.kernels.copy_tiles)
         return idx
 
     # ------------------------------------------------------------------ map update
@@ -267,13 +269,13 @@ class RBPF:
         K, N = st.trials, st.particles
         P = K * N
         self._ensure_inside(scan.extent_points)
-        words = st.words.view(P, st.grid.height, st.grid.width)
-        self.kernels.integrate(words, st.grid, st.poses.reshape(P, 3), scan.free_points,
-                               scan.hit_points, BORDER_CELLS)
+        self.kernels.integrate(st.words.view(-1), st.tile_mask.view(-1), st.grid,
+                               st.poses.reshape(P, 3), scan.free_points, scan.hit_points,
+                               BORDER_CELLS)
 
     def _ensure_inside(self, points: torch.Tensor) -> None:
         """Grow the map (or fail) so every cell this scan touches, seen from every particle, lies
-        inside it; then widen the box of used cells. ``points (E, 2)``: the scan's extent points."""
+        inside it. ``points (E, 2)``: the scan's extent points."""
         st = self.state
         P = st.trials * st.particles
 
@@ -297,35 +299,39 @@ class RBPF:
                     "(slam.on_outside=error; use grow or a larger extent)"
                 )
             self._grow(ix0, iy0, ix1, iy1)
-            ix0, iy0, ix1, iy1 = cell_box()
-        box = (ix0, iy0, ix1, iy1)
-        u = st.used or box
-        st.used = (min(u[0], box[0]), min(u[1], box[1]), max(u[2], box[2]), max(u[3], box[3]))
 
     def _grow(self, ix0: int, iy0: int, ix1: int, iy1: int) -> None:
+        """Re-allocate the maps on a larger grid, in whole tiles, copying only written tiles."""
         st = self.state
         g = st.grid
         b = BORDER_CELLS
-        step = max(1, math.ceil(self.cfg.map_margin / g.resolution))
-        left = max(0, b - ix0) + (step if ix0 < b else 0)
-        bottom = max(0, b - iy0) + (step if iy0 < b else 0)
-        right = max(0, ix1 - (g.width - b)) + (step if ix1 > g.width - b else 0)
-        top = max(0, iy1 - (g.height - b)) + (step if iy1 > g.height - b else 0)
+        step = max(TILE, math.ceil(self.cfg.map_margin / g.resolution))
+
+        def tiles(n: int) -> int:
+            return -(-n // TILE)
+
+        left = tiles(max(0, b - ix0) + step) if ix0 < b else 0
+        bottom = tiles(max(0, b - iy0) + step) if iy0 < b else 0
+        right = tiles(max(0, ix1 - (g.width - b)) + step) if ix1 > g.width - b else 0
+        top = tiles(max(0, iy1 - (g.height - b)) + step) if iy1 > g.height - b else 0
+        tw, th = tiles_for(g.width, g.height)
         new_grid = GridSpec(
-            round(g.origin_x - left * g.resolution, 9),
-            round(g.origin_y - bottom * g.resolution, 9),
+            round(g.origin_x - left * TILE * g.resolution, 9),
+            round(g.origin_y - bottom * TILE * g.resolution, 9),
             g.resolution,
-            g.width + left + right,
-            g.height + bottom + top,
+            (tw + left + right) * TILE,
+            (th + bottom + top) * TILE,
         )
         K, N = st.trials, st.particles
-        words = zero_words((K, N, new_grid.height, new_grid.width), self.device)
-        if st.used is not None:
-            x0, y0, x1, y1 = st.used
-            words[..., y0 + bottom : y1 + bottom, x0 + left : x1 + left] = st.words[..., y0:y1, x0:x1]
-            st.used = (x0 + left, y0 + bottom, x1 + left, y1 + bottom)
-        st.words = words
-        st.grid = new_grid
+        ntw, nth = tiles_for(new_grid.width, new_grid.height)
+        words = zero_words((K, N, ntw * nth * TILE_CELLS), self.device)
+        mask = torch.zeros(K, N, ntw * nth, dtype=torch.bool, device=self.device)
+        used = torch.nonzero(st.tile_mask.reshape(K * N, -1).any(dim=0)).flatten()
+        self.kernels.regrid(st.words.view(K * N, -1), words.view(K * N, -1), tw, ntw, used, left,
+                            bottom)
+        moved = (used // tw + bottom) * ntw + (used % tw + left)
+        mask.view(K * N, -1)[:, moved] = st.tile_mask.view(K * N, -1)[:, used]
+        st.words, st.tile_mask, st.grid = words, mask, new_grid
         self.grid = new_grid
 
     # ------------------------------------------------------------------ results
@@ -345,8 +351,9 @@ class RBPF:
 
     def occupancy_map(self, trial: int, particle: int) -> OccupancyMap:
         """The particle's map as occupancy probability (hits / visits, NaN where unvisited)."""
-        occ = occupancy(self.state.words[trial, particle]).cpu().numpy()
-        return OccupancyMap(occ, self.state.grid)
+        g = self.state.grid
+        occ = occupancy(self.state.words[trial, particle], g.width, g.height).cpu().numpy()
+        return OccupancyMap(occ, g)
 
     def run(self, log: ScanLog, progress: bool = False) -> SlamResult:
         """Run every reading of ``log`` and return the best particle's map and path per trial."""

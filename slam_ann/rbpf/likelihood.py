@@ -1,24 +1,23 @@
 """Beam-endpoint scoring against each particle's match field (GMapping's ``score`` and
 ``likelihoodAndScore``, Grisetti et al. 2007 eq. 6), all candidates of all particles at once.
 
-For an endpoint ``p`` GMapping searches the ``(2k+1)^2`` window around ``p``'s cell for the nearest
-occupied cell and adds ``exp(-|mu|^2 / sigma)`` to the score and ``-|mu|^2 / lsigma`` to the
-log-likelihood (``-0.5 / lsigma`` when the window is empty). Here that search is precomputed per
-cell (the ``near`` field of ``slam_ann.grid.cells``) and read with one gather per corner.
-Departures from GMapping, on purpose: distances are between cell centres, not to each cell's mean
-hit point; the "free cell behind the hit" test is dropped; with ``bilinear`` the per-beam values
-are interpolated between the four surrounding cell centres, which makes the score continuous in
-the pose (what a hill climb with halving steps needs below one cell).
+For an endpoint ``p`` GMapping searches the ``(2k+1)^2`` window around ``p``'s cell for an
+occupied cell and, with ``mu`` the offset from ``p`` to that cell's mean hit point, adds
+``exp(-|mu|^2 / sigma)`` to the score and ``-|mu|^2 / lsigma`` to the log-likelihood
+(``-0.5 / lsigma`` when the window holds none). Here the search is precomputed per cell (the
+target point of ``slam_ann.grid.cells``: the occupied cell's mean hit point nearest to the cell's
+centre) and read with one gather. Departures from GMapping, on purpose: the target is chosen by
+distance to the cell centre, not to ``p``; the "free cell behind the hit" test is dropped.
 
 The functions here are pure tensor programs without data-dependent control flow, so
-``torch.compile`` can fuse each into one loop (see ``slam_ann.rbpf.kernels``).
+``torch.compile`` can fuse them (see ``slam_ann.rbpf.kernels``).
 """
 
 from __future__ import annotations
 
 import torch
 
-from slam_ann.grid.cells import NEAR_MASK
+from slam_ann.grid.cells import SUBCELL, TARGET_BIT, flat_index
 from slam_ann.grid.frame import grid_transform, to_cells
 
 
@@ -26,37 +25,31 @@ def endpoint_values(
     flat_words: torch.Tensor,
     base: torch.Tensor,
     uv: torch.Tensor,
-    lut: torch.Tensor,
     width: int,
     height: int,
-    bilinear: bool,
+    tiles_x: int,
+    scale: float,
+    is_score: bool,
+    none: float,
 ) -> torch.Tensor:
-    """Sum over beams of a per-cell value read at endpoints.
+    """Sum over beams of the per-endpoint value.
 
-    ``flat_words: (P*H*W,)`` int16, ``base: (R, 1)`` int64 first cell of each row's map,
-    ``uv: (R, B, 2)`` float32 endpoints in cell units, ``lut: (16,)`` float32 value per ``near``.
-    Returns ``(R,)`` float32.
+    ``flat_words (P*MW,)`` int32, ``base (R, 1)`` int64 first word of each row's map,
+    ``uv (R, B, 2)`` float32 endpoints in cell units. With ``d2`` the squared distance (cells^2)
+    to the endpoint cell's target, a beam adds ``exp(scale * d2)`` (``is_score``) or
+    ``scale * d2``, and ``none`` without a target. Returns ``(R,)`` float32.
     """
-    if not bilinear:
-        ix = uv[..., 0].floor().clamp(0, width - 1).to(torch.int64)
-        iy = uv[..., 1].floor().clamp(0, height - 1).to(torch.int64)
-        near = (flat_words[base + iy * width + ix] & NEAR_MASK).to(torch.int64)
-        return lut[near].sum(-1)
-    u = uv - 0.5  # cell centres sit at integer + 0.5
-    x0 = u[..., 0].floor()
-    y0 = u[..., 1].floor()
-    fx = (u[..., 0] - x0).clamp(0.0, 1.0)
-    fy = (u[..., 1] - y0).clamp(0.0, 1.0)
-    i = base + y0.clamp(0, height - 2).to(torch.int64) * width + x0.clamp(0, width - 2).to(
-        torch.int64
-    )
-    v00 = lut[(flat_words[i] & NEAR_MASK).to(torch.int64)]
-    v10 = lut[(flat_words[i + 1] & NEAR_MASK).to(torch.int64)]
-    v01 = lut[(flat_words[i + width] & NEAR_MASK).to(torch.int64)]
-    v11 = lut[(flat_words[i + width + 1] & NEAR_MASK).to(torch.int64)]
-    bottom = v00 + fx * (v10 - v00)
-    top = v01 + fx * (v11 - v01)
-    return (bottom + fy * (top - bottom)).sum(-1)
+    fx = uv[..., 0].floor().clamp(0, width - 1)
+    fy = uv[..., 1].floor().clamp(0, height - 1)
+    w = flat_words[base + flat_index(fx.to(torch.int64), fy.to(torch.int64), tiles_x)]
+    has = (w & TARGET_BIT) != 0
+    tx = (((w >> 8) & 0xFF) ^ 0x80) - 0x80
+    ty = ((w & 0xFF) ^ 0x80) - 0x80
+    dx = uv[..., 0] - (fx + 0.5 + tx.to(torch.float32) / SUBCELL)
+    dy = uv[..., 1] - (fy + 0.5 + ty.to(torch.float32) / SUBCELL)
+    d2 = dx * dx + dy * dy
+    value = torch.exp(scale * d2) if is_score else scale * d2
+    return torch.where(has, value, torch.full_like(value, none)).sum(-1)
 
 
 def pose_scores(
@@ -66,17 +59,20 @@ def pose_scores(
     points: torch.Tensor,
     origin: torch.Tensor,
     resolution: float,
-    lut: torch.Tensor,
     width: int,
     height: int,
-    bilinear: bool,
+    tiles_x: int,
+    map_words: int,
+    scale: float,
+    is_score: bool,
+    none: float,
 ) -> torch.Tensor:
-    """Score (or log-likelihood, with the matching ``lut``) of each pose against its map.
+    """Score (``is_score``) or log-likelihood of each pose against its particle's map.
 
-    ``map_ids: (R,)`` particle whose map each pose reads, ``poses: (R, 3)`` float64,
-    ``points: (B, 2)`` float32 robot-frame endpoints -> ``(R,)`` float32.
+    ``map_ids: (R,)``, ``poses: (R, 3)`` float64, ``points: (B, 2)`` float32 robot-frame endpoints,
+    ``origin (2,)`` float64 -> ``(R,)`` float32.
     """
     rot, shift = grid_transform(poses, origin, resolution)
     uv = to_cells(points, rot, shift)
-    base = (map_ids.to(torch.int64) * (width * height))[:, None]
-    return endpoint_values(flat_words, base, uv, lut, width, height, bilinear)
+    base = (map_ids.to(torch.int64) * map_words)[:, None]
+    return endpoint_values(flat_words, base, uv, width, height, tiles_x, scale, is_score, none)

@@ -30,10 +30,11 @@ def climb_round(
     points: torch.Tensor,
     origin: torch.Tensor,
     resolution: float,
-    lut: torch.Tensor,
     width: int,
     height: int,
-    bilinear: bool,
+    tiles_x: int,
+    map_words: int,
+    scale: float,
     iterations: int,
 ):
     """One round of the batched hill climb for ``A`` active particles (pure: returns new state).
@@ -52,7 +53,7 @@ def climb_round(
     cand = cur[:, None, :] + moves[None, :, :] * steps[:, None, :]  # (A, 6, 3)
     scores = pose_scores(
         flat_words, ids.repeat_interleave(6), cand.reshape(A * 6, 3), points, origin,
-        resolution, lut, width, height, bilinear,
+        resolution, width, height, tiles_x, map_words, scale, True, 0.0,
     ).reshape(A, 6)
     top, arg = scores.max(dim=1)
     gain = top > cur_score

@@ -6,6 +6,7 @@ shared particle objects, no weights left misaligned with their maps).
 
 from __future__ import annotations
 
+import mmap
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,11 +16,14 @@ from slam_ann.grid.spec import GridSpec
 
 
 def zero_words(shape: tuple[int, ...], device: torch.device) -> torch.Tensor:
-    """A zeroed int16 tensor. On CPU it comes from calloc'd numpy memory, so pages nobody writes
-    cost no RAM (an empty cell is the all-zero word, see ``slam_ann.grid.cells``)."""
+    """A zeroed int32 tensor. On CPU it is an anonymous memory mapping: page aligned, so a 4 KiB
+    tile is exactly one page, and pages nobody writes cost no RAM (an empty cell is the all-zero
+    word, see ``slam_ann.grid.cells``)."""
     if device.type == "cpu":
-        return torch.from_numpy(np.zeros(shape, dtype=np.int16))
-    return torch.zeros(shape, dtype=torch.int16, device=device)
+        count = int(np.prod(shape))
+        buf = mmap.mmap(-1, max(1, count) * 4, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
+        return torch.from_numpy(np.frombuffer(buf, dtype=np.int32, count=count).reshape(shape))
+    return torch.zeros(shape, dtype=torch.int32, device=device)
 
 
 @dataclass
@@ -27,15 +31,15 @@ class FilterState:
     """``poses (K, N, 3)`` float64 world poses; ``log_weights (K, N)`` float64 accumulated
     log-likelihood since the last resampling (GMapping's ``weight``); ``weight_sums (K, N)``
     accumulated over the particle's whole ancestry (GMapping's ``weightSum``, which picks the best
-    particle); ``words (K, N, H, W)`` int16 maps; ``grid`` their geometry; ``used`` the cell box
-    ``(ix0, iy0, ix1, iy1)`` (exclusive ends) any scan has touched."""
+    particle); ``words (K, N, MW)`` int32 tiled maps; ``tile_mask (K, N, TT)`` bool, the tiles each
+    map has written; ``grid`` their geometry."""
 
     poses: torch.Tensor
     log_weights: torch.Tensor
     weight_sums: torch.Tensor
     words: torch.Tensor
+    tile_mask: torch.Tensor
     grid: GridSpec
-    used: tuple[int, int, int, int] | None = None
 
     @property
     def trials(self) -> int:
@@ -47,24 +51,25 @@ class FilterState:
         """N."""
         return int(self.poses.shape[1])
 
-    def gather(self, idx: torch.Tensor, reset: torch.Tensor) -> None:
+    def gather(self, idx: torch.Tensor, reset: torch.Tensor, copy_tiles) -> None:
         """Resample in place: new slot ``n`` of trial ``k`` becomes a copy of particle
         ``idx[k, n]``. ``idx (K, N)`` must keep survivors in their own slots
-        (``resample.keep_survivors_in_place``); ``reset (K,)`` bool marks trials whose
-        log-weights restart at 0. Maps are copied only inside the used box, map by map from views,
-        so no temporary copy of a map is ever made.
+        (``resample.keep_survivors_in_place``), so copies only read survivors; ``reset (K,)`` bool
+        marks trials whose log-weights restart at 0. A map copy moves only the tiles either map
+        has written, through ``copy_tiles(words (P, MW), dst, src, tiles)``.
         """
         K, N = idx.shape
         self.poses = torch.gather(self.poses, 1, idx[..., None].expand(K, N, 3))
         self.weight_sums = torch.gather(self.weight_sums, 1, idx)
         lw = torch.gather(self.log_weights, 1, idx)
         self.log_weights = torch.where(reset[:, None], torch.zeros_like(lw), lw)
-        slots = torch.arange(N, device=idx.device).expand(K, N)
-        moved = idx != slots
-        if not bool(moved.any()) or self.used is None:
+        moved = idx != torch.arange(N, device=idx.device).expand(K, N)
+        if not bool(moved.any()):
             return
         kk, dst = torch.nonzero(moved, as_tuple=True)
         src = idx[kk, dst]
-        x0, y0, x1, y1 = self.used
+        maps = self.words.view(K * N, -1)
         for k, d, s in zip(kk.tolist(), dst.tolist(), src.tolist(), strict=True):
-            self.words[k, d, y0:y1, x0:x1].copy_(self.words[k, s, y0:y1, x0:x1])
+            sel = torch.nonzero(self.tile_mask[k, s] | self.tile_mask[k, d]).flatten()
+            copy_tiles(maps, k * N + d, k * N + s, sel)
+            self.tile_mask[k, d] |= self.tile_mask[k, s]

@@ -1,74 +1,107 @@
 /*
- * slam-ann native CPU kernels: the RBPF's two hot loops fused by hand.
+ * slam-ann native CPU kernels: the RBPF's hot loops fused by hand, one particle per OpenMP task.
  *
- * These compute exactly what the tensor programs in slam_ann/rbpf/{likelihood,scanmatch}.py and
- * slam_ann/grid/occupancy.py compute (those stay the reference and the GPU path), one particle per
- * OpenMP task:
- *   - score_poses: sum over beams of a per-cell lookup-table value at each endpoint;
+ * They compute what the tensor programs in slam_ann/rbpf/{likelihood,scanmatch}.py and
+ * slam_ann/grid/occupancy.py compute (those stay the reference and the GPU path):
+ *   - score_poses: per pose, the sum over beams of GMapping's per-endpoint score (or
+ *                  log-likelihood) against the cell's target point;
  *   - climb:       GMapping's hill climb (ScanMatcher::optimize) for every particle;
- *   - integrate:   one scan into every particle's map (visits, hits, match field), each cell
- *                  counted at most once per scan.
- * Cell words are int16: visits << 8 | hits << 4 | near (see slam_ann/grid/cells.py).
- * Arithmetic mirrors the torch code operation by operation (float32 endpoints, no FMA
- * contraction: build with -ffp-contract=off) so cell indices agree bit for bit.
+ *   - integrate:   one scan into every particle's map: visits, hits, mean hit points and the
+ *                  match field, each cell counted at most once per scan.
+ * Map layout and word bits: slam_ann/grid/cells.py (32x32-cell tiles; int32 words
+ * visits:8 | hits:4 | - | target:1 | tx:8 | ty:8). Endpoints are computed in float32 in the same
+ * operation order as the torch code, without FMA contraction (-ffp-contract=off), so cells and
+ * integer map contents agree bit for bit; score sums differ only in summation order.
  */
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
-#ifdef _OPENMP
-#include <omp.h>
-#endif
 
-#define NEAR_MASK 0xF
 #define PI_D 3.14159265358979323846
+#define TILE_SHIFT 5
+#define TILE_MASK 31
+#define VISITS_SHIFT 24
+#define HITS_SHIFT 20
+#define TARGET_BIT (1 << 16)
 #define MAX_VISITS 255
 #define MAX_HITS 15
+#define SUBCELL 32
+
+/* mark bits (per cell, per thread, during one particle's update) */
+#define M_VISITED 1
+#define M_HIT 2
+#define M_BEFORE 4
+#define M_RECOMPUTED 8
+
+typedef struct {
+    int64_t width, height, tiles_x, map_words;
+} Geometry;
 
 static inline float clampf(float x, float lo, float hi) {
     return x < lo ? lo : (x > hi ? hi : x);
 }
 
-static inline float point_value(const int16_t *map, int64_t H, int64_t W, float u, float v,
-                                const float *lut, int bilinear) {
-    if (!bilinear) {
-        int64_t ix = (int64_t)clampf(floorf(u), 0.0f, (float)(W - 1));
-        int64_t iy = (int64_t)clampf(floorf(v), 0.0f, (float)(H - 1));
-        return lut[map[iy * W + ix] & NEAR_MASK];
-    }
-    float uu = u - 0.5f, vv = v - 0.5f;
-    float x0 = floorf(uu), y0 = floorf(vv);
-    float fx = clampf(uu - x0, 0.0f, 1.0f), fy = clampf(vv - y0, 0.0f, 1.0f);
-    int64_t i = (int64_t)clampf(y0, 0.0f, (float)(H - 2)) * W +
-                (int64_t)clampf(x0, 0.0f, (float)(W - 2));
-    float v00 = lut[map[i] & NEAR_MASK], v10 = lut[map[i + 1] & NEAR_MASK];
-    float v01 = lut[map[i + W] & NEAR_MASK], v11 = lut[map[i + W + 1] & NEAR_MASK];
-    float bottom = v00 + fx * (v10 - v00);
-    float top = v01 + fx * (v11 - v01);
-    return bottom + fy * (top - bottom);
+static inline int64_t flat(const Geometry *g, int64_t ix, int64_t iy) {
+    int64_t tile = (iy >> TILE_SHIFT) * g->tiles_x + (ix >> TILE_SHIFT);
+    return (tile << (2 * TILE_SHIFT)) | ((iy & TILE_MASK) << TILE_SHIFT) | (ix & TILE_MASK);
 }
 
-static float score_one(const int16_t *map, int64_t H, int64_t W, const float rot[4],
-                       const float shift[2], const float *pts, int64_t B, const float *lut,
-                       int bilinear) {
+static inline int32_t w_visits(int32_t w) { return (w >> VISITS_SHIFT) & 0xFF; }
+static inline int32_t w_hits(int32_t w) { return (w >> HITS_SHIFT) & MAX_HITS; }
+static inline int w_has(int32_t w) { return (w & TARGET_BIT) != 0; }
+static inline int32_t w_tx(int32_t w) { return (int8_t)((w >> 8) & 0xFF); }
+static inline int32_t w_ty(int32_t w) { return (int8_t)(w & 0xFF); }
+
+static inline int32_t make_word(int32_t v, int32_t h, int has, int32_t tx, int32_t ty) {
+    uint32_t u = ((uint32_t)v << VISITS_SHIFT) | ((uint32_t)h << HITS_SHIFT) |
+                 (has ? (uint32_t)TARGET_BIT : 0u) | (((uint32_t)tx & 0xFFu) << 8) |
+                 ((uint32_t)ty & 0xFFu);
+    return (int32_t)u;
+}
+
+static inline int is_occupied(int32_t w, float fullness) {
+    int32_t v = w_visits(w), h = w_hits(w);
+    return v > 0 && (float)h > fullness * (float)v;
+}
+
+/* Per-endpoint value: exp(score_scale * d2) (score) or loglik_scale * d2 (log-likelihood) with
+ * d2 the squared distance (cells^2) to the cell's target; `none` without a target. */
+static inline float endpoint_value(const int32_t *map, const Geometry *g, float u, float v,
+                                   float scale, int is_score, float none) {
+    float fx = clampf(floorf(u), 0.0f, (float)(g->width - 1));
+    float fy = clampf(floorf(v), 0.0f, (float)(g->height - 1));
+    int32_t w = map[flat(g, (int64_t)fx, (int64_t)fy)];
+    if (!w_has(w)) return none;
+    float dx = u - (fx + 0.5f + (float)w_tx(w) / (float)SUBCELL);
+    float dy = v - (fy + 0.5f + (float)w_ty(w) / (float)SUBCELL);
+    float d2 = dx * dx + dy * dy;
+    return is_score ? expf(scale * d2) : scale * d2;
+}
+
+static float score_one(const int32_t *map, const Geometry *g, const float rot[4],
+                       const float shift[2], const float *pts, int64_t B, float scale,
+                       int is_score, float none) {
     double acc = 0.0;
     for (int64_t b = 0; b < B; b++) {
         float px = pts[2 * b], py = pts[2 * b + 1];
         float u = px * rot[0] + py * rot[2] + shift[0];
         float v = px * rot[1] + py * rot[3] + shift[1];
-        acc += point_value(map, H, W, u, v, lut, bilinear);
+        acc += endpoint_value(map, g, u, v, scale, is_score, none);
     }
     return (float)acc;
 }
 
 /* rot (R, 4) = [r00, r01, r10, r11] and shift (R, 2), as slam_ann.grid.frame.grid_transform. */
-void score_poses(const int16_t *words, int64_t H, int64_t W, const int64_t *map_ids,
-                 const float *rot, const float *shift, int64_t R, const float *pts, int64_t B,
-                 const float *lut, int bilinear, float *out, int nthreads) {
+void score_poses(const int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
+                 int64_t map_words, const int64_t *map_ids, const float *rot, const float *shift,
+                 int64_t R, const float *pts, int64_t B, float scale, int is_score, float none,
+                 float *out, int nthreads) {
+    Geometry g = {width, height, tiles_x, map_words};
 #pragma omp parallel for schedule(dynamic, 4) num_threads(nthreads)
     for (int64_t r = 0; r < R; r++) {
-        out[r] = score_one(words + map_ids[r] * H * W, H, W, rot + 4 * r, shift + 2 * r, pts, B,
-                           lut, bilinear);
+        out[r] = score_one(words + map_ids[r] * map_words, &g, rot + 4 * r, shift + 2 * r, pts,
+                           B, scale, is_score, none);
     }
 }
 
@@ -83,31 +116,25 @@ static void pose_frame(const double pose[3], const double origin[2], double res,
     shift[1] = (float)((pose[1] - origin[1]) / res);
 }
 
-static float score_pose(const int16_t *map, int64_t H, int64_t W, const double pose[3],
-                        const double origin[2], double res, const float *pts, int64_t B,
-                        const float *lut, int bilinear) {
-    float rot[4], shift[2];
-    pose_frame(pose, origin, res, rot, shift);
-    return score_one(map, H, W, rot, shift, pts, B, lut, bilinear);
-}
-
 /* GMapping's moves: Front, Back, Left, Right, TurnLeft, TurnRight (map frame). */
 static const double MOVES[6][3] = {{1, 0, 0}, {-1, 0, 0}, {0, -1, 0},
                                    {0, 1, 0}, {0, 0, 1},  {0, 0, -1}};
 
-void climb(const int16_t *words, int64_t H, int64_t W, int64_t P, double *poses,
-           const double *origin, double res, const float *pts, int64_t B, const float *lut,
-           int bilinear, double lstep, double astep, int iterations, int max_rounds,
-           float *out_score, int32_t *out_rounds, int nthreads) {
+void climb(const int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
+           int64_t map_words, int64_t P, double *poses, const double *origin, double res,
+           const float *pts, int64_t B, float scale, double lstep, double astep, int iterations,
+           int max_rounds, float *out_score, int32_t *out_rounds, int nthreads) {
+    Geometry g = {width, height, tiles_x, map_words};
 #pragma omp parallel for schedule(dynamic, 1) num_threads(nthreads)
     for (int64_t p = 0; p < P; p++) {
-        const int16_t *map = words + p * H * W;
+        const int32_t *map = words + p * map_words;
         double cur[3] = {poses[3 * p], poses[3 * p + 1], poses[3 * p + 2]};
-        float cur_score = score_pose(map, H, W, cur, origin, res, pts, B, lut, bilinear);
+        float rot[4], shift[2];
+        pose_frame(cur, origin, res, rot, shift);
+        float cur_score = score_one(map, &g, rot, shift, pts, B, scale, 1, 0.0f);
         float best = -1.0f;
         double steps[3] = {lstep, lstep, astep};
-        int refinements = 0, rounds = 0;
-        int keep = 1;
+        int refinements = 0, rounds = 0, keep = 1;
         while (keep && rounds < max_rounds) {
             rounds++;
             if (best >= cur_score) {
@@ -122,7 +149,8 @@ void climb(const int16_t *words, int64_t H, int64_t W, int64_t P, double *poses,
             for (int m = 0; m < 6; m++) {
                 double cand[3];
                 for (int d = 0; d < 3; d++) cand[d] = cur[d] + MOVES[m][d] * steps[d];
-                float s = score_pose(map, H, W, cand, origin, res, pts, B, lut, bilinear);
+                pose_frame(cand, origin, res, rot, shift);
+                float s = score_one(map, &g, rot, shift, pts, B, scale, 1, 0.0f);
                 if (s > top) { /* first maximum wins, as torch.max and GMapping's order */
                     top = s;
                     memcpy(pick, cand, sizeof pick);
@@ -144,110 +172,192 @@ void climb(const int16_t *words, int64_t H, int64_t W, int64_t P, double *poses,
     }
 }
 
-static inline int is_occupied(int32_t w, float fullness) {
-    int32_t v = (w >> 8) & 0xFF, h = (w >> 4) & MAX_HITS;
-    return v > 0 && (float)h > fullness * (float)v;
-}
-
-static inline int64_t cell_of(float px, float py, const float rot[4], const float shift[2],
-                              int64_t H, int64_t W, int border) {
-    float u = px * rot[0] + py * rot[2] + shift[0];
-    float v = px * rot[1] + py * rot[3] + shift[1];
-    int64_t ix = (int64_t)clampf(floorf(u), (float)border, (float)(W - 1 - border));
-    int64_t iy = (int64_t)clampf(floorf(v), (float)border, (float)(H - 1 - border));
-    return iy * W + ix;
-}
-
-static void raise_near(int16_t *map, int64_t q, const int64_t *offs, const int32_t *near_o,
-                       int O) {
+/* Target of a non-occupied cell (ix, iy): the mean hit point, nearest to its centre, of an
+ * occupied cell in its window (offsets in scan order; ties keep the first). */
+static int32_t recompute_target(const int32_t *map, const Geometry *g, int64_t ix, int64_t iy,
+                                const int32_t *offs, int O, float fullness) {
+    int best_d2 = -1, bx = 0, by = 0;
     for (int o = 0; o < O; o++) {
-        int64_t c = q + offs[o];
-        int32_t w = map[c];
-        if ((w & NEAR_MASK) < near_o[o]) map[c] = (int16_t)((w & ~NEAR_MASK) | near_o[o]);
-    }
-}
-
-static void recompute_near(int16_t *map, int64_t q, const int64_t *offs, const int32_t *near_o,
-                           int O, float fullness) {
-    for (int o = 0; o < O; o++) {
-        int64_t c = q + offs[o];
-        int32_t best = 0;
-        for (int k = 0; k < O; k++) {
-            if (near_o[k] > best && is_occupied(map[c + offs[k]], fullness)) best = near_o[k];
+        int32_t dx = offs[2 * o], dy = offs[2 * o + 1];
+        int32_t wq = map[flat(g, ix + dx, iy + dy)];
+        if (!is_occupied(wq, fullness)) continue;
+        int32_t cx = dx * SUBCELL + w_tx(wq), cy = dy * SUBCELL + w_ty(wq);
+        int d2 = cx * cx + cy * cy;
+        if (best_d2 < 0 || d2 < best_d2) {
+            best_d2 = d2;
+            bx = cx;
+            by = cy;
         }
-        int32_t w = map[c];
-        map[c] = (int16_t)((w & ~NEAR_MASK) | best);
     }
+    int32_t w = map[flat(g, ix, iy)];
+    return make_word(w_visits(w), w_hits(w), best_d2 >= 0, bx, by);
 }
 
-/* rot (P, 4), shift (P, 2) per particle; offs (O, 2) int32 window (dx, dy), near_o (O,). */
-void integrate(int16_t *words, int64_t H, int64_t W, int64_t P, const float *rot,
-               const float *shift, const float *free_pts, int64_t F, const float *hit_pts,
-               int64_t E, const int32_t *offs_xy, const int32_t *near_o, int O, float fullness,
-               int border, int nthreads) {
-    int64_t *offs = (int64_t *)malloc(sizeof(int64_t) * (O > 0 ? O : 1));
-    for (int o = 0; o < O; o++) offs[o] = (int64_t)offs_xy[2 * o + 1] * W + offs_xy[2 * o];
+static inline int32_t quantize(float frac) {
+    int32_t q = (int32_t)floorf((frac - 0.5f) * (float)SUBCELL + 0.5f);
+    return q < -SUBCELL / 2 ? -SUBCELL / 2 : (q > SUBCELL / 2 ? SUBCELL / 2 : q);
+}
+
+/* One scan into every particle's map. rot (P, 4), shift (P, 2); free_pts (F, 2), hit_pts (E, 2)
+ * robot-frame points; offs (O, 2) the window; tile_mask (P, TH*TW) bytes set for written tiles. */
+void integrate(int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
+               int64_t map_words, int64_t P, const float *rot, const float *shift,
+               const float *free_pts, int64_t F, const float *hit_pts, int64_t E,
+               const int32_t *offs, int O, float fullness, int border, uint8_t *tile_mask,
+               int64_t tiles_per_map, int nthreads) {
+    Geometry g = {width, height, tiles_x, map_words};
 #pragma omp parallel num_threads(nthreads)
     {
-        uint8_t *mark = (uint8_t *)calloc((size_t)(H * W), 1);
+        uint8_t *mark = (uint8_t *)calloc((size_t)map_words, 1);
+        int32_t *slot = (int32_t *)calloc((size_t)map_words, sizeof(int32_t));
         int64_t *touched = (int64_t *)malloc(sizeof(int64_t) * (size_t)(F + E + 1));
-        uint8_t *before = (uint8_t *)malloc((size_t)(F + E + 1));
-        int64_t *hits = (int64_t *)malloc(sizeof(int64_t) * (size_t)(E + 1));
+        int64_t *hcell = (int64_t *)malloc(sizeof(int64_t) * (size_t)(E + 1));
+        int32_t *hsum = (int32_t *)malloc(sizeof(int32_t) * 3 * (size_t)(E + 1));
+        int64_t *dirty = (int64_t *)malloc(sizeof(int64_t) * (size_t)(F + E + 1));
+        int64_t *recomputed = NULL;
+        size_t rec_cap = 0;
 #pragma omp for schedule(dynamic, 1)
         for (int64_t p = 0; p < P; p++) {
-            int16_t *map = words + p * H * W;
+            int32_t *map = words + p * map_words;
+            uint8_t *tmask = tile_mask + p * tiles_per_map;
             const float *r = rot + 4 * p, *s = shift + 2 * p;
-            int64_t n = 0;
-            /* Visit pass: every crossed or endpoint cell, once. */
+            int64_t n = 0, nh = 0, nd = 0, nrec = 0;
+            /* Visit pass: every crossed or endpoint cell gains one visit, once. */
             for (int64_t j = 0; j < F + E; j++) {
                 const float *pt = j < F ? free_pts + 2 * j : hit_pts + 2 * (j - F);
-                int64_t c = cell_of(pt[0], pt[1], r, s, H, W, border);
-                if (j >= F) hits[j - F] = c;
-                if (mark[c]) continue;
-                mark[c] = 1;
+                float u = pt[0] * r[0] + pt[1] * r[2] + s[0];
+                float v = pt[0] * r[1] + pt[1] * r[3] + s[1];
+                float fx = clampf(floorf(u), (float)border, (float)(width - 1 - border));
+                float fy = clampf(floorf(v), (float)border, (float)(height - 1 - border));
+                int64_t c = flat(&g, (int64_t)fx, (int64_t)fy);
+                if (j >= F) { /* collect this scan's hits per cell (sum of sub-cell offsets) */
+                    int32_t qx = quantize(u - fx), qy = quantize(v - fy);
+                    if (!(mark[c] & M_HIT)) {
+                        mark[c] |= M_HIT;
+                        slot[c] = (int32_t)nh;
+                        hcell[nh] = c;
+                        hsum[3 * nh] = qx;
+                        hsum[3 * nh + 1] = qy;
+                        hsum[3 * nh + 2] = 1;
+                        nh++;
+                    } else {
+                        int32_t q = slot[c];
+                        hsum[3 * q] += qx;
+                        hsum[3 * q + 1] += qy;
+                        hsum[3 * q + 2] += 1;
+                    }
+                }
+                if (mark[c] & M_VISITED) continue;
+                mark[c] |= M_VISITED;
                 int32_t w = map[c];
-                int32_t v = (w >> 8) & 0xFF, h = (w >> 4) & MAX_HITS, nr = w & NEAR_MASK;
-                before[n] = (uint8_t)is_occupied(w, fullness);
+                if (is_occupied(w, fullness)) mark[c] |= M_BEFORE;
                 touched[n++] = c;
-                v += 1;
-                if (v > MAX_VISITS) {
-                    v >>= 1;
-                    h >>= 1;
+                tmask[c >> (2 * TILE_SHIFT)] = 1;
+                int32_t vv = w_visits(w) + 1, hh = w_hits(w);
+                if (vv > MAX_VISITS) {
+                    vv >>= 1;
+                    hh >>= 1;
                 }
-                map[c] = (int16_t)((v << 8) | (h << 4) | nr);
+                map[c] = make_word(vv, hh, w_has(w), w_tx(w), w_ty(w));
             }
-            /* Hit pass: every endpoint cell of a beam shorter than max_urange, once. */
-            for (int64_t e = 0; e < E; e++) {
-                int64_t c = hits[e];
-                if (mark[c] & 2) continue;
-                mark[c] |= 2;
+            /* Hit pass: one hit per endpoint cell; occupied cells keep their mean hit point. */
+            for (int64_t q = 0; q < nh; q++) {
+                int64_t c = hcell[q];
                 int32_t w = map[c];
-                int32_t v = (w >> 8) & 0xFF, h = (w >> 4) & MAX_HITS, nr = w & NEAR_MASK;
-                h += 1;
-                if (h > MAX_HITS) {
-                    h = (h + 1) >> 1;
-                    v = (v + 1) >> 1;
+                int32_t vv = w_visits(w), hh = w_hits(w) + 1;
+                if (hh > MAX_HITS) {
+                    hh = (hh + 1) >> 1;
+                    vv = (vv + 1) >> 1;
                 }
-                map[c] = (int16_t)((v << 8) | (h << 4) | nr);
+                int32_t cnt = hsum[3 * q + 2];
+                int32_t mx = hsum[3 * q] / cnt, my = hsum[3 * q + 1] / cnt; /* trunc */
+                int before = (mark[c] & M_BEFORE) != 0;
+                int32_t probe = make_word(vv, hh, 0, 0, 0);
+                int32_t nw;
+                if (is_occupied(probe, fullness)) {
+                    int32_t tx = mx, ty = my;
+                    if (before) { /* running mean, weight 1 / hits */
+                        tx = w_tx(w) + (mx - w_tx(w)) / hh;
+                        ty = w_ty(w) + (my - w_ty(w)) / hh;
+                    }
+                    nw = make_word(vv, hh, 1, tx, ty);
+                    if (!before || tx != w_tx(w) || ty != w_ty(w)) {
+                        dirty[nd++] = c;
+                    }
+                } else {
+                    nw = make_word(vv, hh, w_has(w), w_tx(w), w_ty(w));
+                    if (before) {
+                        dirty[nd++] = c;
+                    }
+                }
+                map[c] = nw;
             }
-            /* Match field: raise around cells that became occupied, recompute around cells that
-             * stopped being occupied (the result depends only on the final occupancy). */
+            /* Crossed-only cells that stopped being occupied. */
             for (int64_t i = 0; i < n; i++) {
                 int64_t c = touched[i];
-                int now = is_occupied(map[c], fullness);
-                if (now && !before[i]) raise_near(map, c, offs, near_o, O);
+                if ((mark[c] & M_BEFORE) && !(mark[c] & M_HIT) && !is_occupied(map[c], fullness)) {
+                    dirty[nd++] = c;
+                }
             }
-            for (int64_t i = 0; i < n; i++) {
-                int64_t c = touched[i];
-                int now = is_occupied(map[c], fullness);
-                if (!now && before[i]) recompute_near(map, c, offs, near_o, O, fullness);
-                mark[c] = 0;
+            /* Match field: every non-occupied cell in a dirty cell's window recomputes its target.
+             * The cell coordinates of a dirty cell are recovered from its flat index. */
+            for (int64_t i = 0; i < nd; i++) {
+                int64_t c = dirty[i];
+                int64_t tile = c >> (2 * TILE_SHIFT), in = c & ((1 << (2 * TILE_SHIFT)) - 1);
+                int64_t ix = (tile % tiles_x) * (1 << TILE_SHIFT) + (in & TILE_MASK);
+                int64_t iy = (tile / tiles_x) * (1 << TILE_SHIFT) + (in >> TILE_SHIFT);
+                for (int o = 0; o < O; o++) {
+                    int64_t cx = ix + offs[2 * o], cy = iy + offs[2 * o + 1];
+                    int64_t cc = flat(&g, cx, cy);
+                    if (mark[cc] & M_RECOMPUTED) continue;
+                    if (is_occupied(map[cc], fullness)) continue;
+                    map[cc] = recompute_target(map, &g, cx, cy, offs, O, fullness);
+                    mark[cc] |= M_RECOMPUTED;
+                    tmask[cc >> (2 * TILE_SHIFT)] = 1;
+                    if ((size_t)nrec >= rec_cap) {
+                        rec_cap = rec_cap ? 2 * rec_cap : 4096;
+                        recomputed = (int64_t *)realloc(recomputed, sizeof(int64_t) * rec_cap);
+                    }
+                    recomputed[nrec++] = cc;
+                }
             }
+            for (int64_t i = 0; i < n; i++) mark[touched[i]] = 0;
+            for (int64_t i = 0; i < nrec; i++) mark[recomputed[i]] = 0;
         }
         free(mark);
+        free(slot);
         free(touched);
-        free(before);
-        free(hits);
+        free(hcell);
+        free(hsum);
+        free(dirty);
+        free(recomputed);
     }
-    free(offs);
+}
+
+/* Copy tiles `tiles (n,)` of map `src` to the same tiles of map `dst` (maps of map_words words,
+ * tiles of 1024 words). Torch's indexed writes touch every page of a tensor; this touches only
+ * the tiles copied, so maps allocated as lazily-zeroed memory stay small. */
+void copy_tiles(int32_t *words, int64_t map_words, int64_t dst, int64_t src, const int64_t *tiles,
+                int64_t n, int64_t dst_offset) {
+    const int64_t tw = (int64_t)1 << (2 * TILE_SHIFT);
+    for (int64_t i = 0; i < n; i++) {
+        memcpy(words + dst * map_words + (tiles[i] + dst_offset) * tw,
+               words + src * map_words + tiles[i] * tw, sizeof(int32_t) * (size_t)tw);
+    }
+}
+
+/* Growth: copy tiles of every map of `old_words` (P maps, tiles_x_old wide) into `new_words`
+ * (tiles_x_new wide) shifted by (left, bottom) tiles. */
+void regrid_tiles(const int32_t *old_words, int64_t old_map_words, int64_t old_tiles_x,
+                  int32_t *new_words, int64_t new_map_words, int64_t new_tiles_x, int64_t P,
+                  const int64_t *tiles, int64_t n, int64_t left, int64_t bottom) {
+    const int64_t tw = (int64_t)1 << (2 * TILE_SHIFT);
+    for (int64_t p = 0; p < P; p++) {
+        for (int64_t i = 0; i < n; i++) {
+            int64_t t = tiles[i];
+            int64_t nt = (t / old_tiles_x + bottom) * new_tiles_x + (t % old_tiles_x + left);
+            memcpy(new_words + p * new_map_words + nt * tw, old_words + p * old_map_words + t * tw,
+                   sizeof(int32_t) * (size_t)tw);
+        }
+    }
 }
