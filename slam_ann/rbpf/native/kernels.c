@@ -198,6 +198,22 @@ static inline int32_t quantize(float frac) {
     return q < -SUBCELL / 2 ? -SUBCELL / 2 : (q > SUBCELL / 2 ? SUBCELL / 2 : q);
 }
 
+/* Per-thread scratch reused across calls: a mark byte and a hit slot per cell. Marks are cleared
+ * after each particle (only the cells touched), so a buffer is zeroed once, when it grows. */
+static _Thread_local uint8_t *tl_mark = NULL;
+static _Thread_local int32_t *tl_slot = NULL;
+static _Thread_local int64_t tl_cap = 0;
+
+static int scratch(int64_t cells) {
+    if (cells <= tl_cap) return 1;
+    free(tl_mark);
+    free(tl_slot);
+    tl_mark = (uint8_t *)calloc((size_t)cells, 1);
+    tl_slot = (int32_t *)malloc(sizeof(int32_t) * (size_t)cells);
+    tl_cap = (tl_mark && tl_slot) ? cells : 0;
+    return tl_cap > 0;
+}
+
 /* One scan into every particle's map. rot (P, 4), shift (P, 2); free_pts (F, 2), hit_pts (E, 2)
  * robot-frame points; offs (O, 2) the window; tile_mask (P, TH*TW) bytes set for written tiles. */
 void integrate(int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
@@ -208,8 +224,9 @@ void integrate(int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
     Geometry g = {width, height, tiles_x, map_words};
 #pragma omp parallel num_threads(nthreads)
     {
-        uint8_t *mark = (uint8_t *)calloc((size_t)map_words, 1);
-        int32_t *slot = (int32_t *)calloc((size_t)map_words, sizeof(int32_t));
+        scratch(map_words);
+        uint8_t *mark = tl_mark;
+        int32_t *slot = tl_slot;
         int64_t *touched = (int64_t *)malloc(sizeof(int64_t) * (size_t)(F + E + 1));
         int64_t *hcell = (int64_t *)malloc(sizeof(int64_t) * (size_t)(E + 1));
         int32_t *hsum = (int32_t *)malloc(sizeof(int32_t) * 3 * (size_t)(E + 1));
@@ -324,8 +341,6 @@ void integrate(int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
             for (int64_t i = 0; i < n; i++) mark[touched[i]] = 0;
             for (int64_t i = 0; i < nrec; i++) mark[recomputed[i]] = 0;
         }
-        free(mark);
-        free(slot);
         free(touched);
         free(hcell);
         free(hsum);
