@@ -24,6 +24,7 @@ tiles a particle touched. Memory follows the area mapped, not the map's bounding
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import torch
@@ -77,10 +78,17 @@ def is_occupied(visits: torch.Tensor, hits: torch.Tensor, fullness_threshold: fl
     return (visits > 0) & (hits.to(torch.float32) > fullness_threshold * visits.to(torch.float32))
 
 
-def dense(words: torch.Tensor, width: int, height: int) -> torch.Tensor:
-    """One map's tiled words ``(TH*TW*1024,)`` as a dense ``(H, W)`` grid (row 0 = bottom)."""
+def dense(words: torch.Tensor, width: int, height: int,
+          tiles: tuple[int, int, int, int] | None = None) -> torch.Tensor:
+    """One map's tiled words ``(TH*TW*1024,)`` as a dense ``(H, W)`` grid (row 0 = bottom); with
+    ``tiles = (tx0, ty0, tx1, ty1)`` only that block of tiles, ``((ty1-ty0)*32, (tx1-tx0)*32)``."""
     tw, th = tiles_for(width, height)
-    grid = words.view(th, tw, TILE, TILE).permute(0, 2, 1, 3).reshape(th * TILE, tw * TILE)
+    blocks = words.view(th, tw, TILE, TILE)
+    if tiles is not None:
+        tx0, ty0, tx1, ty1 = tiles
+        blocks = blocks[ty0:ty1, tx0:tx1]
+        return blocks.permute(0, 2, 1, 3).reshape((ty1 - ty0) * TILE, (tx1 - tx0) * TILE)
+    grid = blocks.permute(0, 2, 1, 3).reshape(th * TILE, tw * TILE)
     return grid[:height, :width]
 
 
@@ -93,13 +101,23 @@ def from_dense(grid: torch.Tensor) -> torch.Tensor:
     return padded.view(th, TILE, tw, TILE).permute(0, 2, 1, 3).reshape(-1).contiguous()
 
 
-def occupancy(words: torch.Tensor, width: int, height: int) -> torch.Tensor:
-    """``(H, W)`` occupancy probability ``hits / visits`` (float32, NaN where never visited)."""
-    w = dense(words, width, height)
-    visits = ((w >> VISITS_SHIFT) & 0xFF).to(torch.float32)
-    hits = ((w >> HITS_SHIFT) & MAX_HITS).to(torch.float32)
-    del w
-    return (hits / visits).masked_fill_(visits == 0, float("nan"))
+def occupancy(words: torch.Tensor, width: int, height: int,
+              tiles: tuple[int, int, int, int] | None = None) -> torch.Tensor:
+    """``(H, W)`` occupancy probability ``hits / visits`` (float32, NaN where never visited), or
+    of the block ``tiles`` (see ``dense``).
+
+    Reads the count bytes in place (little-endian: byte 3 of a word is visits, the top nibble of
+    byte 2 is hits), so no full-size integer copy of the map is made.
+    """
+    if sys.byteorder == "little":
+        b = words.view(torch.uint8).view(-1, 4)
+        v_bytes, h_bytes = b[:, 3].contiguous(), (b[:, 2] >> 4).contiguous()
+    else:
+        v_bytes = ((words >> VISITS_SHIFT) & 0xFF).to(torch.uint8)
+        h_bytes = ((words >> HITS_SHIFT) & MAX_HITS).to(torch.uint8)
+    visits = dense(v_bytes, width, height, tiles).to(torch.float32)
+    hits = dense(h_bytes, width, height, tiles).to(torch.float32)
+    return hits.div_(visits).masked_fill_(visits == 0, float("nan"))
 
 
 @dataclass(frozen=True)

@@ -350,10 +350,20 @@ class RBPF:
         return Trajectory(np.array(h.stamps), np.array(poses[::-1]))
 
     def occupancy_map(self, trial: int, particle: int) -> OccupancyMap:
-        """The particle's map as occupancy probability (hits / visits, NaN where unvisited)."""
+        """The particle's map as occupancy probability (hits / visits, NaN where unvisited),
+        cropped to the tiles it has written (map_server origin and size follow the crop)."""
         g = self.state.grid
-        occ = occupancy(self.state.words[trial, particle], g.width, g.height).cpu().numpy()
-        return OccupancyMap(occ, g)
+        tw, th = tiles_for(g.width, g.height)
+        written = self.state.tile_mask[trial, particle].view(th, tw)
+        ys, xs = torch.nonzero(written, as_tuple=True)
+        if not len(ys):
+            return OccupancyMap(np.full(g.shape, np.nan, dtype=np.float32), g)
+        box = (int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1)
+        occ = occupancy(self.state.words[trial, particle], g.width, g.height, box)
+        crop = GridSpec(round(g.origin_x + box[0] * TILE * g.resolution, 9),
+                        round(g.origin_y + box[1] * TILE * g.resolution, 9), g.resolution,
+                        occ.shape[1], occ.shape[0])
+        return OccupancyMap(occ.cpu().numpy(), crop)
 
     def run(self, log: ScanLog, progress: bool = False) -> SlamResult:
         """Run every reading of ``log`` and return the best particle's map and path per trial."""

@@ -198,20 +198,28 @@ static inline int32_t quantize(float frac) {
     return q < -SUBCELL / 2 ? -SUBCELL / 2 : (q > SUBCELL / 2 ? SUBCELL / 2 : q);
 }
 
-/* Per-thread scratch reused across calls: a mark byte and a hit slot per cell. Marks are cleared
- * after each particle (only the cells touched), so a buffer is zeroed once, when it grows. */
+/* Per-thread scratch reused across calls: a mark byte per cell, cleared after each particle
+ * (only the cells touched), so the buffer is zeroed once, when it grows. */
 static _Thread_local uint8_t *tl_mark = NULL;
-static _Thread_local int32_t *tl_slot = NULL;
 static _Thread_local int64_t tl_cap = 0;
 
-static int scratch(int64_t cells) {
-    if (cells <= tl_cap) return 1;
-    free(tl_mark);
-    free(tl_slot);
-    tl_mark = (uint8_t *)calloc((size_t)cells, 1);
-    tl_slot = (int32_t *)malloc(sizeof(int32_t) * (size_t)cells);
-    tl_cap = (tl_mark && tl_slot) ? cells : 0;
-    return tl_cap > 0;
+static uint8_t *scratch(int64_t cells) {
+    if (cells > tl_cap) {
+        free(tl_mark);
+        tl_mark = (uint8_t *)calloc((size_t)cells, 1);
+        tl_cap = tl_mark ? cells : 0;
+    }
+    return tl_mark;
+}
+
+typedef struct {
+    int64_t cell;
+    int32_t qx, qy;
+} Hit;
+
+static int hit_order(const void *a, const void *b) {
+    int64_t x = ((const Hit *)a)->cell, y = ((const Hit *)b)->cell;
+    return (x > y) - (x < y);
 }
 
 /* One scan into every particle's map. rot (P, 4), shift (P, 2); free_pts (F, 2), hit_pts (E, 2)
@@ -224,10 +232,9 @@ void integrate(int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
     Geometry g = {width, height, tiles_x, map_words};
 #pragma omp parallel num_threads(nthreads)
     {
-        scratch(map_words);
-        uint8_t *mark = tl_mark;
-        int32_t *slot = tl_slot;
+        uint8_t *mark = scratch(map_words);
         int64_t *touched = (int64_t *)malloc(sizeof(int64_t) * (size_t)(F + E + 1));
+        Hit *hits = (Hit *)malloc(sizeof(Hit) * (size_t)(E + 1));
         int64_t *hcell = (int64_t *)malloc(sizeof(int64_t) * (size_t)(E + 1));
         int32_t *hsum = (int32_t *)malloc(sizeof(int32_t) * 3 * (size_t)(E + 1));
         int64_t *dirty = (int64_t *)malloc(sizeof(int64_t) * (size_t)(F + E + 1));
@@ -247,22 +254,12 @@ void integrate(int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
                 float fx = clampf(floorf(u), (float)border, (float)(width - 1 - border));
                 float fy = clampf(floorf(v), (float)border, (float)(height - 1 - border));
                 int64_t c = flat(&g, (int64_t)fx, (int64_t)fy);
-                if (j >= F) { /* collect this scan's hits per cell (sum of sub-cell offsets) */
-                    int32_t qx = quantize(u - fx), qy = quantize(v - fy);
-                    if (!(mark[c] & M_HIT)) {
-                        mark[c] |= M_HIT;
-                        slot[c] = (int32_t)nh;
-                        hcell[nh] = c;
-                        hsum[3 * nh] = qx;
-                        hsum[3 * nh + 1] = qy;
-                        hsum[3 * nh + 2] = 1;
-                        nh++;
-                    } else {
-                        int32_t q = slot[c];
-                        hsum[3 * q] += qx;
-                        hsum[3 * q + 1] += qy;
-                        hsum[3 * q + 2] += 1;
-                    }
+                if (j >= F) { /* this scan's hits: cell and sub-cell position */
+                    Hit *hp = hits + (j - F);
+                    hp->cell = c;
+                    hp->qx = quantize(u - fx);
+                    hp->qy = quantize(v - fy);
+                    mark[c] |= M_HIT;
                 }
                 if (mark[c] & M_VISITED) continue;
                 mark[c] |= M_VISITED;
@@ -276,6 +273,18 @@ void integrate(int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
                     hh >>= 1;
                 }
                 map[c] = make_word(vv, hh, w_has(w), w_tx(w), w_ty(w));
+            }
+            /* Group the hits by cell (sorted by index): per cell the sum of sub-cell offsets. */
+            qsort(hits, (size_t)E, sizeof(Hit), hit_order);
+            for (int64_t e = 0; e < E; e++) {
+                if (nh == 0 || hcell[nh - 1] != hits[e].cell) {
+                    hcell[nh] = hits[e].cell;
+                    hsum[3 * nh] = hsum[3 * nh + 1] = hsum[3 * nh + 2] = 0;
+                    nh++;
+                }
+                hsum[3 * (nh - 1)] += hits[e].qx;
+                hsum[3 * (nh - 1) + 1] += hits[e].qy;
+                hsum[3 * (nh - 1) + 2] += 1;
             }
             /* Hit pass: one hit per endpoint cell; occupied cells keep their mean hit point. */
             for (int64_t q = 0; q < nh; q++) {
@@ -342,6 +351,7 @@ void integrate(int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
             for (int64_t i = 0; i < nrec; i++) mark[recomputed[i]] = 0;
         }
         free(touched);
+        free(hits);
         free(hcell);
         free(hsum);
         free(dirty);
