@@ -371,11 +371,25 @@ def run_evaluate(
     slam_info: dict[str, dict] = {}
     for name, clog in logs.items():
         t0 = time.perf_counter()
-        rbpf = RBPF(cfg.slam, clog.laser, clog.angles, trials=cfg.trials, seed=cfg.seed,
-                    device=cfg.device, backend=cfg.backend)
-        log.info("%s: %d scans of %d beams; %d trial(s) x %d particles on %s (%s kernels)",
-                 name, clog.num_scans, clog.num_beams, cfg.trials, cfg.slam.particles,
-                 rbpf.device, rbpf.backend)
+        rbpf = RBPF(
+            cfg.slam,
+            clog.laser,
+            clog.angles,
+            trials=cfg.trials,
+            seed=cfg.seed,
+            device=cfg.device,
+            backend=cfg.backend,
+        )
+        log.info(
+            "%s: %d scans of %d beams; %d trial(s) x %d particles on %s (%s kernels)",
+            name,
+            clog.num_scans,
+            clog.num_beams,
+            cfg.trials,
+            cfg.slam.particles,
+            rbpf.device,
+            rbpf.backend,
+        )
         result = rbpf.run(clog, progress=cfg.progress)
         timings[f"slam_{name}"] = time.perf_counter() - t0
         maps = save_trials(result, out / name, cfg.previews)
@@ -391,15 +405,21 @@ def run_evaluate(
                     seed=cfg.seed + k,
                     estimate=result.trajectories[k],
                     reference=reference,
-                    extra={"best_particle": int(result.best_particles[k]),
-                           "processed_scans": int(result.processed)},
+                    extra={
+                        "best_particle": int(result.best_particles[k]),
+                        "processed_scans": int(result.processed),
+                    },
                     **align_kwargs,
                 )
             )
         timings[f"score_{name}"] = time.perf_counter() - t0
         results[name] = trials
-        slam_info[name] = {"wall_time_s": result.wall_time, "processed": result.processed,
-                           "readings": result.readings, "backend": rbpf.backend}
+        slam_info[name] = {
+            "wall_time_s": result.wall_time,
+            "processed": result.processed,
+            "readings": result.readings,
+            "backend": rbpf.backend,
+        }
 
     condition = cfg.objective_condition or (WITH if cfg.corrector else WITHOUT)
     metadata = {
@@ -471,11 +491,18 @@ def _task(cfg: DictConfig) -> float:
         if not multirun:
             raise
         # One failing job must not stop the others: record it; NaN tells a sweeper it failed.
-        write_text_atomic(out / FAILED, json.dumps({
-            "error": f"{type(err).__name__}: {err}",
-            "traceback": traceback.format_exc(),
-            "overrides": list(hc.overrides.task),
-        }, indent=2) + "\n")
+        write_text_atomic(
+            out / FAILED,
+            json.dumps(
+                {
+                    "error": f"{type(err).__name__}: {err}",
+                    "traceback": traceback.format_exc(),
+                    "overrides": list(hc.overrides.task),
+                },
+                indent=2,
+            )
+            + "\n",
+        )
         log.error("%s: failed: %s: %s (see %s)", out, type(err).__name__, err, FAILED)
         return math.nan
     print(summary_table(res.report.render_markdown()))
@@ -492,4 +519,3 @@ def main(cfg: DictConfig) -> float:
 
 if __name__ == "__main__":
     main()
-

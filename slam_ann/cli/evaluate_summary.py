@@ -65,8 +65,13 @@ def collect(folder: str | Path) -> list[dict[str, Any]]:
         obj = ev.get("objective") or {}
         meta = data.get("metadata", {})
         for name, c in data["conditions"].items():
-            row = dict(base, input=meta.get("input"), condition=name, trials=c.get("n_trials"),
-                       status="finished")
+            row = dict(
+                base,
+                input=meta.get("input"),
+                condition=name,
+                trials=c.get("n_trials"),
+                status="finished",
+            )
             for m in METRICS:
                 s = c["mapscore"][m]
                 row[f"mapscore_{m}_mean"], row[f"mapscore_{m}_std"] = s["mean"], s["std"]
@@ -166,8 +171,12 @@ class EvaluateSummaryCallback(_HydraCallback):
         except Exception as err:  # noqa: BLE001 - a summary failure must not hide the runs
             log.error("evaluation summary of %s failed: %s", folder, err)
             return
-        log.info("evaluation summary: %s/summary.md (%d jobs, %d failed)", folder,
-                 summary["jobs"], summary["failed"])
+        log.info(
+            "evaluation summary: %s/summary.md (%d jobs, %d failed)",
+            folder,
+            summary["jobs"],
+            summary["failed"],
+        )
         print(summary["markdown"])
 
 

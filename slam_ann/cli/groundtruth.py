@@ -55,9 +55,9 @@ class GroundTruthAppConfig:
 
     ``method``: see the module doc. ``world``: the ``world`` config group (``world=<name>``, or
     ``world=<map.yaml>``, rewritten as for ``slam-ann-simulate``; its ``resolution`` and
-    ``margin`` set the truth's grid) for ``world`` / ``observed``; ``input``: a log (``observed``, ``poses``, ``slam``); ``poses``: a
-    TUM trajectory of the base for ``poses`` (null: the log's ground truth), interpolated at the
-    scan stamps. ``slam``: the RBPF parameters
+    ``margin`` set the truth's grid) for ``world`` / ``observed``; ``input``: a log
+    (``observed``, ``poses``, ``slam``); ``poses``: a TUM trajectory of the base for ``poses``
+    (null: the log's ground truth), interpolated at the scan stamps. ``slam``: the RBPF parameters
     (``poses`` uses its cell size, ranges and ``occ_thresh``); ``seed``: the RBPF's seed.
     """
 
@@ -137,8 +137,11 @@ def build_ground_truth(cfg: GroundTruthAppConfig) -> tuple[OccupancyMap, dict, o
         torch.set_num_threads(cfg.threads)
     scan_log = open_log(cfg.input, cfg.input_opts) if cfg.input else None
     method = _pick_method(cfg, scan_log)
-    info: dict = {"method": method, "world": None if cfg.world is None else cfg.world.name,
-                  "input": cfg.input}
+    info: dict = {
+        "method": method,
+        "world": None if cfg.world is None else cfg.world.name,
+        "input": cfg.input,
+    }
     result = None
     if method in ("world", "observed"):
         world = load_world(cfg.world)  # a WorldConfig: built-in, corridor parameters or map
@@ -159,10 +162,22 @@ def build_ground_truth(cfg: GroundTruthAppConfig) -> tuple[OccupancyMap, dict, o
     else:
         from slam_ann.rbpf.filter import RBPF
 
-        rbpf = RBPF(cfg.slam, scan_log.laser, scan_log.angles, trials=1, seed=cfg.seed,
-                    device=cfg.device, backend=cfg.backend)
-        log.info("%s: %d scans; RBPF with %d particles (%s kernels)", scan_log.source,
-                 scan_log.num_scans, cfg.slam.particles, rbpf.backend)
+        rbpf = RBPF(
+            cfg.slam,
+            scan_log.laser,
+            scan_log.angles,
+            trials=1,
+            seed=cfg.seed,
+            device=cfg.device,
+            backend=cfg.backend,
+        )
+        log.info(
+            "%s: %d scans; RBPF with %d particles (%s kernels)",
+            scan_log.source,
+            scan_log.num_scans,
+            cfg.slam.particles,
+            rbpf.backend,
+        )
         result = rbpf.run(scan_log, progress=cfg.progress)
         truth = gmapping_trinary(result.maps[0], cfg.slam.occ_thresh)
         info["source"] = (

@@ -153,5 +153,6 @@ class ScanLog:
         )
 
     def with_ranges(self, ranges: np.ndarray) -> ScanLog:
-        """The same log with ``ranges (T, B)`` replaced (e.g. by corrected readings)."""
-        return replace(self, ranges=ranges)
+        """The same log with ``ranges (T, B)`` replaced (e.g. by corrected readings); the copy has
+        its own ``meta``."""
+        return replace(self, ranges=ranges, meta=dict(self.meta))
