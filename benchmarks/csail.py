@@ -47,7 +47,8 @@ def child(args) -> None:
 
     t0 = time.perf_counter()
     log = read_carmen(args.log, max_range=80.0, time_offset=args.time_offset)
-    cfg = slam_config("gmapping_carmen", particles=args.particles)
+    overrides = dict(kv.split("=", 1) for kv in args.set)
+    cfg = slam_config("gmapping_carmen", particles=args.particles, **overrides)
     rbpf = RBPF(cfg, log.laser, log.angles, trials=args.trials, seed=args.seed,
                 device=args.device, backend=args.backend)
     result = rbpf.run(log)
@@ -77,6 +78,8 @@ def run_child(args, seed: int, trials: int) -> dict:
            "--trials", str(trials), "--log", str(args.log), "--reference", str(args.reference),
            "--particles", str(args.particles), "--device", args.device, "--backend", args.backend,
            "--time-offset", str(args.time_offset)]
+    if args.set:
+        cmd += ["--set", *args.set]
     if args.threads:
         cmd += ["--threads", str(args.threads)]
     if args.save_map and seed == args.seeds[0]:
@@ -122,8 +125,11 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=None, help="torch/OpenMP threads (default all)")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--backend", default="auto")
-    ap.add_argument("--time-offset", type=float, default=0.0)
+    ap.add_argument("--time-offset", type=float, default=-0.1,
+                    help="odometry lag (s); -0.1 undoes the CSAIL log's (input_opts=mit_csail)")
     ap.add_argument("--save-map", default=None, help="folder for the first seed's map and path")
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="GMapping parameter overrides, e.g. --set match_target=mean_hits")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
     ap.add_argument("--trials", type=int, default=1, help=argparse.SUPPRESS)

@@ -1,6 +1,7 @@
 # CARMEN logs (../shared/datasets/*.clf.gz) read as GMapping reads them: odometry from the pose
 # fields of each FLASER line, readings above 80 m dropped. The MIT CSAIL log seems to lag about
-# 0.1 s between laser and odometry (datasets/README.md); try time_offset=0.1 there.
+# 0.1 s between laser and odometry (datasets/README.md): input_opts=mit_csail sets
+# time_offset=-0.1 (the pose of scan t is the odometry 0.1 s earlier), as measured there.
 format: carmen
 time_offset: 0.0
 carmen:

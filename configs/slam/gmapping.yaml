@@ -33,6 +33,7 @@ lasamplestep: 0.005
 fullness_threshold: 0.1   # GMapping's hard-coded occupied test for matching (hits/visits > 0.1)
 occ_thresh: 0.25          # slam_gmapping's occ_thresh for the published (saved) map
 max_rounds: 40            # cap on hill-climb rounds (GMapping: none)
+match_target: centres     # centres | mean_hits (GMapping): what an endpoint's distance is to
 deskew: true              # undo a spinning head's motion skew from per-beam times
 map_margin: 20.0          # m around the computed extent (lazily allocated on CPU)
 on_outside: grow          # grow | error when a scan leaves the map

@@ -14,6 +14,13 @@ from enum import Enum
 from slam_ann.errors import ConfigError
 
 
+class MatchTarget(Enum):
+    """What a beam endpoint's distance is measured to (see ``slam_ann.rbpf.likelihood``)."""
+
+    centres = "centres"
+    mean_hits = "mean_hits"
+
+
 class OnOutside(Enum):
     """What to do when a scan reaches beyond the map."""
 
@@ -41,7 +48,9 @@ class GMappingConfig:
 
     Ours: ``fullness_threshold`` (GMapping's hard-coded 0.1: a cell is occupied for matching when
     hits/visits exceed it), ``occ_thresh`` (slam_gmapping's threshold for the published map),
-    ``max_rounds`` (cap on batched hill-climb rounds), ``deskew`` (undo a spinning head's motion skew from
+    ``max_rounds`` (cap on batched hill-climb rounds), ``match_target`` (``centres``: score
+    endpoints by the distance between cell centres; ``mean_hits``: to the mean hit point, as
+    GMapping), ``deskew`` (undo a spinning head's motion skew from
     per-beam times), ``map_margin`` (m added around the computed extent: on CPU the maps are
     zeroed lazily, so a generous extent costs address space, not RAM), ``on_outside``
     (``grow``/``error`` when data leave the map), ``chunk_samples`` (ray samples per map-update
@@ -80,6 +89,7 @@ class GMappingConfig:
     fullness_threshold: float = 0.1
     occ_thresh: float = 0.25
     max_rounds: int = 40
+    match_target: MatchTarget = MatchTarget.centres
     deskew: bool = True
     map_margin: float = 20.0
     on_outside: OnOutside = OnOutside.grow

@@ -17,7 +17,7 @@ from slam_ann.grid.cells import TILE_CELLS, FieldTable
 from slam_ann.grid.frame import grid_transform
 from slam_ann.grid.occupancy import MapGeometry, integrate_scan
 from slam_ann.grid.spec import GridSpec
-from slam_ann.rbpf.config import GMappingConfig
+from slam_ann.rbpf.config import GMappingConfig, MatchTarget
 from slam_ann.rbpf.likelihood import pose_scores
 from slam_ann.rbpf.scanmatch import climb_round
 
@@ -44,6 +44,7 @@ class Kernels:
         self.table = table
         self.device = device
         self.compiled = bool(use_compile)
+        self.mean_hits = cfg.match_target is MatchTarget.mean_hits
         wrap = self._compile if use_compile else (lambda f: f)
         self._scores = wrap(pose_scores)
         self._round = wrap(climb_round)
@@ -74,7 +75,7 @@ class Kernels:
         scale, none = (t.loglik_scale, t.null_loglik) if loglik else (t.score_scale, 0.0)
         return self._scores(flat_words, map_ids, poses, points, _origin(grid, self.device),
                             grid.resolution, g.width, g.height, g.tiles_x, g.map_words, scale,
-                            not loglik, none)
+                            not loglik, none, self.mean_hits)
 
     def scan_match(self, flat_words, grid: GridSpec, poses, points):
         """Hill-climb ``poses (P, 3)``; returns ``(matched (P, 3), score (P,), rounds)``."""
@@ -86,7 +87,8 @@ class Kernels:
         geo = (grid.resolution, g.width, g.height, g.tiles_x, g.map_words, self.table.score_scale)
         ids = torch.arange(P, device=dev)
         cur = poses.clone()
-        cur_score = self._scores(flat_words, ids, cur, points, origin, *geo, True, 0.0)
+        cur_score = self._scores(flat_words, ids, cur, points, origin, *geo, True, 0.0,
+                                 self.mean_hits)
         best = torch.full_like(cur_score, -1.0)
         steps = torch.tensor([cfg.lstep, cfg.lstep, cfg.astep], dtype=poses.dtype, device=dev)
         steps = steps.expand(P, 3).clone()
@@ -100,7 +102,7 @@ class Kernels:
                 best, steps, refinements = best.repeat(2), steps.repeat(2, 1), refinements.repeat(2)
             cur, cur_score, best, steps, refinements, keep = self._round(
                 flat_words, ids, cur, cur_score, best, steps, refinements, points, origin,
-                *geo, cfg.iterations,
+                *geo, cfg.iterations, self.mean_hits,
             )
             if not bool(keep.all()):
                 done = ~keep
@@ -162,6 +164,7 @@ class NativeKernels:
         self.lib = lib
         self.device = torch.device("cpu")
         self.offsets = table.offsets.to(torch.int32).contiguous()
+        self.mean_hits = int(cfg.match_target is MatchTarget.mean_hits)
 
     @staticmethod
     def _threads() -> int:
@@ -182,8 +185,8 @@ class NativeKernels:
         out = torch.empty(poses.shape[0], dtype=torch.float32)
         self.lib.score_poses(_ptr(flat_words), g.width, g.height, g.tiles_x, g.map_words,
                              _ptr(ids), _ptr(rot), _ptr(shift), poses.shape[0], _ptr(pts),
-                             pts.shape[0], scale, int(not loglik), none, _ptr(out),
-                             self._threads())
+                             pts.shape[0], scale, int(not loglik), none, self.mean_hits,
+                             _ptr(out), self._threads())
         return out
 
     def scan_match(self, flat_words, grid: GridSpec, poses, points):
@@ -198,7 +201,8 @@ class NativeKernels:
         origin = _origin(grid, "cpu")  # held: ctypes gets only its address
         self.lib.climb(_ptr(flat_words), g.width, g.height, g.tiles_x, g.map_words, P, _ptr(out),
                        _ptr(origin), grid.resolution, _ptr(pts), pts.shape[0],
-                       self.table.score_scale, cfg.lstep, cfg.astep, cfg.iterations,
+                       self.table.score_scale, self.mean_hits, cfg.lstep, cfg.astep,
+                       cfg.iterations,
                        cfg.max_rounds, _ptr(score), _ptr(rounds), self._threads())
         return out, score, int(rounds.max()) if P else 0
 

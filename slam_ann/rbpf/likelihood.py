@@ -6,8 +6,14 @@ occupied cell and, with ``mu`` the offset from ``p`` to that cell's mean hit poi
 ``exp(-|mu|^2 / sigma)`` to the score and ``-|mu|^2 / lsigma`` to the log-likelihood
 (``-0.5 / lsigma`` when the window holds none). Here the search is precomputed per cell (the
 target point of ``slam_ann.grid.cells``: the occupied cell's mean hit point nearest to the cell's
-centre) and read with one gather. Departures from GMapping, on purpose: the target is chosen by
-distance to the cell centre, not to ``p``; the "free cell behind the hit" test is dropped.
+centre); the per-beam values at the four cell centres around ``p`` are interpolated
+bilinearly, so the score is continuous in the pose. By default (``match_target: centres``) a
+beam's ``|mu|`` is the distance between the cell centre and the occupied cell's centre, which
+keeps a straight wall's score the same all along it; ``mean_hits`` uses the mean hit point
+itself, as GMapping, which adds a cell-sized ripple along walls (measured: 2x the trajectory error
+in the simulated 2 m corridors of corridor_loop). Departures from GMapping, on purpose: the
+interpolated four-cell read replaces its per-endpoint window search; the "free cell behind the
+hit" test is dropped.
 
 The functions here are pure tensor programs without data-dependent control flow, so
 ``torch.compile`` can fuse them (see ``slam_ann.rbpf.kernels``).
@@ -21,6 +27,22 @@ from slam_ann.grid.cells import SUBCELL, TARGET_BIT, flat_index
 from slam_ann.grid.frame import grid_transform, to_cells
 
 
+def target_d2(u, v, cx, cy, w, mean_hits: bool) -> torch.Tensor:
+    """Squared distance (cells^2) from endpoints ``(u, v)`` to what the words ``w`` of cells
+    ``(cx, cy)`` name: the target point itself (``mean_hits``, GMapping's mean hit point) or the
+    centre of the occupied cell it lies in (distance between cell centres: a straight wall then
+    scores the same all along it)."""
+    tx = (((w >> 8) & 0xFF) ^ 0x80) - 0x80
+    ty = ((w & 0xFF) ^ 0x80) - 0x80
+    if mean_hits:
+        dx = u - (cx + 0.5 + tx.to(torch.float32) / SUBCELL)
+        dy = v - (cy + 0.5 + ty.to(torch.float32) / SUBCELL)
+        return dx * dx + dy * dy
+    ox = (tx + SUBCELL // 2) >> 5
+    oy = (ty + SUBCELL // 2) >> 5
+    return (ox * ox + oy * oy).to(torch.float32)
+
+
 def endpoint_values(
     flat_words: torch.Tensor,
     base: torch.Tensor,
@@ -31,25 +53,33 @@ def endpoint_values(
     scale: float,
     is_score: bool,
     none: float,
+    mean_hits: bool,
 ) -> torch.Tensor:
     """Sum over beams of the per-endpoint value.
 
     ``flat_words (P*MW,)`` int32, ``base (R, 1)`` int64 first word of each row's map,
-    ``uv (R, B, 2)`` float32 endpoints in cell units. With ``d2`` the squared distance (cells^2)
-    to the endpoint cell's target, a beam adds ``exp(scale * d2)`` (``is_score``) or
-    ``scale * d2``, and ``none`` without a target. Returns ``(R,)`` float32.
+    ``uv (R, B, 2)`` float32 endpoints in cell units. At each of the four cell centres around an
+    endpoint the value is ``exp(scale * d2)`` (``is_score``) or ``scale * d2`` with ``d2`` from
+    ``target_d2`` (``none`` without a target); the four are interpolated bilinearly.
+    Returns ``(R,)`` float32.
     """
-    fx = uv[..., 0].floor().clamp(0, width - 1)
-    fy = uv[..., 1].floor().clamp(0, height - 1)
-    w = flat_words[base + flat_index(fx.to(torch.int64), fy.to(torch.int64), tiles_x)]
-    has = (w & TARGET_BIT) != 0
-    tx = (((w >> 8) & 0xFF) ^ 0x80) - 0x80
-    ty = ((w & 0xFF) ^ 0x80) - 0x80
-    dx = uv[..., 0] - (fx + 0.5 + tx.to(torch.float32) / SUBCELL)
-    dy = uv[..., 1] - (fy + 0.5 + ty.to(torch.float32) / SUBCELL)
-    d2 = dx * dx + dy * dy
-    value = torch.exp(scale * d2) if is_score else scale * d2
-    return torch.where(has, value, torch.full_like(value, none)).sum(-1)
+    u, v = uv[..., 0], uv[..., 1]
+    x0 = (u - 0.5).floor().clamp(0, width - 2)
+    y0 = (v - 0.5).floor().clamp(0, height - 2)
+    fx = ((u - 0.5) - x0).clamp(0.0, 1.0)
+    fy = ((v - 0.5) - y0).clamp(0.0, 1.0)
+
+    def corner(cx, cy):
+        w = flat_words[base + flat_index(cx.to(torch.int64), cy.to(torch.int64), tiles_x)]
+        d2 = target_d2(u, v, cx, cy, w, mean_hits)
+        value = torch.exp(scale * d2) if is_score else scale * d2
+        return torch.where((w & TARGET_BIT) != 0, value, torch.full_like(value, none))
+
+    v00, v10 = corner(x0, y0), corner(x0 + 1.0, y0)
+    v01, v11 = corner(x0, y0 + 1.0), corner(x0 + 1.0, y0 + 1.0)
+    bottom = v00 + fx * (v10 - v00)
+    top = v01 + fx * (v11 - v01)
+    return (bottom + fy * (top - bottom)).sum(-1)
 
 
 def pose_scores(
@@ -66,6 +96,7 @@ def pose_scores(
     scale: float,
     is_score: bool,
     none: float,
+    mean_hits: bool = False,
 ) -> torch.Tensor:
     """Score (``is_score``) or log-likelihood of each pose against its particle's map.
 
@@ -75,4 +106,5 @@ def pose_scores(
     rot, shift = grid_transform(poses, origin, resolution)
     uv = to_cells(points, rot, shift)
     base = (map_ids.to(torch.int64) * map_words)[:, None]
-    return endpoint_values(flat_words, base, uv, width, height, tiles_x, scale, is_score, none)
+    return endpoint_values(flat_words, base, uv, width, height, tiles_x, scale, is_score, none,
+                           mean_hits)

@@ -36,6 +36,7 @@ def climb_round(
     map_words: int,
     scale: float,
     iterations: int,
+    mean_hits: bool = False,
 ):
     """One round of the batched hill climb for ``A`` active particles (pure: returns new state).
 
@@ -53,7 +54,7 @@ def climb_round(
     cand = cur[:, None, :] + moves[None, :, :] * steps[:, None, :]  # (A, 6, 3)
     scores = pose_scores(
         flat_words, ids.repeat_interleave(6), cand.reshape(A * 6, 3), points, origin,
-        resolution, width, height, tiles_x, map_words, scale, True, 0.0,
+        resolution, width, height, tiles_x, map_words, scale, True, 0.0, mean_hits,
     ).reshape(A, 6)
     top, arg = scores.max(dim=1)
     gain = top > cur_score

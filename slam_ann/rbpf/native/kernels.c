@@ -65,29 +65,72 @@ static inline int is_occupied(int32_t w, float fullness) {
     return v > 0 && (float)h > fullness * (float)v;
 }
 
-/* Per-endpoint value: exp(score_scale * d2) (score) or loglik_scale * d2 (log-likelihood) with
- * d2 the squared distance (cells^2) to the cell's target; `none` without a target. */
+/* The squared distance (cells^2) from endpoint (u, v) to what a cell's target names: with
+ * `mean_hits`, the target point itself (GMapping's mean hit point); otherwise the centre of the
+ * occupied cell the target lies in (the distance between cell centres, which keeps a straight
+ * wall's score the same along it). */
+static inline float target_d2(float u, float v, float cx, float cy, int32_t w, int mean_hits) {
+    if (mean_hits) {
+        float dx = u - (cx + 0.5f + (float)w_tx(w) / (float)SUBCELL);
+        float dy = v - (cy + 0.5f + (float)w_ty(w) / (float)SUBCELL);
+        return dx * dx + dy * dy;
+    }
+    int32_t ox = (w_tx(w) + SUBCELL / 2) >> 5, oy = (w_ty(w) + SUBCELL / 2) >> 5;
+    return (float)(ox * ox + oy * oy);
+}
+
+/* Per-endpoint value, GMapping's exp(-|mu|^2 / sigma) (score) or -|mu|^2 / lsigma
+ * (log-likelihood), read at the four cell centres around the endpoint and interpolated bilinearly
+ * (a cell without a target contributes `none`): continuous in the endpoint. */
+#define LUT_SIZE 32 /* squared cell offsets of a window up to k = 3: at most 18 */
+
+typedef struct {
+    float scale, none;
+    int is_score, mean_hits;
+    float lut[LUT_SIZE]; /* centres mode: value by integer squared offset */
+} Scoring;
+
+static Scoring make_scoring(float scale, int is_score, float none, int mean_hits) {
+    Scoring sc = {scale, none, is_score, mean_hits, {0}};
+    for (int i = 0; i < LUT_SIZE; i++) sc.lut[i] = is_score ? expf(scale * (float)i) : scale * (float)i;
+    return sc;
+}
+
+static inline float corner_value(const int32_t *map, const Geometry *g, float u, float v, float cx,
+                                 float cy, const Scoring *sc) {
+    int32_t w = map[flat(g, (int64_t)cx, (int64_t)cy)];
+    if (!w_has(w)) return sc->none;
+    if (!sc->mean_hits) {
+        int32_t ox = (w_tx(w) + SUBCELL / 2) >> 5, oy = (w_ty(w) + SUBCELL / 2) >> 5;
+        return sc->lut[ox * ox + oy * oy];
+    }
+    float d2 = target_d2(u, v, cx, cy, w, 1);
+    return sc->is_score ? expf(sc->scale * d2) : sc->scale * d2;
+}
+
 static inline float endpoint_value(const int32_t *map, const Geometry *g, float u, float v,
-                                   float scale, int is_score, float none) {
-    float fx = clampf(floorf(u), 0.0f, (float)(g->width - 1));
-    float fy = clampf(floorf(v), 0.0f, (float)(g->height - 1));
-    int32_t w = map[flat(g, (int64_t)fx, (int64_t)fy)];
-    if (!w_has(w)) return none;
-    float dx = u - (fx + 0.5f + (float)w_tx(w) / (float)SUBCELL);
-    float dy = v - (fy + 0.5f + (float)w_ty(w) / (float)SUBCELL);
-    float d2 = dx * dx + dy * dy;
-    return is_score ? expf(scale * d2) : scale * d2;
+                                   const Scoring *sc) {
+    float uu = u - 0.5f, vv = v - 0.5f;
+    float x0 = clampf(floorf(uu), 0.0f, (float)(g->width - 2));
+    float y0 = clampf(floorf(vv), 0.0f, (float)(g->height - 2));
+    float fx = clampf(uu - x0, 0.0f, 1.0f), fy = clampf(vv - y0, 0.0f, 1.0f);
+    float v00 = corner_value(map, g, u, v, x0, y0, sc);
+    float v10 = corner_value(map, g, u, v, x0 + 1.0f, y0, sc);
+    float v01 = corner_value(map, g, u, v, x0, y0 + 1.0f, sc);
+    float v11 = corner_value(map, g, u, v, x0 + 1.0f, y0 + 1.0f, sc);
+    float bottom = v00 + fx * (v10 - v00);
+    float top = v01 + fx * (v11 - v01);
+    return bottom + fy * (top - bottom);
 }
 
 static float score_one(const int32_t *map, const Geometry *g, const float rot[4],
-                       const float shift[2], const float *pts, int64_t B, float scale,
-                       int is_score, float none) {
+                       const float shift[2], const float *pts, int64_t B, const Scoring *sc) {
     double acc = 0.0;
     for (int64_t b = 0; b < B; b++) {
         float px = pts[2 * b], py = pts[2 * b + 1];
         float u = px * rot[0] + py * rot[2] + shift[0];
         float v = px * rot[1] + py * rot[3] + shift[1];
-        acc += endpoint_value(map, g, u, v, scale, is_score, none);
+        acc += endpoint_value(map, g, u, v, sc);
     }
     return (float)acc;
 }
@@ -96,12 +139,13 @@ static float score_one(const int32_t *map, const Geometry *g, const float rot[4]
 void score_poses(const int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
                  int64_t map_words, const int64_t *map_ids, const float *rot, const float *shift,
                  int64_t R, const float *pts, int64_t B, float scale, int is_score, float none,
-                 float *out, int nthreads) {
+                 int mean_hits, float *out, int nthreads) {
     Geometry g = {width, height, tiles_x, map_words};
+    Scoring sc = make_scoring(scale, is_score, none, mean_hits);
 #pragma omp parallel for schedule(dynamic, 4) num_threads(nthreads)
     for (int64_t r = 0; r < R; r++) {
         out[r] = score_one(words + map_ids[r] * map_words, &g, rot + 4 * r, shift + 2 * r, pts,
-                           B, scale, is_score, none);
+                           B, &sc);
     }
 }
 
@@ -122,16 +166,17 @@ static const double MOVES[6][3] = {{1, 0, 0}, {-1, 0, 0}, {0, -1, 0},
 
 void climb(const int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
            int64_t map_words, int64_t P, double *poses, const double *origin, double res,
-           const float *pts, int64_t B, float scale, double lstep, double astep, int iterations,
-           int max_rounds, float *out_score, int32_t *out_rounds, int nthreads) {
+           const float *pts, int64_t B, float scale, int mean_hits, double lstep, double astep,
+           int iterations, int max_rounds, float *out_score, int32_t *out_rounds, int nthreads) {
     Geometry g = {width, height, tiles_x, map_words};
+    Scoring sc = make_scoring(scale, 1, 0.0f, mean_hits);
 #pragma omp parallel for schedule(dynamic, 1) num_threads(nthreads)
     for (int64_t p = 0; p < P; p++) {
         const int32_t *map = words + p * map_words;
         double cur[3] = {poses[3 * p], poses[3 * p + 1], poses[3 * p + 2]};
         float rot[4], shift[2];
         pose_frame(cur, origin, res, rot, shift);
-        float cur_score = score_one(map, &g, rot, shift, pts, B, scale, 1, 0.0f);
+        float cur_score = score_one(map, &g, rot, shift, pts, B, &sc);
         float best = -1.0f;
         double steps[3] = {lstep, lstep, astep};
         int refinements = 0, rounds = 0, keep = 1;
@@ -150,7 +195,7 @@ void climb(const int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
                 double cand[3];
                 for (int d = 0; d < 3; d++) cand[d] = cur[d] + MOVES[m][d] * steps[d];
                 pose_frame(cand, origin, res, rot, shift);
-                float s = score_one(map, &g, rot, shift, pts, B, scale, 1, 0.0f);
+                float s = score_one(map, &g, rot, shift, pts, B, &sc);
                 if (s > top) { /* first maximum wins, as torch.max and GMapping's order */
                     top = s;
                     memcpy(pick, cand, sizeof pick);
