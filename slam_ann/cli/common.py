@@ -16,6 +16,19 @@ T = TypeVar("T")
 log = logging.getLogger("slam_ann")
 
 
+def _allow_frozen_schemas() -> None:
+    # Our schemas are frozen dataclasses (immutable once built); OmegaConf makes a node built from
+    # a frozen dataclass read-only, so Hydra could not merge a group option into one that starts
+    # out null (e.g. `world=corridor_loop` with its nested corridor parameters). Composition must
+    # be able to write; immutability is restored when `to_object` builds the dataclasses.
+    import omegaconf.dictconfig as dictconfig
+
+    dictconfig.is_structured_config_frozen = lambda obj: False
+
+
+_allow_frozen_schemas()
+
+
 def _clear_readonly(node: Any) -> Any:
     # Frozen dataclasses become read-only nodes, which Hydra could not merge group options into.
     node._set_flag("readonly", None)

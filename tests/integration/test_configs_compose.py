@@ -1,0 +1,104 @@
+"""Every primary config composes with every option of every group it uses, into its schema."""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import re
+from importlib import resources
+
+import pytest
+from hydra import compose, initialize_config_module
+from hydra.core.global_hydra import GlobalHydra
+
+from slam_ann.cli.common import to_object
+
+# app config -> (module that registers its schema, overrides filling its required values)
+APPS = {
+    "simulate": ("slam_ann.cli.simulate", []),
+    "calibrate": ("slam_ann.cli.calibrate", []),
+    "train": ("training.train", ["data.path=x.csv"]),
+    "export": ("export.cli", ["checkpoint=x.ckpt"]),
+    "slam_app": ("slam_ann.cli.slam", ["input=x.bag"]),
+    "evaluate": ("slam_ann.cli.evaluate", ["input=x.bag", "gt=turtlebot3_world"]),
+    "pipeline": ("training.pipeline", []),
+    "groundtruth": ("slam_ann.cli.groundtruth", ["input=x.bag"]),
+}
+# Which app an experiment option is written for (the `# slam-ann-<app>` line of its header).
+EXPERIMENT_APPS = {}
+for _name in ("finding_gazebo_world", "finding_lds01_corridor", "pipeline_full_grid",
+              "tune_gmapping"):
+    _head = resources.files("configs").joinpath("experiment", f"{_name}.yaml").read_text()
+    EXPERIMENT_APPS[_name] = "pipeline" if "slam-ann-pipeline" in _head else "evaluate"
+# Groups whose options need a plugin that may be absent (installed by the `cluster` extra).
+PLUGINS = {"slurm": "hydra_plugins.hydra_submitit_launcher", "ray_cluster": "hydra_plugins.hydra_ray_launcher"}
+
+
+def group_options(group: str) -> list[str]:
+    """The YAML option names of a config group in the package."""
+    folder = resources.files("configs").joinpath(*group.split("/"))
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".yaml"))
+
+
+def groups_of(app: str) -> list[tuple[str, str]]:
+    """``(override key, group folder)`` for every group in an app's defaults list."""
+    text = resources.files("configs").joinpath(f"{app}.yaml").read_text()
+    block = text.split("defaults:", 1)[1].split("\n\n", 1)[0]
+    out = []
+    for line in block.splitlines():
+        m = re.match(r"\s*-\s*(?:optional\s+)?([\w/]+)(@[\w.]+)?\s*:\s*([\w${}]+)", line)
+        if not m or m.group(1) in ("override", "hydra") or m.group(1).startswith("hydra"):
+            continue
+        group, package = m.group(1), m.group(2)
+        if group in ("run_dir", "calibration_profile"):
+            continue
+        key = group + (package or "")
+        out.append((key, group))
+    return out
+
+
+CASES = [
+    (app, key, option)
+    for app in APPS
+    for key, group in groups_of(app)
+    for option in group_options(group)
+]
+
+
+@pytest.fixture(scope="module")
+def hydra_configs():
+    for module, _ in APPS.values():
+        importlib.import_module(module)
+    GlobalHydra.instance().clear()
+    with initialize_config_module(config_module="configs", version_base=None):
+        yield
+    GlobalHydra.instance().clear()
+
+
+def test_the_matrix_is_not_empty():
+    groups = {key for _, key, _ in CASES}
+    assert {"sensor", "world", "slam", "input_opts", "optim", "model", "eval"} <= {
+        g.split("@")[0] for g in groups
+    }
+    assert len(CASES) > 40
+
+
+@pytest.mark.parametrize("app", sorted(APPS))
+def test_each_app_composes_with_its_defaults(hydra_configs, app):
+    module, required = APPS[app]
+    cfg = compose(config_name=app, overrides=required)
+    obj = to_object(cfg)
+    assert type(obj).__name__.endswith("Config")
+
+
+@pytest.mark.parametrize(("app", "key", "option"), CASES)
+def test_every_group_option_composes(hydra_configs, app, key, option):
+    if option in PLUGINS and importlib.util.find_spec(PLUGINS[option].split(".")[0]) is None:
+        pytest.skip(f"{option} needs the launcher plugin (pip install 'slam-ann[cluster]')")
+    _, required = APPS[app]
+    if key.startswith("experiment") and EXPERIMENT_APPS.get(option, app) != app:
+        pytest.skip(f"experiment {option} is written for slam-ann-{EXPERIMENT_APPS[option]}")
+    if option == "tune_gmapping" and importlib.util.find_spec("hydra_plugins.hydra_optuna_sweeper") is None:
+        pytest.skip("tune_gmapping needs the Optuna sweeper (pip install 'slam-ann[tune]')")
+    cfg = compose(config_name=app, overrides=[*required, f"{key}={option}"])
+    to_object(cfg)
