@@ -79,4 +79,5 @@ def progress(iterable=None, **kwargs):
 
     kwargs.setdefault("dynamic_ncols", True)
     kwargs.setdefault("mininterval", 0.5)
+    kwargs.setdefault("disable", None)  # no bars in log files and CI output
     return tqdm(iterable, **kwargs)
