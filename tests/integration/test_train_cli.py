@@ -99,8 +99,8 @@ def test_reduced_sweep_under_joblib_survives_a_failing_job(tables, tmp_path):
     assert "INFO: GPU available" not in r.stdout + r.stderr  # Lightning kept quiet in workers
 
 
-@pytest.mark.slow
 def test_full_width_sweep_5_to_60_and_its_resume(tables, tmp_path):
+    # The acceptance: the whole 5..60 grid under the joblib launcher (reduced data).
     out = tmp_path / "width"
     args = [
         "-m",
