@@ -25,9 +25,17 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_LOG = HERE.parent.parent / "shared" / "datasets" / "mit-csail.clf.gz"
-ANCHOR = {"cpu_s_median": 50.96, "cpu_s_mean": 51.7, "cpu_s_std": 2.1, "wall_s": 53.1,
-          "peak_rss_mib": 97.8, "processed": 430, "ate_rmse_m_mean": 0.186,
-          "ate_rmse_m_std": 0.043, "source": "original C++ GMapping, 30 particles, gfs defaults"}
+ANCHOR = {
+    "cpu_s_median": 50.96,
+    "cpu_s_mean": 51.7,
+    "cpu_s_std": 2.1,
+    "wall_s": 53.1,
+    "peak_rss_mib": 97.8,
+    "processed": 430,
+    "ate_rmse_m_mean": 0.186,
+    "ate_rmse_m_std": 0.043,
+    "source": "original C++ GMapping, 30 particles, gfs defaults",
+}
 
 
 def child(args) -> None:
@@ -49,20 +57,37 @@ def child(args) -> None:
     log = read_carmen(args.log, max_range=80.0, time_offset=args.time_offset)
     overrides = dict(kv.split("=", 1) for kv in args.set)
     cfg = slam_config("gmapping_carmen", particles=args.particles, **overrides)
-    rbpf = RBPF(cfg, log.laser, log.angles, trials=args.trials, seed=args.seed,
-                device=args.device, backend=args.backend)
+    rbpf = RBPF(
+        cfg,
+        log.laser,
+        log.angles,
+        trials=args.trials,
+        seed=args.seed,
+        device=args.device,
+        backend=args.backend,
+    )
     result = rbpf.run(log)
     wall = time.perf_counter() - t0
-    out = {"seed": args.seed, "trials": args.trials, "processed": result.processed,
-           "readings": result.readings, "slam_wall_s": result.wall_time, "wall_in_process_s": wall,
-           "device": str(rbpf.device), "backend": rbpf.backend, "threads": torch.get_num_threads(),
-           "ms_per_processed_scan": result.summary()["ms_per_processed_scan"]}
+    out = {
+        "seed": args.seed,
+        "trials": args.trials,
+        "processed": result.processed,
+        "readings": result.readings,
+        "slam_wall_s": result.wall_time,
+        "wall_in_process_s": wall,
+        "device": str(rbpf.device),
+        "backend": rbpf.backend,
+        "threads": torch.get_num_threads(),
+        "ms_per_processed_scan": result.summary()["ms_per_processed_scan"],
+    }
     ref = Path(args.reference)
     if ref.is_file():
         reference = read_reference_trajectory(ref)
         odom = Trajectory(log.stamps, log.odom)
-        errs = [ate(t, reference, max_dt=0.05, align="se2", interpolate_reference=True,
-                    odometry=odom) for t in result.trajectories]
+        errs = [
+            ate(t, reference, max_dt=0.05, align="se2", interpolate_reference=True, odometry=odom)
+            for t in result.trajectories
+        ]
         out["ate_rmse_m"] = [e.rmse for e in errs]
         out["ate_matched"] = [e.n_matched for e in errs]
     if args.save_map:
@@ -74,10 +99,27 @@ def child(args) -> None:
 
 def run_child(args, seed: int, trials: int) -> dict:
     """Spawn one run and measure it from outside (user + sys CPU, wall, peak RSS)."""
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", "--seed", str(seed),
-           "--trials", str(trials), "--log", str(args.log), "--reference", str(args.reference),
-           "--particles", str(args.particles), "--device", args.device, "--backend", args.backend,
-           "--time-offset", str(args.time_offset)]
+    cmd = [
+        sys.executable,
+        str(Path(__file__).resolve()),
+        "--child",
+        "--seed",
+        str(seed),
+        "--trials",
+        str(trials),
+        "--log",
+        str(args.log),
+        "--reference",
+        str(args.reference),
+        "--particles",
+        str(args.particles),
+        "--device",
+        args.device,
+        "--backend",
+        args.backend,
+        "--time-offset",
+        str(args.time_offset),
+    ]
     if args.set:
         cmd += ["--set", *args.set]
     if args.threads:
@@ -92,24 +134,37 @@ def run_child(args, seed: int, trials: int) -> dict:
     if os.waitstatus_to_exitcode(status) != 0:
         raise RuntimeError(f"run failed (seed {seed}, K={trials}): {stderr.strip()[-2000:]}")
     line = next(ln for ln in stdout.splitlines() if ln.startswith("RESULT "))
-    res = json.loads(line[len("RESULT "):])
-    res.update(cpu_s=usage.ru_utime + usage.ru_stime, user_s=usage.ru_utime,
-               sys_s=usage.ru_stime, wall_s=wall, peak_rss_mib=usage.ru_maxrss / 1024)
+    res = json.loads(line[len("RESULT ") :])
+    res.update(
+        cpu_s=usage.ru_utime + usage.ru_stime,
+        user_s=usage.ru_utime,
+        sys_s=usage.ru_stime,
+        wall_s=wall,
+        peak_rss_mib=usage.ru_maxrss / 1024,
+    )
     return res
 
 
 def summary(runs: list[dict]) -> dict:
     """Median and spread of the per-run figures."""
+
     def med(key):
         return statistics.median(r[key] for r in runs)
 
     ates = [a for r in runs for a in r.get("ate_rmse_m", [])]
-    out = {"runs": len(runs), "cpu_s_median": med("cpu_s"), "wall_s_median": med("wall_s"),
-           "peak_rss_mib_max": max(r["peak_rss_mib"] for r in runs),
-           "processed": sorted({r["processed"] for r in runs})}
+    out = {
+        "runs": len(runs),
+        "cpu_s_median": med("cpu_s"),
+        "wall_s_median": med("wall_s"),
+        "peak_rss_mib_max": max(r["peak_rss_mib"] for r in runs),
+        "processed": sorted({r["processed"] for r in runs}),
+    }
     if ates:
-        out.update(ate_rmse_m_mean=statistics.mean(ates), ate_rmse_m_max=max(ates),
-                   ate_rmse_m_std=statistics.stdev(ates) if len(ates) > 1 else 0.0)
+        out.update(
+            ate_rmse_m_mean=statistics.mean(ates),
+            ate_rmse_m_max=max(ates),
+            ate_rmse_m_std=statistics.stdev(ates) if len(ates) > 1 else 0.0,
+        )
     return out
 
 
@@ -125,11 +180,20 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=None, help="torch/OpenMP threads (default all)")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--backend", default="auto")
-    ap.add_argument("--time-offset", type=float, default=-0.1,
-                    help="odometry lag (s); -0.1 undoes the CSAIL log's (input_opts=mit_csail)")
+    ap.add_argument(
+        "--time-offset",
+        type=float,
+        default=-0.1,
+        help="odometry lag (s); -0.1 undoes the CSAIL log's (input_opts=mit_csail)",
+    )
     ap.add_argument("--save-map", default=None, help="folder for the first seed's map and path")
-    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
-                    help="GMapping parameter overrides, e.g. --set match_target=mean_hits")
+    ap.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="GMapping parameter overrides, e.g. --set match_target=mean_hits",
+    )
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
     ap.add_argument("--trials", type=int, default=1, help=argparse.SUPPRESS)
@@ -142,8 +206,12 @@ def main() -> None:
     if not args.log.is_file():
         raise SystemExit(f"error: {args.log}: log not found (pass --log)")
     singles = [run_child(args, s, 1) for s in args.seeds]
-    report = {"log": str(args.log), "anchor_gmapping": ANCHOR, "single": summary(singles),
-              "single_runs": singles}
+    report = {
+        "log": str(args.log),
+        "anchor_gmapping": ANCHOR,
+        "single": summary(singles),
+        "single_runs": singles,
+    }
     if not args.no_batch:
         batch = run_child(args, args.seeds[0], args.batch_trials)
         report["batch"] = batch

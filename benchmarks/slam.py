@@ -37,26 +37,57 @@ def child(args) -> None:
 
     log = open_log(args.input)
     cfg = slam_config(args.slam, particles=args.particles)
-    rbpf = RBPF(cfg, log.laser, log.angles, trials=args.trials, seed=0, device=args.device,
-                backend=args.backend)
+    rbpf = RBPF(
+        cfg,
+        log.laser,
+        log.angles,
+        trials=args.trials,
+        seed=0,
+        device=args.device,
+        backend=args.backend,
+    )
     result = rbpf.run(log)
-    print("RESULT " + json.dumps({
-        "trials": args.trials, "particles": args.particles, "processed": result.processed,
-        "slam_wall_s": result.wall_time, "device": str(rbpf.device), "backend": rbpf.backend,
-        "threads": torch.get_num_threads(),
-        "scans_per_s": result.processed * args.trials / max(result.wall_time, 1e-9),
-        "ms_per_processed_scan": result.summary()["ms_per_processed_scan"],
-        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-        "peak_cuda_mib": (torch.cuda.max_memory_allocated() / 2**20
-                          if torch.cuda.is_available() else None),
-    }))
+    print(
+        "RESULT "
+        + json.dumps(
+            {
+                "trials": args.trials,
+                "particles": args.particles,
+                "processed": result.processed,
+                "slam_wall_s": result.wall_time,
+                "device": str(rbpf.device),
+                "backend": rbpf.backend,
+                "threads": torch.get_num_threads(),
+                "scans_per_s": result.processed * args.trials / max(result.wall_time, 1e-9),
+                "ms_per_processed_scan": result.summary()["ms_per_processed_scan"],
+                "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                "peak_cuda_mib": (
+                    torch.cuda.max_memory_allocated() / 2**20 if torch.cuda.is_available() else None
+                ),
+            }
+        )
+    )
 
 
 def measure(args, input_path: str, slam: str, trials: int) -> dict:
     """Run ``child`` in a subprocess and add its CPU time and wall time."""
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", "--input", input_path,
-           "--slam", slam, "--trials", str(trials), "--particles", str(args.particles),
-           "--device", args.device, "--backend", args.backend]
+    cmd = [
+        sys.executable,
+        str(Path(__file__).resolve()),
+        "--child",
+        "--input",
+        input_path,
+        "--slam",
+        slam,
+        "--trials",
+        str(trials),
+        "--particles",
+        str(args.particles),
+        "--device",
+        args.device,
+        "--backend",
+        args.backend,
+    ]
     if args.threads:
         cmd += ["--threads", str(args.threads)]
     t0 = time.perf_counter()
@@ -80,8 +111,11 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--backend", default="auto")
-    ap.add_argument("--csail", type=Path,
-                    default=HERE.parent.parent / "shared" / "datasets" / "mit-csail.clf.gz")
+    ap.add_argument(
+        "--csail",
+        type=Path,
+        default=HERE.parent.parent / "shared" / "datasets" / "mit-csail.clf.gz",
+    )
     ap.add_argument("--no-csail", action="store_true")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--input", help=argparse.SUPPRESS)
@@ -98,23 +132,33 @@ def main() -> None:
 
     report: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
-        run = simulate_run(load_world("corridor_loop"), None,
-                           builtin_config(SensorConfig, "sensor", "lds01"),
-                           builtin_config(DriveConfig, "drive", "turtlebot3_burger"),
-                           args.duration, seed=0)
+        run = simulate_run(
+            load_world("corridor_loop"),
+            None,
+            builtin_config(SensorConfig, "sensor", "lds01"),
+            builtin_config(DriveConfig, "drive", "turtlebot3_burger"),
+            args.duration,
+            seed=0,
+        )
         paths = write_run(run, tmp)
         bag = str(paths.get("bag", Path(tmp) / "bag"))
         one = measure(args, bag, "lds01", 1)
         many = measure(args, bag, "lds01", args.batch_trials)
         report["corridor_loop"] = {
-            "duration_s": args.duration, "scans": run.log.num_scans, "k1": one,
+            "duration_s": args.duration,
+            "scans": run.log.num_scans,
+            "k1": one,
             f"k{args.batch_trials}": many,
             "batching_gain": many["slam_wall_s"] / (args.batch_trials * one["slam_wall_s"]),
         }
     if not args.no_csail and args.csail.is_file():
         report["mit_csail"] = measure(args, str(args.csail), "gmapping_carmen", 1)
-        report["mit_csail"]["anchor_gmapping"] = {"cpu_s": 50.96, "wall_s": 53.1,
-                                                  "peak_rss_mib": 97.8, "processed": 430}
+        report["mit_csail"]["anchor_gmapping"] = {
+            "cpu_s": 50.96,
+            "wall_s": 53.1,
+            "peak_rss_mib": 97.8,
+            "processed": 430,
+        }
     print(json.dumps(report, indent=2))
 
 

@@ -58,7 +58,9 @@ def inverse(a: Array) -> Array:
 
 
 def transform_points(pose: Array, points: Array) -> Array:
-    """Map points from a pose's local frame to the world. ``pose: (..., 3)``, ``points: (..., P, 2)``.
+    """Map points from a pose's local frame to the world.
+
+    ``pose: (..., 3)``, ``points: (..., P, 2)``.
 
     The pose's batch shape broadcasts against the points' leading dimensions; returns (..., P, 2).
     """

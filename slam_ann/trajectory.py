@@ -21,7 +21,9 @@ class Trajectory:
         s = np.asarray(self.stamps, dtype=np.float64)
         p = np.asarray(self.poses, dtype=np.float64)
         if s.ndim != 1 or p.shape != (s.shape[0], 3):
-            raise ShapeError(f"trajectory needs stamps (T,) and poses (T, 3), got {s.shape}, {p.shape}")
+            raise ShapeError(
+                f"trajectory needs stamps (T,) and poses (T, 3), got {s.shape}, {p.shape}"
+            )
         object.__setattr__(self, "stamps", s)
         object.__setattr__(self, "poses", p)
 

@@ -71,11 +71,25 @@ def run_slam(cfg: SlamAppConfig):
     scan_log = open_log(cfg.input, cfg.input_opts)
     if cfg.corrector:
         scan_log = correct_log(scan_log, cfg.corrector)
-    rbpf = RBPF(cfg.slam, scan_log.laser, scan_log.angles, trials=cfg.trials, seed=cfg.seed,
-                device=cfg.device, backend=cfg.backend)
-    log.info("%s: %d scans of %d beams; %d trial(s) x %d particles on %s (%s kernels)",
-             cfg.input, scan_log.num_scans, scan_log.num_beams, cfg.trials, cfg.slam.particles,
-             rbpf.device, rbpf.backend)
+    rbpf = RBPF(
+        cfg.slam,
+        scan_log.laser,
+        scan_log.angles,
+        trials=cfg.trials,
+        seed=cfg.seed,
+        device=cfg.device,
+        backend=cfg.backend,
+    )
+    log.info(
+        "%s: %d scans of %d beams; %d trial(s) x %d particles on %s (%s kernels)",
+        cfg.input,
+        scan_log.num_scans,
+        scan_log.num_beams,
+        cfg.trials,
+        cfg.slam.particles,
+        rbpf.device,
+        rbpf.backend,
+    )
     result = rbpf.run(scan_log, progress=cfg.progress)
     out = Path(cfg.out)
     result.save(out)

@@ -37,8 +37,14 @@ def beam_poses(log: ScanLog, poses: np.ndarray | None = None) -> np.ndarray:
     return compose(at, mount[None, None, :])
 
 
-def _mark_rays(visited: np.ndarray, hit: np.ndarray, grid: GridSpec, origins: np.ndarray,
-               ends: np.ndarray, is_hit: np.ndarray) -> None:
+def _mark_rays(
+    visited: np.ndarray,
+    hit: np.ndarray,
+    grid: GridSpec,
+    origins: np.ndarray,
+    ends: np.ndarray,
+    is_hit: np.ndarray,
+) -> None:
     # Sample every ray at one point per cell length (origin included, end excluded), as the map
     # update does, and mark the end cell of rays that hit something.
     length = np.hypot(*(ends - origins).T)
@@ -53,8 +59,9 @@ def _mark_rays(visited: np.ndarray, hit: np.ndarray, grid: GridSpec, origins: np
         target[iy[ok], ix[ok]] = True
 
 
-def observed_ground_truth(world, log: ScanLog, resolution: float = 0.05,
-                          margin: float = 0.5) -> OccupancyMap:
+def observed_ground_truth(
+    world, log: ScanLog, resolution: float = 0.05, margin: float = 0.5
+) -> OccupancyMap:
     """The world's raster where the run's noise-free laser saw it, unknown (NaN) elsewhere.
 
     ``world``: a ``slam_ann.sim.world.World``; ``log`` must carry ground-truth poses.
@@ -74,8 +81,9 @@ def observed_ground_truth(world, log: ScanLog, resolution: float = 0.05,
         sub = log.select(slice(t0, t0 + SCANS_PER_BATCH))
         lp = beam_poses(sub)  # (T, B, 3)
         ang = lp[..., 2] + sub.angles[None, :]
-        dist = cast_scans(torch.as_tensor(lp[..., :2]), torch.as_tensor(ang), segments, hi,
-                          circles).numpy()
+        dist = cast_scans(
+            torch.as_tensor(lp[..., :2]), torch.as_tensor(ang), segments, hi, circles
+        ).numpy()
         ok = np.isfinite(dist) & (dist >= lo)
         # A beam that hits nothing within range still clears space up to range_max.
         reach = np.where(np.isfinite(dist), dist, hi)
@@ -88,8 +96,9 @@ def observed_ground_truth(world, log: ScanLog, resolution: float = 0.05,
     return OccupancyMap(occ, grid)
 
 
-def map_from_poses(log: ScanLog, poses: np.ndarray, cfg, grid: GridSpec | None = None,
-                   backend: str = "auto") -> OccupancyMap:
+def map_from_poses(
+    log: ScanLog, poses: np.ndarray, cfg, grid: GridSpec | None = None, backend: str = "auto"
+) -> OccupancyMap:
     """Integrate every scan of ``log`` at ``poses (T, 3)`` (base poses at the stamps) with the
     RBPF's map update (one particle, no matching) and return the slam_gmapping trinary map.
     ``cfg``: a ``GMappingConfig`` (cell size, ranges, occupancy threshold)."""
@@ -98,8 +107,18 @@ def map_from_poses(log: ScanLog, poses: np.ndarray, cfg, grid: GridSpec | None =
     from slam_ann.rbpf.filter import RBPF
     from slam_ann.rbpf.result import gmapping_trinary
 
-    fixed = replace(cfg, particles=1, srr=0.0, srt=0.0, str=0.0, stt=0.0, linear_update=0.0,
-                    angular_update=0.0, temporal_update=-1.0, minimum_score=float("inf"))
+    fixed = replace(
+        cfg,
+        particles=1,
+        srr=0.0,
+        srt=0.0,
+        str=0.0,
+        stt=0.0,
+        linear_update=0.0,
+        angular_update=0.0,
+        temporal_update=-1.0,
+        minimum_score=float("inf"),
+    )
     truth_log = replace(log, odom=np.asarray(poses, dtype=np.float64))
     rbpf = RBPF(fixed, log.laser, log.angles, grid=grid, backend=backend)
     result = rbpf.run(truth_log)

@@ -73,13 +73,16 @@ def pack(visits, hits, has, tx, ty) -> torch.Tensor:
     return word.to(torch.int32)
 
 
-def is_occupied(visits: torch.Tensor, hits: torch.Tensor, fullness_threshold: float) -> torch.Tensor:
+def is_occupied(
+    visits: torch.Tensor, hits: torch.Tensor, fullness_threshold: float
+) -> torch.Tensor:
     """GMapping's test ``hits / visits > fullness_threshold`` (unknown cells are not occupied)."""
     return (visits > 0) & (hits.to(torch.float32) > fullness_threshold * visits.to(torch.float32))
 
 
-def dense(words: torch.Tensor, width: int, height: int,
-          tiles: tuple[int, int, int, int] | None = None) -> torch.Tensor:
+def dense(
+    words: torch.Tensor, width: int, height: int, tiles: tuple[int, int, int, int] | None = None
+) -> torch.Tensor:
     """One map's tiled words ``(TH*TW*1024,)`` as a dense ``(H, W)`` grid (row 0 = bottom); with
     ``tiles = (tx0, ty0, tx1, ty1)`` only that block of tiles, ``((ty1-ty0)*32, (tx1-tx0)*32)``."""
     tw, th = tiles_for(width, height)
@@ -101,8 +104,9 @@ def from_dense(grid: torch.Tensor) -> torch.Tensor:
     return padded.view(th, TILE, tw, TILE).permute(0, 2, 1, 3).reshape(-1).contiguous()
 
 
-def occupancy(words: torch.Tensor, width: int, height: int,
-              tiles: tuple[int, int, int, int] | None = None) -> torch.Tensor:
+def occupancy(
+    words: torch.Tensor, width: int, height: int, tiles: tuple[int, int, int, int] | None = None
+) -> torch.Tensor:
     """``(H, W)`` occupancy probability ``hits / visits`` (float32, NaN where never visited), or
     of the block ``tiles`` (see ``dense``).
 
@@ -162,4 +166,3 @@ def quantize(frac: torch.Tensor) -> torch.Tensor:
     """Sub-cell position ``frac`` in [0, 1) (cell units from the cell's low corner) -> the target
     offset from the centre in 1/32 cell, as int32 in [-16, 16]; rounds half up."""
     return torch.floor((frac - 0.5) * SUBCELL + 0.5).to(torch.int32)
-

@@ -66,8 +66,12 @@ class MapGeometry:
 
 
 def cell_coords(
-    poses: torch.Tensor, points: torch.Tensor, origin: torch.Tensor, resolution: float,
-    geom: MapGeometry, border: int,
+    poses: torch.Tensor,
+    points: torch.Tensor,
+    origin: torch.Tensor,
+    resolution: float,
+    geom: MapGeometry,
+    border: int,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Robot-frame ``points (L, 2)`` seen from each of ``poses (P, 3)``: ``uv (P, L, 2)`` float32
     continuous cell coordinates and ``cell (P, L, 2)`` float32 their cells, clamped to keep
@@ -145,17 +149,19 @@ def integrate_scan(
         sums.index_add_(0, inv, q)
         mean = torch.div(sums, count[:, None], rounding_mode="trunc")
         before = torch.zeros(U, dtype=torch.bool, device=flat.device)
-        before.scatter_(0, inv, occ0[free_idx.shape[0]:])
+        before.scatter_(0, inv, occ0[free_idx.shape[0] :])
         v, h, has, tx, ty = unpack(flat[cells])
         hh = h + 1
         sat = hh > MAX_HITS
         hh = torch.where(sat, (hh + 1) >> 1, hh)
         vv = torch.where(sat, (v + 1) >> 1, v)
         occ = is_occupied(vv, hh, fullness)
-        ntx = torch.where(before, tx + torch.div(mean[:, 0] - tx, hh, rounding_mode="trunc"),
-                          mean[:, 0])
-        nty = torch.where(before, ty + torch.div(mean[:, 1] - ty, hh, rounding_mode="trunc"),
-                          mean[:, 1])
+        ntx = torch.where(
+            before, tx + torch.div(mean[:, 0] - tx, hh, rounding_mode="trunc"), mean[:, 0]
+        )
+        nty = torch.where(
+            before, ty + torch.div(mean[:, 1] - ty, hh, rounding_mode="trunc"), mean[:, 1]
+        )
         flat[cells] = pack(vv, hh, has | occ, torch.where(occ, ntx, tx), torch.where(occ, nty, ty))
         moved = occ & (~before | (ntx != tx) | (nty != ty))
         dirty.append(cells[moved | (~occ & before)])
@@ -165,8 +171,12 @@ def integrate_scan(
 
 
 def recompute_targets(
-    flat: torch.Tensor, geom: MapGeometry, changed: torch.Tensor, table: FieldTable,
-    fullness: float, tile_mask: torch.Tensor,
+    flat: torch.Tensor,
+    geom: MapGeometry,
+    changed: torch.Tensor,
+    table: FieldTable,
+    fullness: float,
+    tile_mask: torch.Tensor,
 ) -> None:
     """Every non-occupied cell in the window of a ``changed (D,)`` cell takes as its target the mean
     hit point, nearest to its centre, of an occupied cell in its own window (none if there is
@@ -195,8 +205,13 @@ def recompute_targets(
     found = occupied.any(dim=1)
     v, h, *_ = unpack(flat[cells])
     zero = torch.zeros_like(v)
-    flat[cells] = pack(v, h, found, torch.where(found, vx.gather(1, pick)[:, 0], zero),
-                       torch.where(found, vy.gather(1, pick)[:, 0], zero))
+    flat[cells] = pack(
+        v,
+        h,
+        found,
+        torch.where(found, vx.gather(1, pick)[:, 0], zero),
+        torch.where(found, vy.gather(1, pick)[:, 0], zero),
+    )
     tile_mask[m * geom.tiles + (flat_index(cx, cy, geom.tiles_x) >> 10)] = True
 
 
@@ -228,4 +243,3 @@ def rebuild_targets(dense_words: torch.Tensor, table: FieldTable, fullness: floa
         by = torch.where(better, cvy, by)
     found = best < (1 << 30)
     return (torch.where(occ, has, found), torch.where(occ, tx, bx), torch.where(occ, ty, by))
-

@@ -37,7 +37,13 @@ class GridSpec:
 
     @classmethod
     def from_bounds(
-        cls, xmin: float, ymin: float, xmax: float, ymax: float, resolution: float, margin: float = 0.0
+        cls,
+        xmin: float,
+        ymin: float,
+        xmax: float,
+        ymax: float,
+        resolution: float,
+        margin: float = 0.0,
     ) -> GridSpec:
         """The smallest grid on the ``resolution`` lattice covering the box grown by ``margin``."""
         ox = math.floor((xmin - margin) / resolution) * resolution
@@ -120,7 +126,8 @@ class OccupancyMap:
     def trinary(
         self, occupied_thresh: float = OCCUPIED_THRESH, free_thresh: float = FREE_THRESH
     ) -> np.ndarray:
-        """``(H, W)`` float32: 1 occupied (p > occupied_thresh), 0 free (p < free_thresh), NaN else."""
+        """``(H, W)`` float32: 1 occupied (p > occupied_thresh), 0 free (p < free_thresh), NaN
+        otherwise."""
         p = self.occupancy
         out = np.full(p.shape, np.nan, dtype=np.float32)
         with np.errstate(invalid="ignore"):

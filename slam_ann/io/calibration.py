@@ -93,8 +93,13 @@ def write_calibration_table(table: CalibrationTable, path: str | Path) -> Path:
                 tail = f",{table.profile},{table.unit}\n"
                 rows = np.stack([table.true_distance, table.reading, table.beam_angle], axis=1)
                 f.writelines(f"{d:.6f},{r:.6f},{a:.6f}{tail}" for d, r, a in rows)
-    meta = {"columns": list(COLUMNS), "rows": len(table), "profile": table.profile,
-            "unit": table.unit, **table.meta}
+    meta = {
+        "columns": list(COLUMNS),
+        "rows": len(table),
+        "profile": table.profile,
+        "unit": table.unit,
+        **table.meta,
+    }
     write_text_atomic(sidecar_path(path), json.dumps(meta, indent=2, default=str) + "\n")
     return path
 
@@ -158,8 +163,13 @@ def read_calibration_table(path: str | Path) -> CalibrationTable:
     if side.is_file():
         meta = json.loads(side.read_text())
     return CalibrationTable(
-        numeric["true_distance"], numeric["reading"], numeric["beam_angle"], profile, unit,
-        meta, str(path),
+        numeric["true_distance"],
+        numeric["reading"],
+        numeric["beam_angle"],
+        profile,
+        unit,
+        meta,
+        str(path),
     )
 
 
@@ -177,6 +187,6 @@ def _pyarrow():
         import pyarrow.parquet as pq
     except ImportError:
         raise MissingDependencyError(
-            'Parquet tables need pyarrow: pip install pyarrow (or write .csv instead)'
+            "Parquet tables need pyarrow: pip install pyarrow (or write .csv instead)"
         ) from None
     return pa, pq

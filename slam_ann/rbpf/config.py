@@ -128,7 +128,9 @@ class GMappingConfig:
                 f"slam.xmin/ymin/xmax/ymax must be all set or all null, got {list(extent)}"
             )
         if self.xmin is not None and not (self.xmin < self.xmax and self.ymin < self.ymax):
-            raise ConfigError(f"slam map extent must have xmin < xmax and ymin < ymax, got {extent}")
+            raise ConfigError(
+                f"slam map extent must have xmin < xmax and ymin < ymax, got {extent}"
+            )
 
     @property
     def fixed_extent(self) -> tuple[float, float, float, float] | None:

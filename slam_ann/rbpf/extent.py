@@ -1,4 +1,4 @@
-"""Map extent: fixed by config, or (offline) from a pass over odometry and the beams it would cast."""
+"""Map extent: fixed by config, or (offline) from a pass over odometry and the beams it casts."""
 
 from __future__ import annotations
 

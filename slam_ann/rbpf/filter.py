@@ -168,7 +168,10 @@ class RBPF:
             self._count == 0
             or self._linear >= cfg.linear_update
             or self._angular >= cfg.angular_update
-            or (cfg.temporal_update >= 0 and stamp - self._last_processed_stamp > cfg.temporal_update)
+            or (
+                cfg.temporal_update >= 0
+                and stamp - self._last_processed_stamp > cfg.temporal_update
+            )
         )
         if not due:
             return None
@@ -269,9 +272,15 @@ class RBPF:
         K, N = st.trials, st.particles
         P = K * N
         self._ensure_inside(scan.extent_points)
-        self.kernels.integrate(st.words.view(-1), st.tile_mask.view(-1), st.grid,
-                               st.poses.reshape(P, 3), scan.free_points, scan.hit_points,
-                               BORDER_CELLS)
+        self.kernels.integrate(
+            st.words.view(-1),
+            st.tile_mask.view(-1),
+            st.grid,
+            st.poses.reshape(P, 3),
+            scan.free_points,
+            scan.hit_points,
+            BORDER_CELLS,
+        )
 
     def _ensure_inside(self, points: torch.Tensor) -> None:
         """Grow the map (or fail) so every cell this scan touches, seen from every particle, lies
@@ -281,8 +290,7 @@ class RBPF:
 
         def cell_box() -> tuple[int, int, int, int]:
             g = st.grid
-            origin = torch.tensor([g.origin_x, g.origin_y], dtype=torch.float64,
-                                  device=self.device)
+            origin = torch.tensor([g.origin_x, g.origin_y], dtype=torch.float64, device=self.device)
             rot, shift = grid_transform(st.poses.reshape(P, 3), origin, g.resolution)
             uv = to_cells(points, rot, shift).reshape(-1, 2)
             lo = uv.min(dim=0).values.floor().tolist()
@@ -327,8 +335,9 @@ class RBPF:
         words = zero_words((K, N, ntw * nth * TILE_CELLS), self.device)
         mask = torch.zeros(K, N, ntw * nth, dtype=torch.bool, device=self.device)
         used = torch.nonzero(st.tile_mask.reshape(K * N, -1).any(dim=0)).flatten()
-        self.kernels.regrid(st.words.view(K * N, -1), words.view(K * N, -1), tw, ntw, used, left,
-                            bottom)
+        self.kernels.regrid(
+            st.words.view(K * N, -1), words.view(K * N, -1), tw, ntw, used, left, bottom
+        )
         moved = (used // tw + bottom) * ntw + (used % tw + left)
         mask.view(K * N, -1)[:, moved] = st.tile_mask.view(K * N, -1)[:, used]
         st.words, st.tile_mask, st.grid = words, mask, new_grid
@@ -360,9 +369,13 @@ class RBPF:
             return OccupancyMap(np.full(g.shape, np.nan, dtype=np.float32), g)
         box = (int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1)
         occ = occupancy(self.state.words[trial, particle], g.width, g.height, box)
-        crop = GridSpec(round(g.origin_x + box[0] * TILE * g.resolution, 9),
-                        round(g.origin_y + box[1] * TILE * g.resolution, 9), g.resolution,
-                        occ.shape[1], occ.shape[0])
+        crop = GridSpec(
+            round(g.origin_x + box[0] * TILE * g.resolution, 9),
+            round(g.origin_y + box[1] * TILE * g.resolution, 9),
+            g.resolution,
+            occ.shape[1],
+            occ.shape[0],
+        )
         return OccupancyMap(occ.cpu().numpy(), crop)
 
     def run(self, log: ScanLog, progress: bool = False) -> SlamResult:
@@ -380,8 +393,9 @@ class RBPF:
         if progress:
             from tqdm.auto import tqdm
 
-            bar = tqdm(frames, desc="slam", unit="scan", dynamic_ncols=True, mininterval=1.0,
-                       disable=None)
+            bar = tqdm(
+                frames, desc="slam", unit="scan", dynamic_ncols=True, mininterval=1.0, disable=None
+            )
             frames = bar
         for t in frames:
             rec = self.step(log.ranges[t], log.odom[t], float(log.stamps[t]), frame=t)

@@ -38,8 +38,9 @@ def _origin(grid: GridSpec, device) -> torch.Tensor:
 class Kernels:
     """Tensor-program kernels (any device); ``use_compile`` fuses the pure ones."""
 
-    def __init__(self, cfg: GMappingConfig, table: FieldTable, device: torch.device,
-                 use_compile: bool):
+    def __init__(
+        self, cfg: GMappingConfig, table: FieldTable, device: torch.device, use_compile: bool
+    ):
         self.cfg = cfg
         self.table = table
         self.device = device
@@ -73,9 +74,22 @@ class Kernels:
         g = MapGeometry(grid.width, grid.height)
         t = self.table
         scale, none = (t.loglik_scale, t.null_loglik) if loglik else (t.score_scale, 0.0)
-        return self._scores(flat_words, map_ids, poses, points, _origin(grid, self.device),
-                            grid.resolution, g.width, g.height, g.tiles_x, g.map_words, scale,
-                            not loglik, none, self.mean_hits)
+        return self._scores(
+            flat_words,
+            map_ids,
+            poses,
+            points,
+            _origin(grid, self.device),
+            grid.resolution,
+            g.width,
+            g.height,
+            g.tiles_x,
+            g.map_words,
+            scale,
+            not loglik,
+            none,
+            self.mean_hits,
+        )
 
     def scan_match(self, flat_words, grid: GridSpec, poses, points):
         """Hill-climb ``poses (P, 3)``; returns ``(matched (P, 3), score (P,), rounds)``."""
@@ -87,8 +101,9 @@ class Kernels:
         geo = (grid.resolution, g.width, g.height, g.tiles_x, g.map_words, self.table.score_scale)
         ids = torch.arange(P, device=dev)
         cur = poses.clone()
-        cur_score = self._scores(flat_words, ids, cur, points, origin, *geo, True, 0.0,
-                                 self.mean_hits)
+        cur_score = self._scores(
+            flat_words, ids, cur, points, origin, *geo, True, 0.0, self.mean_hits
+        )
         best = torch.full_like(cur_score, -1.0)
         steps = torch.tensor([cfg.lstep, cfg.lstep, cfg.astep], dtype=poses.dtype, device=dev)
         steps = steps.expand(P, 3).clone()
@@ -101,8 +116,18 @@ class Kernels:
                 ids, cur, cur_score = ids.repeat(2), cur.repeat(2, 1), cur_score.repeat(2)
                 best, steps, refinements = best.repeat(2), steps.repeat(2, 1), refinements.repeat(2)
             cur, cur_score, best, steps, refinements, keep = self._round(
-                flat_words, ids, cur, cur_score, best, steps, refinements, points, origin,
-                *geo, cfg.iterations, self.mean_hits,
+                flat_words,
+                ids,
+                cur,
+                cur_score,
+                best,
+                steps,
+                refinements,
+                points,
+                origin,
+                *geo,
+                cfg.iterations,
+                self.mean_hits,
             )
             if not bool(keep.all()):
                 done = ~keep
@@ -116,8 +141,9 @@ class Kernels:
         out_pose[:, 2] = torch.remainder(out_pose[:, 2] + torch.pi, 2 * torch.pi) - torch.pi
         return out_pose, out_score, rounds
 
-    def integrate(self, flat_words, tile_mask, grid: GridSpec, poses, free_points, hit_points,
-                  border: int) -> None:
+    def integrate(
+        self, flat_words, tile_mask, grid: GridSpec, poses, free_points, hit_points, border: int
+    ) -> None:
         """Integrate one scan into every map of ``flat_words (P*MW,)`` seen from ``poses (P, 3)``
         (in place); ``tile_mask (P*TT,)`` records written tiles."""
         cfg = self.cfg
@@ -127,18 +153,29 @@ class Kernels:
         per = free_points.shape[0] + hit_points.shape[0]
         chunk = max(1, cfg.chunk_samples // max(1, per))
         for p0 in range(0, P, chunk):
-            integrate_scan(flat_words, g, poses[p0 : p0 + chunk], origin, grid.resolution,
-                           free_points, hit_points, self.table, cfg.fullness_threshold, border,
-                           tile_mask, first_map=p0)
-
+            integrate_scan(
+                flat_words,
+                g,
+                poses[p0 : p0 + chunk],
+                origin,
+                grid.resolution,
+                free_points,
+                hit_points,
+                self.table,
+                cfg.fullness_threshold,
+                border,
+                tile_mask,
+                first_map=p0,
+            )
 
     def copy_tiles(self, words, dst: int, src: int, tiles: torch.Tensor) -> None:
         """Copy ``tiles`` of map ``src`` onto map ``dst`` of ``words (P, MW)``."""
         view = words.view(words.shape[0], -1, TILE_CELLS)
         view[dst, tiles] = view[src, tiles]
 
-    def regrid(self, old, new, old_tiles_x: int, new_tiles_x: int, tiles, left: int,
-               bottom: int) -> None:
+    def regrid(
+        self, old, new, old_tiles_x: int, new_tiles_x: int, tiles, left: int, bottom: int
+    ) -> None:
         """Copy written ``tiles`` of every map of ``old (P, MW)`` into ``new (P, MW')``, shifted by
         ``(left, bottom)`` tiles."""
         moved = (tiles // old_tiles_x + bottom) * new_tiles_x + (tiles % old_tiles_x + left)
@@ -183,10 +220,25 @@ class NativeKernels:
         ids = map_ids.to(torch.int64).contiguous()
         pts = points.contiguous()
         out = torch.empty(poses.shape[0], dtype=torch.float32)
-        self.lib.score_poses(_ptr(flat_words), g.width, g.height, g.tiles_x, g.map_words,
-                             _ptr(ids), _ptr(rot), _ptr(shift), poses.shape[0], _ptr(pts),
-                             pts.shape[0], scale, int(not loglik), none, self.mean_hits,
-                             _ptr(out), self._threads())
+        self.lib.score_poses(
+            _ptr(flat_words),
+            g.width,
+            g.height,
+            g.tiles_x,
+            g.map_words,
+            _ptr(ids),
+            _ptr(rot),
+            _ptr(shift),
+            poses.shape[0],
+            _ptr(pts),
+            pts.shape[0],
+            scale,
+            int(not loglik),
+            none,
+            self.mean_hits,
+            _ptr(out),
+            self._threads(),
+        )
         return out
 
     def scan_match(self, flat_words, grid: GridSpec, poses, points):
@@ -199,25 +251,59 @@ class NativeKernels:
         score = torch.empty(P, dtype=torch.float32)
         rounds = torch.empty(P, dtype=torch.int32)
         origin = _origin(grid, "cpu")  # held: ctypes gets only its address
-        self.lib.climb(_ptr(flat_words), g.width, g.height, g.tiles_x, g.map_words, P, _ptr(out),
-                       _ptr(origin), grid.resolution, _ptr(pts), pts.shape[0],
-                       self.table.score_scale, self.mean_hits, cfg.lstep, cfg.astep,
-                       cfg.iterations,
-                       cfg.max_rounds, _ptr(score), _ptr(rounds), self._threads())
+        self.lib.climb(
+            _ptr(flat_words),
+            g.width,
+            g.height,
+            g.tiles_x,
+            g.map_words,
+            P,
+            _ptr(out),
+            _ptr(origin),
+            grid.resolution,
+            _ptr(pts),
+            pts.shape[0],
+            self.table.score_scale,
+            self.mean_hits,
+            cfg.lstep,
+            cfg.astep,
+            cfg.iterations,
+            cfg.max_rounds,
+            _ptr(score),
+            _ptr(rounds),
+            self._threads(),
+        )
         return out, score, int(rounds.max()) if P else 0
 
-    def integrate(self, flat_words, tile_mask, grid: GridSpec, poses, free_points, hit_points,
-                  border: int) -> None:
+    def integrate(
+        self, flat_words, tile_mask, grid: GridSpec, poses, free_points, hit_points, border: int
+    ) -> None:
         """Integrate one scan into every map of ``flat_words (P*MW,)`` (in place)."""
         g = MapGeometry(grid.width, grid.height)
         rot, shift = self._frames(grid, poses)
         free, hit = free_points.contiguous(), hit_points.contiguous()
         mask = tile_mask.view(torch.uint8)
-        self.lib.integrate(_ptr(flat_words), g.width, g.height, g.tiles_x, g.map_words,
-                           poses.shape[0], _ptr(rot), _ptr(shift), _ptr(free), free.shape[0],
-                           _ptr(hit), hit.shape[0], _ptr(self.offsets), self.offsets.shape[0],
-                           self.cfg.fullness_threshold, border, _ptr(mask), g.tiles,
-                           self._threads())
+        self.lib.integrate(
+            _ptr(flat_words),
+            g.width,
+            g.height,
+            g.tiles_x,
+            g.map_words,
+            poses.shape[0],
+            _ptr(rot),
+            _ptr(shift),
+            _ptr(free),
+            free.shape[0],
+            _ptr(hit),
+            hit.shape[0],
+            _ptr(self.offsets),
+            self.offsets.shape[0],
+            self.cfg.fullness_threshold,
+            border,
+            _ptr(mask),
+            g.tiles,
+            self._threads(),
+        )
 
 
 def _native_copy_tiles(self, words, dst: int, src: int, tiles: torch.Tensor) -> None:
@@ -226,12 +312,24 @@ def _native_copy_tiles(self, words, dst: int, src: int, tiles: torch.Tensor) -> 
     self.lib.copy_tiles(_ptr(words), words.shape[1], dst, src, _ptr(t), t.numel(), 0)
 
 
-def _native_regrid(self, old, new, old_tiles_x: int, new_tiles_x: int, tiles, left: int,
-                   bottom: int) -> None:
+def _native_regrid(
+    self, old, new, old_tiles_x: int, new_tiles_x: int, tiles, left: int, bottom: int
+) -> None:
     """Copy written ``tiles`` of every map of ``old (P, MW)`` into ``new (P, MW')``."""
     t = tiles.to(torch.int64).contiguous()
-    self.lib.regrid_tiles(_ptr(old), old.shape[1], old_tiles_x, _ptr(new), new.shape[1],
-                          new_tiles_x, old.shape[0], _ptr(t), t.numel(), left, bottom)
+    self.lib.regrid_tiles(
+        _ptr(old),
+        old.shape[1],
+        old_tiles_x,
+        _ptr(new),
+        new.shape[1],
+        new_tiles_x,
+        old.shape[0],
+        _ptr(t),
+        t.numel(),
+        left,
+        bottom,
+    )
 
 
 NativeKernels.copy_tiles = _native_copy_tiles

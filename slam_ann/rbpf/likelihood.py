@@ -106,5 +106,6 @@ def pose_scores(
     rot, shift = grid_transform(poses, origin, resolution)
     uv = to_cells(points, rot, shift)
     base = (map_ids.to(torch.int64) * map_words)[:, None]
-    return endpoint_values(flat_words, base, uv, width, height, tiles_x, scale, is_score, none,
-                           mean_hits)
+    return endpoint_values(
+        flat_words, base, uv, width, height, tiles_x, scale, is_score, none, mean_hits
+    )

@@ -72,12 +72,31 @@ class SlamResult:
         """The per-scan log of one trial as CSV text."""
         buf = io.StringIO()
         w = csv.writer(buf)
-        w.writerow(["frame", "stamp", "neff", "resampled", "best_weight", "match_score",
-                    "accepted", "rounds"])
+        w.writerow(
+            [
+                "frame",
+                "stamp",
+                "neff",
+                "resampled",
+                "best_weight",
+                "match_score",
+                "accepted",
+                "rounds",
+            ]
+        )
         for r in self.records:
-            w.writerow([r.frame, f"{r.stamp:.6f}", f"{r.neff[trial]:.4f}", int(r.resampled[trial]),
-                        f"{r.best_weight[trial]:.6f}", f"{r.match_score[trial]:.4f}",
-                        f"{r.accepted[trial]:.3f}", r.rounds])
+            w.writerow(
+                [
+                    r.frame,
+                    f"{r.stamp:.6f}",
+                    f"{r.neff[trial]:.4f}",
+                    int(r.resampled[trial]),
+                    f"{r.best_weight[trial]:.6f}",
+                    f"{r.match_score[trial]:.4f}",
+                    f"{r.accepted[trial]:.3f}",
+                    r.rounds,
+                ]
+            )
         return buf.getvalue()
 
     def summary(self) -> dict:
@@ -91,8 +110,9 @@ class SlamResult:
             "wall_time_s": self.wall_time,
             "timings_s": self.timings,
             "ms_per_processed_scan": {k: 1000 * v / per_scan for k, v in self.timings.items()},
-            "resamplings": [int(sum(bool(r.resampled[k]) for r in self.records))
-                            for k in range(self.trials)],
+            "resamplings": [
+                int(sum(bool(r.resampled[k]) for r in self.records)) for k in range(self.trials)
+            ],
             "grid": self.grid.to_dict(),
         }
 

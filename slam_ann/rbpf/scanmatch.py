@@ -15,8 +15,14 @@ import torch
 from slam_ann.rbpf.likelihood import pose_scores
 
 # GMapping's move order (Front, Back, Left, Right, TurnLeft, TurnRight): ties go to the first.
-MOVES = ((1.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 1.0, 0.0),
-         (0.0, 0.0, 1.0), (0.0, 0.0, -1.0))
+MOVES = (
+    (1.0, 0.0, 0.0),
+    (-1.0, 0.0, 0.0),
+    (0.0, -1.0, 0.0),
+    (0.0, 1.0, 0.0),
+    (0.0, 0.0, 1.0),
+    (0.0, 0.0, -1.0),
+)
 
 
 def climb_round(
@@ -53,8 +59,20 @@ def climb_round(
     moves = torch.tensor(MOVES, dtype=cur.dtype, device=cur.device)
     cand = cur[:, None, :] + moves[None, :, :] * steps[:, None, :]  # (A, 6, 3)
     scores = pose_scores(
-        flat_words, ids.repeat_interleave(6), cand.reshape(A * 6, 3), points, origin,
-        resolution, width, height, tiles_x, map_words, scale, True, 0.0, mean_hits,
+        flat_words,
+        ids.repeat_interleave(6),
+        cand.reshape(A * 6, 3),
+        points,
+        origin,
+        resolution,
+        width,
+        height,
+        tiles_x,
+        map_words,
+        scale,
+        True,
+        0.0,
+        mean_hits,
     ).reshape(A, 6)
     top, arg = scores.max(dim=1)
     gain = top > cur_score

@@ -16,7 +16,9 @@ from slam_ann.io.log import ScanLog
 
 
 def correct_ranges(
-    ranges: np.ndarray, angles: np.ndarray, model_path: str | Path,
+    ranges: np.ndarray,
+    angles: np.ndarray,
+    model_path: str | Path,
     intensities: np.ndarray | None = None,
 ) -> np.ndarray:
     """Corrected copy of ``ranges (T, B)`` (float32 m) given beam ``angles (B,)``."""
@@ -26,16 +28,20 @@ def correct_ranges(
     if path.suffix == ".onnx":
         from slam_ann.runtime import RangeCorrector
 
-        return RangeCorrector.from_onnx(path).correct(ranges, angles=angles,
-                                                      intensities=intensities)
+        return RangeCorrector.from_onnx(path).correct(
+            ranges, angles=angles, intensities=intensities
+        )
     import torch
 
     from slam_ann.sensor.corrector import load_corrector
 
     model = load_corrector(path)
     inten = None if intensities is None else torch.from_numpy(np.asarray(intensities))
-    out = model.correct(torch.from_numpy(np.asarray(ranges, dtype=np.float32)),
-                        torch.from_numpy(np.asarray(angles, dtype=np.float32)), inten)
+    out = model.correct(
+        torch.from_numpy(np.asarray(ranges, dtype=np.float32)),
+        torch.from_numpy(np.asarray(angles, dtype=np.float32)),
+        inten,
+    )
     return out.numpy().astype(np.float32)
 
 

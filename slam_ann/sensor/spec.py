@@ -19,9 +19,10 @@ class NoiseConfig:
     """Error model of one range reading ``r`` of a surface at true distance ``d`` (m).
 
     ``r = d + b(d) + e``, ``e ~ N(0, std(d)^2)``, ``std(d) = std0 + std_slope * d``; with
-    probability ``dropout_prob`` the reading is lost (0.0), with ``outlier_prob`` it is replaced by a
-    uniform draw in the valid band. ``b(d)`` is the unit's systematic bias curve: when
-    ``bias_enabled``, ``u(d) = offset + scale * (d - bias_pivot) + amp * sin(2 pi d / period + phase)``
+    probability ``dropout_prob`` the reading is lost (0.0), with ``outlier_prob`` it is replaced by
+    a uniform draw in the valid band. ``b(d)`` is the unit's systematic bias curve: when
+    ``bias_enabled``, ``u(d) = offset + scale * (d - bias_pivot) + amp * sin(2 pi d / period +
+    phase)``
     with the coefficients drawn once per unit from the ``*_range`` intervals (seeded by the sensor's
     ``unit``), squashed smoothly into the datasheet accuracy envelope: ``b = e(d) tanh(u / e(d))``.
     """
@@ -54,7 +55,12 @@ class NoiseConfig:
                 "sensor.noise.dropout_prob + outlier_prob must be < 1, got "
                 f"{self.dropout_prob} + {self.outlier_prob}"
             )
-        for name in ("bias_offset_range", "bias_scale_range", "bias_amp_range", "bias_period_range"):
+        for name in (
+            "bias_offset_range",
+            "bias_scale_range",
+            "bias_amp_range",
+            "bias_period_range",
+        ):
             lo, hi = getattr(self, name)
             if lo > hi:
                 raise ConfigError(f"sensor.noise.{name} must be [low, high], got [{lo}, {hi}]")

@@ -26,12 +26,19 @@ APPS = {
 }
 # Which app an experiment option is written for (the `# slam-ann-<app>` line of its header).
 EXPERIMENT_APPS = {}
-for _name in ("finding_gazebo_world", "finding_lds01_corridor", "pipeline_full_grid",
-              "tune_gmapping"):
+for _name in (
+    "finding_gazebo_world",
+    "finding_lds01_corridor",
+    "pipeline_full_grid",
+    "tune_gmapping",
+):
     _head = resources.files("configs").joinpath("experiment", f"{_name}.yaml").read_text()
     EXPERIMENT_APPS[_name] = "pipeline" if "slam-ann-pipeline" in _head else "evaluate"
 # Groups whose options need a plugin that may be absent (installed by the `cluster` extra).
-PLUGINS = {"slurm": "hydra_plugins.hydra_submitit_launcher", "ray_cluster": "hydra_plugins.hydra_ray_launcher"}
+PLUGINS = {
+    "slurm": "hydra_plugins.hydra_submitit_launcher",
+    "ray_cluster": "hydra_plugins.hydra_ray_launcher",
+}
 
 
 def group_options(group: str) -> list[str]:
@@ -98,7 +105,10 @@ def test_every_group_option_composes(hydra_configs, app, key, option):
     _, required = APPS[app]
     if key.startswith("experiment") and EXPERIMENT_APPS.get(option, app) != app:
         pytest.skip(f"experiment {option} is written for slam-ann-{EXPERIMENT_APPS[option]}")
-    if option == "tune_gmapping" and importlib.util.find_spec("hydra_plugins.hydra_optuna_sweeper") is None:
+    if (
+        option == "tune_gmapping"
+        and importlib.util.find_spec("hydra_plugins.hydra_optuna_sweeper") is None
+    ):
         pytest.skip("tune_gmapping needs the Optuna sweeper (pip install 'slam-ann[tune]')")
     cfg = compose(config_name=app, overrides=[*required, f"{key}={option}"])
     to_object(cfg)

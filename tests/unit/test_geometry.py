@@ -28,8 +28,9 @@ def test_compose_relative_inverse_round_trip():
     b = torch.randn(50, 3, generator=g, dtype=torch.float64) * 3
     c = compose(a, relative(a, b))
     assert torch.allclose(c[:, :2], b[:, :2], atol=1e-12)
-    assert torch.allclose(wrap_angle(c[:, 2] - b[:, 2]), torch.zeros(50, dtype=torch.float64),
-                          atol=1e-12)
+    assert torch.allclose(
+        wrap_angle(c[:, 2] - b[:, 2]), torch.zeros(50, dtype=torch.float64), atol=1e-12
+    )
     ident = compose(a, inverse(a))
     assert torch.allclose(ident, torch.zeros_like(ident), atol=1e-12)
 

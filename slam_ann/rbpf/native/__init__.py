@@ -23,7 +23,15 @@ log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("kernels.c")
 # No FMA contraction: endpoints must round exactly as the torch reference computes them.
-FLAGS = ["-O3", "-march=native", "-fPIC", "-shared", "-std=c11", "-ffp-contract=off", "-fno-math-errno"]
+FLAGS = [
+    "-O3",
+    "-march=native",
+    "-fPIC",
+    "-shared",
+    "-std=c11",
+    "-ffp-contract=off",
+    "-fno-math-errno",
+]
 OPENMP = ["-fopenmp"]
 
 
@@ -89,13 +97,17 @@ def load() -> ctypes.CDLL | None:
 
 
 def _declare(lib: ctypes.CDLL) -> None:
-    p, i64, i32, f32, f64 = (ctypes.c_void_p, ctypes.c_int64, ctypes.c_int, ctypes.c_float,
-                             ctypes.c_double)
+    p, i64, i32, f32, f64 = (
+        ctypes.c_void_p,
+        ctypes.c_int64,
+        ctypes.c_int,
+        ctypes.c_float,
+        ctypes.c_double,
+    )
     geo = [i64, i64, i64, i64]  # width, height, tiles_x, map_words
     lib.score_poses.argtypes = [p, *geo, p, p, p, i64, p, i64, f32, i32, f32, i32, p, i32]
     lib.score_poses.restype = None
-    lib.climb.argtypes = [p, *geo, i64, p, p, f64, p, i64, f32, i32, f64, f64, i32, i32, p, p,
-                          i32]
+    lib.climb.argtypes = [p, *geo, i64, p, p, f64, p, i64, f32, i32, f64, f64, i32, i32, p, p, i32]
     lib.climb.restype = None
     lib.integrate.argtypes = [p, *geo, i64, p, p, p, i64, p, i64, p, i32, f32, i32, p, i64, i32]
     lib.integrate.restype = None

@@ -38,8 +38,10 @@ def kernels():
 
 def empty_maps(P: int):
     tw, th = tiles_for(GRID.width, GRID.height)
-    return (torch.zeros(P * tw * th * TILE_CELLS, dtype=torch.int32),
-            torch.zeros(P * tw * th, dtype=torch.bool))
+    return (
+        torch.zeros(P * tw * th * TILE_CELLS, dtype=torch.int32),
+        torch.zeros(P * tw * th, dtype=torch.bool),
+    )
 
 
 def one_beam(r: float, angle: float = 0.0):
@@ -130,10 +132,14 @@ def test_native_and_tensor_kernels_agree_bit_for_bit():
     assert torch.equal(wt, wn) and torch.equal(mt, mn)
     ids = torch.arange(P)
     pts = scan.match_points
-    assert torch.allclose(kt.score(wt, GRID, ids, poses, pts), kn.score(wn, GRID, ids, poses, pts),
-                          rtol=1e-5)
-    assert torch.allclose(kt.score(wt, GRID, ids, poses, pts, loglik=True),
-                          kn.score(wn, GRID, ids, poses, pts, loglik=True), rtol=1e-5)
+    assert torch.allclose(
+        kt.score(wt, GRID, ids, poses, pts), kn.score(wn, GRID, ids, poses, pts), rtol=1e-5
+    )
+    assert torch.allclose(
+        kt.score(wt, GRID, ids, poses, pts, loglik=True),
+        kn.score(wn, GRID, ids, poses, pts, loglik=True),
+        rtol=1e-5,
+    )
     mt_, st_, rt = kt.scan_match(wt, GRID, poses, pts)
     mn_, sn_, rn = kn.scan_match(wn, GRID, poses, pts)
     assert torch.allclose(mt_, mn_, atol=1e-9) and rt == rn
@@ -147,7 +153,7 @@ def test_incremental_field_equals_a_rebuild_from_scratch():
         kern.integrate(words, mask, GRID, poses, scan.free_points, scan.hit_points, BORDER)
     mw = words.numel() // P
     for p in range(P):
-        d = dense(words[p * mw:(p + 1) * mw], GRID.width, GRID.height)
+        d = dense(words[p * mw : (p + 1) * mw], GRID.width, GRID.height)
         has, tx, ty = rebuild_targets(d, TABLE, CFG.fullness_threshold)
         v, h, h2, x2, y2 = unpack(d)
         assert int(is_occupied(v, h, CFG.fullness_threshold).sum()) > 50
@@ -156,5 +162,5 @@ def test_incremental_field_equals_a_rebuild_from_scratch():
         assert torch.equal(torch.where(has, ty, 0), torch.where(h2, y2, 0))
         # Every written tile is in the mask.
         tw, th = tiles_for(GRID.width, GRID.height)
-        written = (words[p * mw:(p + 1) * mw].view(-1, TILE_CELLS) != 0).any(1)
-        assert not torch.any(written & ~mask[p * tw * th:(p + 1) * tw * th])
+        written = (words[p * mw : (p + 1) * mw].view(-1, TILE_CELLS) != 0).any(1)
+        assert not torch.any(written & ~mask[p * tw * th : (p + 1) * tw * th])

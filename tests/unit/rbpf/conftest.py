@@ -18,9 +18,17 @@ def simulated(sensor: str = "gazebo", duration: float = 120.0, seed: int = 0, no
     """A Turtlebot3-world run with the named sensor profile (noise-free if ``noise`` is False)."""
     sens = builtin_config(SensorConfig, "sensor", sensor)
     if not noise:
-        sens = dataclasses.replace(sens, noise=dataclasses.replace(
-            sens.noise, std0=0.0, std_slope=0.0, dropout_prob=0.0, outlier_prob=0.0,
-            bias_enabled=False))
+        sens = dataclasses.replace(
+            sens,
+            noise=dataclasses.replace(
+                sens.noise,
+                std0=0.0,
+                std_slope=0.0,
+                dropout_prob=0.0,
+                outlier_prob=0.0,
+                bias_enabled=False,
+            ),
+        )
     drive = builtin_config(DriveConfig, "drive", "turtlebot3_burger")
     return simulate_run(load_world("turtlebot3_world"), None, sens, drive, duration, seed=seed)
 

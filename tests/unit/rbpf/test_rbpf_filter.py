@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 import torch
-
 from conftest import simulated
+
 from slam_ann.errors import ConfigError, LogFormatError, ShapeError, SlamAnnError
 from slam_ann.eval.groundtruth import map_from_poses
 from slam_ann.io.log import ScanLog
@@ -24,8 +24,17 @@ def test_likelihood_ranks_the_true_pose_above_shifted_ones(tb3_run):
     log = tb3_run.log
     # Map the first 300 scans at their true poses, then score scan 320 around its true pose.
     cfg = small_cfg()
-    mapping = dataclasses.replace(cfg, particles=1, srr=0, srt=0, str=0, stt=0,
-                                  linear_update=0, angular_update=0, minimum_score=math.inf)
+    mapping = dataclasses.replace(
+        cfg,
+        particles=1,
+        srr=0,
+        srt=0,
+        str=0,
+        stt=0,
+        linear_update=0,
+        angular_update=0,
+        minimum_score=math.inf,
+    )
     f = RBPF(mapping, log.laser, log.angles)
     sub = dataclasses.replace(log.select(slice(0, 300)), odom=log.gt_poses[:300])
     f.run(sub)
@@ -34,8 +43,14 @@ def test_likelihood_ranks_the_true_pose_above_shifted_ones(tb3_run):
     true = torch.tensor(log.gt_poses[t])
     shifts = [(0.1, 0, 0), (-0.1, 0, 0), (0, 0.1, 0), (0, -0.1, 0), (0, 0, 0.05), (0, 0, -0.05)]
     poses = torch.stack([true] + [true + torch.tensor(s, dtype=torch.float64) for s in shifts])
-    ll = f.kernels.score(f.state.words.view(-1), f.state.grid, torch.zeros(len(poses),
-                         dtype=torch.int64), poses, scan.match_points, loglik=True)
+    ll = f.kernels.score(
+        f.state.words.view(-1),
+        f.state.grid,
+        torch.zeros(len(poses), dtype=torch.int64),
+        poses,
+        scan.match_points,
+        loglik=True,
+    )
     assert torch.all(ll[0] > ll[1:])
 
 
@@ -45,12 +60,15 @@ def test_batched_trials_equal_separate_runs(tb3_run):
     batch = RBPF(cfg, log.laser, log.angles, trials=3, seed=10).run(log)
     for k in range(3):
         single = RBPF(cfg, log.laser, log.angles, trials=1, seed=10 + k).run(log)
-        np.testing.assert_allclose(batch.trajectories[k].poses, single.trajectories[0].poses,
-                                   atol=1e-9)
-        np.testing.assert_array_equal(np.isnan(batch.maps[k].occupancy),
-                                      np.isnan(single.maps[0].occupancy))
-        np.testing.assert_allclose(np.nan_to_num(batch.maps[k].occupancy),
-                                   np.nan_to_num(single.maps[0].occupancy))
+        np.testing.assert_allclose(
+            batch.trajectories[k].poses, single.trajectories[0].poses, atol=1e-9
+        )
+        np.testing.assert_array_equal(
+            np.isnan(batch.maps[k].occupancy), np.isnan(single.maps[0].occupancy)
+        )
+        np.testing.assert_allclose(
+            np.nan_to_num(batch.maps[k].occupancy), np.nan_to_num(single.maps[0].occupancy)
+        )
 
 
 @pytest.mark.parametrize("backend", ["native", "torch"])
@@ -74,8 +92,9 @@ def test_resampling_only_below_the_neff_threshold(tb3_run):
     log = tb3_run.log.select(slice(0, 300))
     # GMapping's tempering keeps Neff high with few particles; a high threshold makes both
     # branches of the rule occur within a short run.
-    res = RBPF(small_cfg(particles=8, resample_threshold=0.95), log.laser, log.angles,
-               seed=1).run(log)
+    res = RBPF(small_cfg(particles=8, resample_threshold=0.95), log.laser, log.angles, seed=1).run(
+        log
+    )
     thr = 0.95 * 8
     for rec in res.records:
         assert bool(rec.resampled[0]) == bool(rec.neff[0] < thr)
@@ -91,7 +110,7 @@ def test_scans_are_processed_only_after_enough_motion(tb3_run):
     assert frames[0] == 0
     odo = log.odom
     for a, b in zip(frames, frames[1:], strict=False):
-        steps = np.hypot(*np.diff(odo[a:b + 1, :2], axis=0).T)
+        steps = np.hypot(*np.diff(odo[a : b + 1, :2], axis=0).T)
         assert steps.sum() >= 0.5 - 1e-9 and steps[:-1].sum() < 0.5
 
 
@@ -138,8 +157,13 @@ def test_deskew_undoes_a_spinning_heads_rotation():
     expect = angles + omega * dt * np.arange(360)
     err = np.angle(np.exp(1j * (seen - expect)))
     assert np.abs(err).max() < 1e-5
-    still = prepare_scan(ranges, angles, laser, dataclasses.replace(cfg, deskew=False),
-                         velocity=np.array([0.0, 0.0, omega]))
+    still = prepare_scan(
+        ranges,
+        angles,
+        laser,
+        dataclasses.replace(cfg, deskew=False),
+        velocity=np.array([0.0, 0.0, omega]),
+    )
     seen0 = np.arctan2(still.hit_points[:, 1].numpy(), still.hit_points[:, 0].numpy())
     assert np.abs(np.angle(np.exp(1j * (seen0 - angles)))).max() < 1e-5
 

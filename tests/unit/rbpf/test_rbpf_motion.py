@@ -36,6 +36,10 @@ def test_sampled_increments_match_configured_moments():
 def test_noise_is_composed_in_the_previous_frame():
     cfg = GMappingConfig(srr=0.0, srt=0.0, str=0.0, stt=0.0)
     start = torch.tensor([[[1.0, 2.0, math.pi / 2]]], dtype=torch.float64)
-    out = sample_motion(start, torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64), cfg,
-                        torch.zeros(1, 1, 3, dtype=torch.float64))
+    out = sample_motion(
+        start,
+        torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64),
+        cfg,
+        torch.zeros(1, 1, 3, dtype=torch.float64),
+    )
     assert torch.allclose(out, torch.tensor([[[1.0, 3.0, math.pi / 2]]], dtype=torch.float64))

@@ -34,8 +34,9 @@ def test_counts_are_floor_or_ceil_of_expected():
     w = torch.rand(4, N, generator=g, dtype=torch.float64) ** 3
     w = w / w.sum(1, keepdim=True)
     idx = systematic_resample(w.log(), torch.rand(4, generator=g, dtype=torch.float64))
-    counts = torch.zeros(4, N, dtype=torch.float64).scatter_add_(1, idx, torch.ones_like(
-        idx, dtype=torch.float64))
+    counts = torch.zeros(4, N, dtype=torch.float64).scatter_add_(
+        1, idx, torch.ones_like(idx, dtype=torch.float64)
+    )
     expected = N * w
     assert torch.all(counts >= torch.floor(expected) - 1e-9)
     assert torch.all(counts <= torch.ceil(expected) + 1e-9)
