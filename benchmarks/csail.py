@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
+
+from _process import run_measured  # benchmarks/ is on sys.path when a script runs
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_LOG = HERE.parent.parent / "shared" / "datasets" / "mit-csail.clf.gz"
@@ -42,7 +42,6 @@ def child(args) -> None:
     """One SLAM run in this process; prints a JSON line with its own figures."""
     import resource
 
-    import numpy as np
     import torch
 
     if args.threads:
@@ -94,7 +93,6 @@ def child(args) -> None:
         result.save(args.save_map)
     out["child_peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print("RESULT " + json.dumps(out))
-    del np
 
 
 def run_child(args, seed: int, trials: int) -> dict:
@@ -126,22 +124,9 @@ def run_child(args, seed: int, trials: int) -> dict:
         cmd += ["--threads", str(args.threads)]
     if args.save_map and seed == args.seeds[0]:
         cmd += ["--save-map", str(Path(args.save_map) / f"k{trials}_seed{seed}")]
-    t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    _, status, usage = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - t0
-    stdout, stderr = proc.stdout.read(), proc.stderr.read()
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise RuntimeError(f"run failed (seed {seed}, K={trials}): {stderr.strip()[-2000:]}")
-    line = next(ln for ln in stdout.splitlines() if ln.startswith("RESULT "))
-    res = json.loads(line[len("RESULT ") :])
-    res.update(
-        cpu_s=usage.ru_utime + usage.ru_stime,
-        user_s=usage.ru_utime,
-        sys_s=usage.ru_stime,
-        wall_s=wall,
-        peak_rss_mib=usage.ru_maxrss / 1024,
-    )
+    res = run_measured(cmd, f"run seed {seed}, K={trials}")
+    # The anchor's figures are whole-process ones: report this run's the same way.
+    res.update(wall_s=res["process_wall_s"], peak_rss_mib=res["process_peak_rss_mib"])
     return res
 
 

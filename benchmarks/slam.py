@@ -13,12 +13,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
+
+from _process import run_measured  # benchmarks/ is on sys.path when a script runs
 
 HERE = Path(__file__).resolve().parent
 
@@ -90,16 +89,7 @@ def measure(args, input_path: str, slam: str, trials: int) -> dict:
     ]
     if args.threads:
         cmd += ["--threads", str(args.threads)]
-    t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    _, status, usage = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - t0
-    out, err = proc.stdout.read(), proc.stderr.read()
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise RuntimeError(f"{slam} K={trials} failed: {err.strip()[-2000:]}")
-    res = json.loads(next(ln for ln in out.splitlines() if ln.startswith("RESULT "))[7:])
-    res.update(process_wall_s=wall, cpu_s=usage.ru_utime + usage.ru_stime)
-    return res
+    return run_measured(cmd, f"{slam} K={trials}")
 
 
 def main() -> None:

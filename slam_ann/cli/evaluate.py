@@ -340,10 +340,10 @@ def run_evaluate(
     """
     import torch
 
+    from slam_ann.cli.slam import build_rbpf
     from slam_ann.eval.report import evaluate_trial, make_report, write_tensorboard
     from slam_ann.io.atomic import write_text_atomic
     from slam_ann.io.open import open_log
-    from slam_ann.rbpf.filter import RBPF
     from slam_ann.sensor.apply import correct_log
     from slam_ann.trajectory import Trajectory
 
@@ -371,25 +371,7 @@ def run_evaluate(
     slam_info: dict[str, dict] = {}
     for name, clog in logs.items():
         t0 = time.perf_counter()
-        rbpf = RBPF(
-            cfg.slam,
-            clog.laser,
-            clog.angles,
-            trials=cfg.trials,
-            seed=cfg.seed,
-            device=cfg.device,
-            backend=cfg.backend,
-        )
-        log.info(
-            "%s: %d scans of %d beams; %d trial(s) x %d particles on %s (%s kernels)",
-            name,
-            clog.num_scans,
-            clog.num_beams,
-            cfg.trials,
-            cfg.slam.particles,
-            rbpf.device,
-            rbpf.backend,
-        )
+        rbpf = build_rbpf(cfg, clog, name)
         result = rbpf.run(clog, progress=cfg.progress)
         timings[f"slam_{name}"] = time.perf_counter() - t0
         maps = save_trials(result, out / name, cfg.previews)

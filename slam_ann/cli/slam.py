@@ -58,19 +58,11 @@ class SlamAppConfig:
 register_schema("slam_app_schema", SlamAppConfig)
 
 
-def run_slam(cfg: SlamAppConfig):
-    """Load the log, apply the corrector, run the filter, save the results; returns the result."""
-    import torch
-
-    from slam_ann.io.open import open_log
+def build_rbpf(cfg, scan_log, name: str):
+    """The RBPF an app config asks for (``slam``, ``trials``, ``seed``, ``device``, ``backend``)
+    for ``scan_log``, with one log line saying what will run where."""
     from slam_ann.rbpf.filter import RBPF
-    from slam_ann.sensor.apply import correct_log
 
-    if cfg.threads is not None:
-        torch.set_num_threads(cfg.threads)
-    scan_log = open_log(cfg.input, cfg.input_opts)
-    if cfg.corrector:
-        scan_log = correct_log(scan_log, cfg.corrector)
     rbpf = RBPF(
         cfg.slam,
         scan_log.laser,
@@ -82,7 +74,7 @@ def run_slam(cfg: SlamAppConfig):
     )
     log.info(
         "%s: %d scans of %d beams; %d trial(s) x %d particles on %s (%s kernels)",
-        cfg.input,
+        name,
         scan_log.num_scans,
         scan_log.num_beams,
         cfg.trials,
@@ -90,6 +82,22 @@ def run_slam(cfg: SlamAppConfig):
         rbpf.device,
         rbpf.backend,
     )
+    return rbpf
+
+
+def run_slam(cfg: SlamAppConfig):
+    """Load the log, apply the corrector, run the filter, save the results; returns the result."""
+    import torch
+
+    from slam_ann.io.open import open_log
+    from slam_ann.sensor.apply import correct_log
+
+    if cfg.threads is not None:
+        torch.set_num_threads(cfg.threads)
+    scan_log = open_log(cfg.input, cfg.input_opts)
+    if cfg.corrector:
+        scan_log = correct_log(scan_log, cfg.corrector)
+    rbpf = build_rbpf(cfg, scan_log, cfg.input)
     result = rbpf.run(scan_log, progress=cfg.progress)
     out = Path(cfg.out)
     result.save(out)
