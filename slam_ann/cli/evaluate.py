@@ -373,6 +373,7 @@ def run_evaluate(
         t0 = time.perf_counter()
         rbpf = build_rbpf(cfg, clog, name)
         result = rbpf.run(clog, progress=cfg.progress)
+        result.input_meta = clog.meta  # slam.json's "input" (time offset etc.)
         timings[f"slam_{name}"] = time.perf_counter() - t0
         maps = save_trials(result, out / name, cfg.previews)
         t0 = time.perf_counter()

@@ -99,6 +99,7 @@ def run_slam(cfg: SlamAppConfig):
         scan_log = correct_log(scan_log, cfg.corrector)
     rbpf = build_rbpf(cfg, scan_log, cfg.input)
     result = rbpf.run(scan_log, progress=cfg.progress)
+    result.input_meta = scan_log.meta  # lands in slam.json as "input" (time offset etc.)
     out = Path(cfg.out)
     result.save(out)
     if cfg.tensorboard:

@@ -32,6 +32,19 @@ class ScanRecord:
     rounds: int
 
 
+def _plain(value):
+    """``value`` with numpy scalars/arrays turned into JSON types (for ``summary``)."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
 def gmapping_trinary(occ: OccupancyMap, occ_thresh: float) -> OccupancyMap:
     """slam_gmapping's published map: occupied where ``p > occ_thresh``, free where known and not
     occupied, unknown (NaN) where never visited. Values 1 / 0 / NaN."""
@@ -45,7 +58,8 @@ class SlamResult:
     """A finished run. Per trial ``k``: ``trajectories[k]`` the best particle's poses at every
     processed scan, ``maps[k]`` its occupancy probability (NaN unknown), ``best_particles[k]`` its
     index; ``records`` the per-scan log; ``timings`` seconds per stage; ``readings`` and
-    ``processed`` counts; ``wall_time`` seconds for ``run``."""
+    ``processed`` counts; ``wall_time`` seconds for ``run``; ``input_meta`` how the log was read
+    (``ScanLog.meta``, written to ``slam.json`` under ``input``)."""
 
     grid: GridSpec
     trajectories: list[Trajectory]
@@ -58,6 +72,8 @@ class SlamResult:
     wall_time: float
     occ_thresh: float
     seeds: list[int] = field(default_factory=list)
+    # How the input log was read (``ScanLog.meta``: format, time offset, ...); None: unknown.
+    input_meta: dict | None = None
 
     @property
     def trials(self) -> int:
@@ -114,6 +130,7 @@ class SlamResult:
                 int(sum(bool(r.resampled[k]) for r in self.records)) for k in range(self.trials)
             ],
             "grid": self.grid.to_dict(),
+            **({"input": _plain(self.input_meta)} if self.input_meta is not None else {}),
         }
 
     def save(self, out_dir: str | Path, preview: bool = True) -> list[Path]:
