@@ -20,7 +20,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from export.config import ExportConfig
-from slam_ann.cli.common import register_schema, run_app, to_object
+from slam_ann.cli.common import cli_entry, register_schema, run_app, to_object
 from slam_ann.errors import ConfigError, ModelFileError
 
 register_schema("export_schema", ExportConfig)
@@ -85,6 +85,7 @@ def export(cfg: DictConfig):
 _task = run_app(export)
 
 
+@cli_entry
 @hydra.main(version_base=None, config_path="pkg://configs", config_name="export")
 def main(cfg: DictConfig) -> None:
     """Console entry point (``slam-ann-export``)."""

@@ -38,7 +38,7 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig
 
-from slam_ann.cli.common import progress, register_schema, run_app, to_object
+from slam_ann.cli.common import cli_entry, progress, register_schema, run_app, to_object
 from slam_ann.cli.evaluate import (
     ALIGNMENTS,
     GT_MODES,
@@ -564,6 +564,7 @@ def run_pipeline(cfg: PipelineConfig, out_dir: str | Path | None = None) -> Pipe
     return PipelineResult(out, dict(runner.records), total, table, ev.outputs.get("objective"))
 
 
+@cli_entry
 @hydra.main(version_base=None, config_path="pkg://configs", config_name="pipeline")
 @run_app
 def main(cfg: DictConfig) -> float:

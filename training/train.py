@@ -31,7 +31,7 @@ import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from slam_ann.cli.common import run_app, to_object
+from slam_ann.cli.common import cli_entry, run_app, to_object
 from slam_ann.errors import ConfigError
 from slam_ann.io.atomic import atomic_path, write_text_atomic
 from slam_ann.io.calibration import CalibrationTable
@@ -366,6 +366,7 @@ register_schemas()
 quiet_lightning()
 
 
+@cli_entry
 @hydra.main(version_base=None, config_path="pkg://configs", config_name="train")
 @run_app
 def main(cfg: DictConfig) -> float | None:

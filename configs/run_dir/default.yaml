@@ -14,3 +14,8 @@ hydra:
         kv_sep: "="
         item_sep: ","
         exclude_keys: [out, data.path, input, gt, corrector, checkpoint, device]
+  callbacks:
+    # Checks out= before Hydra creates it: an existing file or an unwritable place is one
+    # `error: out: ...` line, not a traceback from Hydra's mkdir.
+    run_folder_check:
+      _target_: slam_ann.cli.common.RunFolderCheck

@@ -15,7 +15,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from slam_ann.cli.common import register_schema, run_app, to_object
+from slam_ann.cli.common import cli_entry, register_schema, run_app, to_object
 from slam_ann.cli.simulate import remove_failed_run
 from slam_ann.errors import SlamAnnError
 from slam_ann.sim.config import CalibrateAppConfig
@@ -57,6 +57,7 @@ def calibrate(cfg: DictConfig) -> dict[str, Path]:
 _task = run_app(calibrate)
 
 
+@cli_entry
 @hydra.main(version_base=None, config_path="pkg://configs", config_name="calibrate")
 def main(cfg: DictConfig) -> None:
     """Console entry point (``slam-ann-calibrate``)."""

@@ -1,16 +1,28 @@
-"""What every Hydra app shares: schema registration, config -> dataclass, one-line errors."""
+"""What every Hydra app shares: schema registration, config -> dataclass, one-line errors.
+
+The error boundary has two layers. ``run_app`` wraps the task (the body Hydra calls with the
+composed config); ``cli_entry`` wraps the console entry point, around Hydra itself, so that what
+fails before the task runs (an override Hydra cannot parse or compose, a run folder it cannot
+create) is reported the same way: one line ``error: <file or field>: <what> (<value>)`` on
+stderr and exit status 1, whatever the exception. ``verbose=true`` on the command line (taken
+off before Hydra sees it) or ``HYDRA_FULL_ERROR=1`` shows the traceback as well.
+"""
 
 from __future__ import annotations
 
 import functools
 import logging
+import os
+import re
 import sys
+import traceback
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from slam_ann.errors import SlamAnnError
+from slam_ann.errors import ConfigError, SlamAnnError
 
 T = TypeVar("T")
 log = logging.getLogger("slam_ann")
@@ -59,18 +71,324 @@ def to_object(cfg: DictConfig) -> Any:
     return OmegaConf.to_object(cfg)
 
 
+# ---------------------------------------------------------------------------------------------
+# The error boundary
+
+#: ``verbose=<bool>`` on the command line asks for tracebacks; it is taken off before Hydra
+#: parses the overrides (no schema declares it: it is about the app, not the run).
+_VERBOSE_ARG = re.compile(r"^\+{0,2}verbose=(?P<v>[^=]*)$", re.IGNORECASE)
+_TRUE = ("true", "1", "yes", "on")
+#: Where the frames of this project live, to name where an unexpected exception came from.
+_OWN_PACKAGES = ("slam_ann", "training", "export")
+
+
+class _Boundary:
+    """The running app's error state: ``verbose`` (None: read the environment) and ``started``
+    (the task body runs; an ``OSError`` before it comes from Hydra creating the run folder)."""
+
+    verbose: bool | None = None
+    started: bool = False
+
+
+_state = _Boundary()
+
+
+def _env_verbose() -> bool:
+    # Hydra's own switch, read as Hydra reads it.
+    return os.environ.get("HYDRA_FULL_ERROR") == "1"
+
+
+def _is_verbose() -> bool:
+    return _env_verbose() if _state.verbose is None else _state.verbose
+
+
+def take_verbose(args: list[str]) -> tuple[list[str], bool | None]:
+    """Split ``verbose=<bool>`` off the command-line ``args``; returns ``(rest, verbose)`` with
+    ``verbose`` None when it was not given."""
+    rest, verbose = [], None
+    for arg in args:
+        m = _VERBOSE_ARG.match(arg)
+        if m:
+            verbose = m["v"].strip("'\"").lower() in _TRUE
+        else:
+            rest.append(arg)
+    return rest, verbose
+
+
+def one_line(text: object) -> str:
+    """``text`` on one line: every run of whitespace that holds a line break becomes a space."""
+    return re.sub(r"\s*[\r\n]+\s*", " ", str(text)).strip()
+
+
+def _first_line(text: object) -> str:
+    return str(text).strip().split("\n", 1)[0].strip()
+
+
+def _origin(err: BaseException) -> str:
+    # The innermost frame in this project (else the innermost frame): where to start looking.
+    frames = traceback.extract_tb(err.__traceback__)
+    if not frames:
+        return "unknown location"
+    own = [f for f in frames if any(f"/{p}/" in f.filename for p in _OWN_PACKAGES)]
+    frame = (own or frames)[-1]
+    parts = Path(frame.filename).parts
+    for i, part in enumerate(parts):
+        if part in _OWN_PACKAGES:
+            return f"{'/'.join(parts[i:])}:{frame.lineno}"
+    return f"{Path(frame.filename).name}:{frame.lineno}"
+
+
+_CONVERT = re.compile(
+    r"Value '(?P<value>.*)' of type '(?P<type>[^']+)' could not be converted to (?P<to>\w+)"
+)
+
+
+def _describe_omegaconf(err: Any) -> str:
+    from omegaconf.errors import ConfigKeyError, MissingMandatoryValue
+
+    key = err.full_key or err.key or "config"
+    msg = _first_line(err.msg or err)
+    if isinstance(err, MissingMandatoryValue):
+        return f"{key}: required, but not set (???)"
+    if isinstance(err, ConfigKeyError) or " not in '" in msg:
+        where = err.object_type_str or "the config"
+        return f"{key}: no such key in {where} (a typo? list the keys with --cfg job)"
+    m = _CONVERT.search(msg)
+    if m:
+        return f"{key}: not a valid {m['to'].lower()} ({m['value']})"
+    return f"{key}: {msg}"
+
+
+def _describe_hydra(err: BaseException) -> str | None:
+    try:
+        from hydra.errors import (
+            ConfigCompositionException,
+            MissingConfigException,
+            OverrideParseException,
+        )
+        from omegaconf.errors import OmegaConfBaseException
+    except ImportError:  # pragma: no cover - hydra-core is a dependency
+        return None
+    if isinstance(err, OmegaConfBaseException):
+        return _describe_omegaconf(err)
+    if isinstance(err, MissingConfigException):
+        missing = str(err.missing_cfg_file or "")
+        group, _, option = missing.rpartition("/")
+        if group and err.options:
+            return f"{group}: no such option ({option}); choose one of {', '.join(err.options)}"
+        return f"{missing or 'config'}: config not found ({_first_line(err)})"
+    if isinstance(err, OverrideParseException):
+        return f"override {err.override!r}: cannot parse it ({_first_line(err.message)})"
+    if isinstance(err, ConfigCompositionException):
+        if isinstance(err.__cause__, OmegaConfBaseException):
+            return _describe_omegaconf(err.__cause__)
+        text = str(err)
+        value = re.search(r"use \+[^=\s]+=(.*)$", text, re.MULTILINE)
+        shown = f" ({value[1]})" if value else ""
+        m = re.match(r"Could not override '([^']+)'\. No match in the defaults list", text)
+        if m:
+            return f"{m[1]}: not a config group or key of this app{shown}"
+        m = re.match(r"Could not override '([^']+)'", text)
+        if m:
+            return f"{m[1]}: no such key (a typo? list the keys with --cfg job){shown}"
+        m = re.match(r"Could not append to config\. An item is already at '([^']+)'", text)
+        if m:
+            return f"{m[1]}: already set; override it without the leading + ({m[1]}=...)"
+        return one_line(text)
+    return None
+
+
+def error_line(err: BaseException, *, before_task: bool = False) -> str:
+    """The one line an app prints for ``err``: ``error: <file or field>: <what> (<value>)``.
+
+    A ``SlamAnnError`` already reads so; Hydra and OmegaConf errors name the override's key, the
+    bad value and, for a config group, its options; an ``OSError`` names its file (and, raised
+    ``before_task``, the run folder ``out`` Hydra could not create); anything else gives its
+    type, message and the innermost project frame it came from.
+    """
+    if isinstance(err, SlamAnnError):
+        return f"error: {one_line(err)}"
+    if isinstance(err, KeyboardInterrupt):
+        return "error: interrupted"
+    hydra = _describe_hydra(err)
+    if hydra is not None:
+        return f"error: {one_line(hydra)}"
+    if isinstance(err, OSError):
+        name = err.filename
+        what = err.strerror or one_line(err) or type(err).__name__
+        if before_task:
+            if name is not None and Path(name).exists() and not Path(name).is_dir():
+                what = "an existing file is in the way"
+            return f"error: out: cannot create the run folder: {what} ({name})"
+        if name is not None:
+            return f"error: {name}: {what} ({type(err).__name__})"
+        return f"error: {type(err).__name__}: {one_line(what)}"
+    detail = one_line(err) or "(no message)"
+    return (
+        f"error: {type(err).__name__}: {detail} (at {_origin(err)}; verbose=true shows the "
+        "traceback)"
+    )
+
+
+def _exit_code(err: BaseException) -> int:
+    return 130 if isinstance(err, KeyboardInterrupt) else 1
+
+
 def run_app(task: Callable[[DictConfig], T]) -> Callable[[DictConfig], T]:
-    """Wrap a Hydra task so a ``SlamAnnError`` prints one line and exits with status 1."""
+    """Wrap a Hydra task so that any exception prints one ``error:`` line (``error_line``) and
+    exits with status 1 (130 on Ctrl-C); under ``verbose`` it propagates with its traceback."""
 
     @functools.wraps(task)
     def wrapped(cfg: DictConfig) -> T:
+        _state.started = True
         try:
             return task(cfg)
-        except SlamAnnError as err:
-            print(f"error: {err}", file=sys.stderr)
-            raise SystemExit(1) from None
+        except SystemExit:
+            raise
+        except BaseException as err:
+            if _is_verbose():
+                raise
+            print(error_line(err), file=sys.stderr)
+            raise SystemExit(_exit_code(err)) from None
 
     return wrapped
+
+
+def cli_entry(entry: Callable[[], Any]) -> Callable[[], None]:
+    """Wrap a console entry point (a ``@hydra.main`` function, or one that calls it) so that a
+    failure *before* the task, inside Hydra (an override it cannot parse or compose, a run folder
+    it cannot create), is one ``error:`` line too, never Hydra's multi-line report.
+
+    ``verbose=true`` on the command line (removed before Hydra parses it) or
+    ``HYDRA_FULL_ERROR=1`` prints the traceback before the line.
+    """
+
+    @functools.wraps(entry)
+    def main() -> None:
+        args, verbose = take_verbose(sys.argv[1:])
+        sys.argv = [sys.argv[0], *args]
+        verbose = _env_verbose() if verbose is None else verbose
+        saved = os.environ.get("HYDRA_FULL_ERROR")
+        _state.verbose, _state.started = verbose, False
+        # Hydra reports an exception itself (multi-line, and for compose errors without the key)
+        # unless HYDRA_FULL_ERROR=1, when it re-raises: set it, so every exception comes here.
+        os.environ["HYDRA_FULL_ERROR"] = "1"
+        try:
+            entry()
+        except SystemExit:
+            raise
+        except BaseException as err:
+            if verbose:
+                traceback.print_exc()
+            print(error_line(err, before_task=not _state.started), file=sys.stderr)
+            raise SystemExit(_exit_code(err)) from None
+        finally:
+            if saved is None:
+                os.environ.pop("HYDRA_FULL_ERROR", None)
+            else:
+                os.environ["HYDRA_FULL_ERROR"] = saved
+            _state.verbose, _state.started = None, False
+
+    return main
+
+
+def report_errors(body: Callable[[], int]) -> int:
+    """Run an argparse app's ``body`` behind the same boundary as ``run_app``: any exception
+    prints one ``error:`` line and gives status 1 (130 on Ctrl-C); ``HYDRA_FULL_ERROR=1``
+    re-raises it with its traceback. Returns the body's status."""
+    try:
+        return body()
+    except SystemExit:
+        raise
+    except BaseException as err:
+        if _env_verbose():
+            raise
+        print(error_line(err), file=sys.stderr)
+        return _exit_code(err)
+
+
+# ---------------------------------------------------------------------------------------------
+# Output checks (before anything is written)
+
+
+def _nearest_existing(path: Path) -> Path:
+    probe = path
+    while not (probe.exists() or probe.is_symlink()) and probe != probe.parent:
+        probe = probe.parent
+    return probe
+
+
+def _probe_writable(folder: Path, key: str, target: Path) -> None:
+    # A real create-and-remove: os.access says yes to root on a read-only mount, and knows no ACLs.
+    import tempfile
+
+    try:
+        fd, name = tempfile.mkstemp(prefix=".slam-ann-probe-", dir=folder)
+    except OSError as err:
+        raise ConfigError(
+            f"{key}: cannot write into {folder}: {err.strerror or err} ({target})"
+        ) from None
+    os.close(fd)
+    os.unlink(name)
+
+
+def check_output_folder(path: str | os.PathLike, key: str = "out") -> Path:
+    """Raise ``ConfigError`` unless ``path`` is a folder this process can write into, or one it
+    can create (its nearest existing ancestor is a writable folder). Creates nothing; returns
+    ``path``."""
+    target = Path(path).expanduser()
+    probe = _nearest_existing(target.absolute())
+    if probe == target.absolute() and not probe.is_dir():
+        raise ConfigError(f"{key}: exists and is not a folder ({target})")
+    if not probe.is_dir():
+        raise ConfigError(f"{key}: cannot create the folder: {probe} is a file ({target})")
+    _probe_writable(probe, key, target)
+    return target
+
+
+def check_output_file(path: str | os.PathLike, key: str = "out") -> Path:
+    """Raise ``ConfigError`` unless ``path`` can be written as a file: not an existing folder,
+    and its folder writable or creatable (``check_output_folder``). Creates nothing."""
+    target = Path(path).expanduser()
+    if target.is_dir():
+        raise ConfigError(f"{key}: is a folder, not a file ({target})")
+    if target.name in ("", ".", ".."):
+        raise ConfigError(f"{key}: not a file name ({target})")
+    check_output_folder(target.absolute().parent, key)
+    return target
+
+
+try:  # Hydra is a dependency; the callback base is only needed inside a Hydra app
+    from hydra.experimental.callback import Callback as _HydraCallback
+except ImportError:  # pragma: no cover
+    _HydraCallback = object
+
+
+class RunFolderCheck(_HydraCallback):
+    """Hydra callback (``configs/run_dir/default.yaml``): check the run folder ``out`` before
+    Hydra creates it, so an existing file or an unwritable place is one ``error: out:`` line.
+
+    Hydra turns an exception in a callback into a warning and goes on, so a failed check prints
+    its line and exits here (``SystemExit`` is not an ``Exception``: Hydra lets it through).
+    """
+
+    def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
+        """Check ``hydra.run.dir`` (``${out}``)."""
+        self._check(config.hydra.run.dir)
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        """Check ``hydra.sweep.dir`` (``${out}``)."""
+        self._check(config.hydra.sweep.dir)
+
+    @staticmethod
+    def _check(folder: Any) -> None:
+        try:
+            check_output_folder(str(folder), "out")
+        except ConfigError as err:
+            if _is_verbose():
+                traceback.print_exc()
+            print(error_line(err), file=sys.stderr)
+            raise SystemExit(1) from None
 
 
 def progress(iterable=None, **kwargs):

@@ -15,7 +15,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from slam_ann.cli.common import progress, register_schema, run_app, to_object
+from slam_ann.cli.common import cli_entry, progress, register_schema, run_app, to_object
 from slam_ann.errors import ConfigError
 from slam_ann.io.bag_rewrite import BagRewriteResult, CorrectBagConfig
 
@@ -90,6 +90,7 @@ def correct_bag_app(cfg: DictConfig) -> BagRewriteResult:
 _task = run_app(correct_bag_app)
 
 
+@cli_entry
 @hydra.main(version_base=None, config_path=None, config_name=APP_CONFIG)
 def main(cfg: DictConfig) -> None:
     """Console entry point (``slam-ann-correct-bag``)."""

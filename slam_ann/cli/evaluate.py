@@ -42,7 +42,7 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from slam_ann.cli.common import register_schema, run_app, to_object
+from slam_ann.cli.common import cli_entry, register_schema, run_app, to_object
 from slam_ann.errors import ConfigError, DataError
 from slam_ann.eval.config import EvalConfig
 from slam_ann.grid.spec import OccupancyMap
@@ -493,6 +493,7 @@ def _task(cfg: DictConfig) -> float:
     return res.objective
 
 
+@cli_entry
 @hydra.main(version_base=None, config_path="pkg://configs", config_name="evaluate")
 @run_app
 def main(cfg: DictConfig) -> float:

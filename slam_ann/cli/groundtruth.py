@@ -34,7 +34,7 @@ import hydra
 import numpy as np
 from omegaconf import DictConfig
 
-from slam_ann.cli.common import register_schema, run_app, to_object
+from slam_ann.cli.common import cli_entry, register_schema, run_app, to_object
 from slam_ann.cli.simulate import normalise_overrides
 from slam_ann.errors import ConfigError, DataError
 from slam_ann.grid.spec import OccupancyMap
@@ -248,6 +248,7 @@ def normalise_world_overrides(overrides: list[str]) -> list[str]:
     return out
 
 
+@cli_entry
 def main() -> None:
     """Console entry point ``slam-ann-groundtruth`` (see the module docstring)."""
     sys.argv = [sys.argv[0], *normalise_world_overrides(sys.argv[1:])]

@@ -18,7 +18,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from slam_ann.cli.common import progress, register_schema, run_app, to_object
+from slam_ann.cli.common import cli_entry, progress, register_schema, run_app, to_object
 from slam_ann.errors import SlamAnnError
 from slam_ann.sim.config import MAP_WORLD, SimulateAppConfig
 
@@ -143,6 +143,7 @@ def _hydra_main(cfg: DictConfig) -> None:
     _task(cfg)
 
 
+@cli_entry
 def main() -> None:
     """Console entry point (``slam-ann-simulate``)."""
     sys.argv = [sys.argv[0], *normalise_overrides(sys.argv[1:])]
