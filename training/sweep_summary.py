@@ -22,11 +22,11 @@ import io
 import json
 import math
 import shutil
-import sys
 from pathlib import Path
 from typing import Any
 
-from slam_ann.errors import DataError, LogFormatError, SlamAnnError
+from slam_ann.cli.common import report_errors
+from slam_ann.errors import DataError, LogFormatError
 from slam_ann.io.atomic import atomic_path, write_text_atomic
 
 COLUMNS = (
@@ -237,10 +237,20 @@ def summarise(folder: str | Path, select: str = "test") -> dict[str, Any]:
     write_text_atomic(folder / "summary.json", json.dumps(summary, indent=2) + "\n")
     _plot(rows, best, folder / "mse_vs_hidden.png")
     ckpt = folder / best["run"] / "model.ckpt"
+    best_ckpt, best_json = folder / "best.ckpt", folder / "best.json"
+    # best.ckpt and best.json must name the same run: the old best.json goes first, so that an
+    # interruption leaves no claim rather than a wrong one, and a best run without a checkpoint
+    # removes an earlier summary's best.ckpt instead of leaving it beside the new best.json.
+    best_json.unlink(missing_ok=True)
     if ckpt.is_file():
-        with atomic_path(folder / "best.ckpt", suffix=".ckpt") as tmp:
+        with atomic_path(best_ckpt, suffix=".ckpt") as tmp:
             shutil.copyfile(ckpt, tmp)
-    write_text_atomic(folder / "best.json", json.dumps(summary["best"], indent=2) + "\n")
+        summary["best"]["checkpoint"] = str(ckpt.relative_to(folder))
+    else:
+        best_ckpt.unlink(missing_ok=True)
+        summary["best"]["checkpoint"] = None
+        summary["message"] = msg + f"; no best.ckpt: {ckpt} is missing"
+    write_text_atomic(best_json, json.dumps(summary["best"], indent=2) + "\n")
     return summary
 
 
@@ -255,14 +265,15 @@ def main(argv: list[str] | None = None) -> int:
         help="error that picks best.ckpt (default: test, as the paper)",
     )
     args = p.parse_args(argv)
-    try:
+
+    def body() -> int:
         summary = summarise(args.folder, args.select)
-    except SlamAnnError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 1
-    print(summary["message"])
-    print(f"wrote {Path(args.folder) / 'summary.csv'}, mse_vs_hidden.png, best.ckpt")
-    return 0
+        print(summary["message"])
+        ckpt = ", best.ckpt" if summary["best"]["checkpoint"] else ""
+        print(f"wrote {Path(args.folder) / 'summary.csv'}, mse_vs_hidden.png, best.json{ckpt}")
+        return 0
+
+    return report_errors(body)
 
 
 if __name__ == "__main__":

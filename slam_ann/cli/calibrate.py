@@ -17,7 +17,6 @@ from omegaconf import DictConfig
 
 from slam_ann.cli.common import cli_entry, register_schema, run_app, to_object
 from slam_ann.cli.simulate import remove_failed_run
-from slam_ann.errors import SlamAnnError
 from slam_ann.sim.config import CalibrateAppConfig
 
 register_schema("calibrate_schema", CalibrateAppConfig)
@@ -38,7 +37,7 @@ def calibrate(cfg: DictConfig) -> dict[str, Path]:
         if c.calibration.write_heldout and c.calibration.distances != "heldout":
             held = simulate_calibration(c.sensor, c.calibration, c.seed, "heldout")
             written["heldout"] = write_calibration_table(held, out / f"heldout{suffix}")
-    except SlamAnnError:
+    except BaseException:  # whatever failed, no half of the tables and no empty run folder
         for p in written.values():
             p.unlink(missing_ok=True)
             sidecar_path(p).unlink(missing_ok=True)

@@ -311,6 +311,29 @@ def report_errors(body: Callable[[], int]) -> int:
 # Output checks (before anything is written)
 
 
+def resolve_device(value: str, key: str = "device") -> str:
+    """A ``device`` value (``auto`` | ``cpu`` | ``cuda[:i]``) as a torch device name: ``auto`` is
+    CUDA when torch sees one, else CPU. Raises ``ConfigError`` (naming ``key``) for anything
+    else, or for CUDA without a GPU, before any work starts."""
+    name = str(value).strip().lower()
+    if name not in ("auto", "cpu") and not re.fullmatch(r"cuda(:\d+)?", name):
+        raise ConfigError(f"{key}: must be auto, cpu or cuda[:i] ({value})")
+    if name == "cpu":
+        return name
+    import torch
+
+    if not torch.cuda.is_available():
+        if name == "auto":
+            return "cpu"
+        raise ConfigError(f"{key}: torch sees no CUDA device on this machine ({value})")
+    if name == "auto":
+        return "cuda"
+    index = int(name.partition(":")[2] or 0)
+    if index >= torch.cuda.device_count():
+        raise ConfigError(f"{key}: no such GPU; torch sees {torch.cuda.device_count()} ({value})")
+    return name
+
+
 def _nearest_existing(path: Path) -> Path:
     probe = path
     while not (probe.exists() or probe.is_symlink()) and probe != probe.parent:

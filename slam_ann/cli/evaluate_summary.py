@@ -22,7 +22,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from slam_ann.errors import DataError, LogFormatError, SlamAnnError
+from slam_ann.cli.common import report_errors
+from slam_ann.errors import DataError, LogFormatError
 from slam_ann.io.atomic import write_text_atomic
 
 log = logging.getLogger("slam_ann.evaluate")
@@ -42,8 +43,35 @@ COLUMNS = (
 def _read_json(path: Path) -> dict | None:
     try:
         return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
+    except (OSError, ValueError):  # ValueError: bad JSON, or bytes that are not UTF-8
         return None
+
+
+def _report_rows(data: dict, base: dict[str, Any], ev: Any) -> list[dict[str, Any]]:
+    # One row per condition of one report.json; raises KeyError/TypeError on a malformed one.
+    obj = (ev.get("objective") if isinstance(ev, dict) else None) or {}
+    meta = data.get("metadata") or {}
+    rows = []
+    for name, c in data["conditions"].items():
+        row = dict(
+            base,
+            input=meta.get("input"),
+            condition=name,
+            trials=c.get("n_trials"),
+            status="finished",
+        )
+        for m in METRICS:
+            s = c["mapscore"][m]
+            row[f"mapscore_{m}_mean"], row[f"mapscore_{m}_std"] = s["mean"], s["std"]
+        lc = c.get("loop_closures") or {}
+        row["loop_closed"], row["loop_total"] = lc.get("closed"), lc.get("total")
+        ate = c.get("ate_rmse") or {}
+        row["ate_rmse_mean"], row["ate_rmse_std"] = ate.get("mean"), ate.get("std")
+        row["occupied_f1_mean"] = (c.get("occupied_f1") or {}).get("mean")
+        if obj.get("condition") == name:
+            row["objective"] = obj.get("value")
+        rows.append(row)
+    return rows
 
 
 def collect(folder: str | Path) -> list[dict[str, Any]]:
@@ -58,35 +86,23 @@ def collect(folder: str | Path) -> list[dict[str, Any]]:
         job = str(path.parent.relative_to(folder))
         data = _read_json(path)
         base = {c: None for c in COLUMNS} | {"job": job}
-        if data is None or "conditions" not in data:
+        if not isinstance(data, dict) or "conditions" not in data:
             rows.append(base | {"status": "failed", "error": f"unreadable {REPORT}"})
             continue
-        ev = _read_json(path.parent / EVALUATE) or {}
-        obj = ev.get("objective") or {}
-        meta = data.get("metadata", {})
-        for name, c in data["conditions"].items():
-            row = dict(
-                base,
-                input=meta.get("input"),
-                condition=name,
-                trials=c.get("n_trials"),
-                status="finished",
+        try:
+            rows += _report_rows(data, base, _read_json(path.parent / EVALUATE))
+        except (KeyError, TypeError, AttributeError, IndexError) as err:
+            # A report of the wrong shape is one failed job, as an unreadable one is.
+            rows.append(
+                base
+                | {"status": "failed", "error": f"malformed {REPORT} ({type(err).__name__}: {err})"}
             )
-            for m in METRICS:
-                s = c["mapscore"][m]
-                row[f"mapscore_{m}_mean"], row[f"mapscore_{m}_std"] = s["mean"], s["std"]
-            lc = c.get("loop_closures", {})
-            row["loop_closed"], row["loop_total"] = lc.get("closed"), lc.get("total")
-            ate = c.get("ate_rmse", {})
-            row["ate_rmse_mean"], row["ate_rmse_std"] = ate.get("mean"), ate.get("std")
-            row["occupied_f1_mean"] = c.get("occupied_f1", {}).get("mean")
-            if obj.get("condition") == name:
-                row["objective"] = obj.get("value")
-            rows.append(row)
     for path in sorted(folder.rglob(FAILED)):
         if (path.parent / REPORT).is_file():
             continue
-        err = (_read_json(path) or {}).get("error", f"unreadable {FAILED}")
+        doc = _read_json(path)
+        err = doc.get("error") if isinstance(doc, dict) else None
+        err = err or f"unreadable {FAILED}"
         job = str(path.parent.relative_to(folder))
         rows.append({c: None for c in COLUMNS} | {"job": job, "status": "failed", "error": err})
     return rows
@@ -188,14 +204,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("folder", help="a multirun folder (slam-ann-evaluate -m ... out=<folder>)")
     p.add_argument("--decimals", type=int, default=4, help="decimals in summary.md (default 4)")
     args = p.parse_args(argv)
-    try:
+
+    def body() -> int:
         summary = summarise(args.folder, args.decimals)
-    except SlamAnnError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 1
-    print(summary["markdown"], end="")
-    print(f"wrote {args.folder}/summary.md, summary.csv, summary.json")
-    return 0
+        print(summary["markdown"], end="")
+        print(f"wrote {args.folder}/summary.md, summary.csv, summary.json")
+        return 0
+
+    return report_errors(body)
 
 
 if __name__ == "__main__":

@@ -18,8 +18,14 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from slam_ann.cli.common import cli_entry, progress, register_schema, run_app, to_object
-from slam_ann.errors import SlamAnnError
+from slam_ann.cli.common import (
+    cli_entry,
+    progress,
+    register_schema,
+    resolve_device,
+    run_app,
+    to_object,
+)
 from slam_ann.sim.config import MAP_WORLD, SimulateAppConfig
 
 register_schema("simulate_schema", SimulateAppConfig)
@@ -111,14 +117,15 @@ def simulate(cfg: DictConfig) -> dict[str, Path]:
     bars = _Bars(bool(cfg.progress))
     try:
         c: SimulateAppConfig = to_object(cfg)
+        device = resolve_device(c.device)
         world = load_world(c.world)
         route = load_route(c.route) if c.route else None
         run = simulate_run(
-            world, route, c.sensor, c.drive, c.duration_s, c.seed, c.start_stamp, c.device, bars
+            world, route, c.sensor, c.drive, c.duration_s, c.seed, c.start_stamp, device, bars
         )
         bars.close()
         paths = write_run(run, out, c.bag_format, c.world.resolution, c.world.margin)
-    except SlamAnnError:
+    except BaseException:  # whatever failed, leave no run folder that holds only Hydra's files
         bars.close()
         remove_failed_run(out)
         raise

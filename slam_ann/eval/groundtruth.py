@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from slam_ann.errors import DataError
 from slam_ann.geometry import compose, interpolate_poses
 from slam_ann.grid.spec import GridSpec, OccupancyMap
 from slam_ann.io.log import ScanLog
@@ -30,7 +31,10 @@ def beam_poses(log: ScanLog, poses: np.ndarray | None = None) -> np.ndarray:
     truth), composed with the laser mount."""
     base = log.gt_poses if poses is None else np.asarray(poses, dtype=np.float64)
     if base is None:
-        raise ValueError(f"{log.source}: the log has no ground-truth poses")
+        raise DataError(
+            f"{log.source}: the log has no ground-truth poses (give poses=<trajectory.tum>, or "
+            "a log recorded with /ground_truth)"
+        )
     times = log.stamps[:, None] + log.beam_times()[None, :]
     at = interpolate_poses(log.stamps, base, times.reshape(-1)).reshape(*times.shape, 3)
     mount = np.asarray(log.laser.mount, dtype=np.float64)

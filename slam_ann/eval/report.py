@@ -334,9 +334,15 @@ class Report:
             path = path / "report.json"
         try:
             d = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as err:
+        except (OSError, ValueError) as err:  # ValueError: bad JSON or not UTF-8
             raise LogFormatError(f"{path}: cannot read the report ({err})") from None
-        return cls.from_json(d, path.parent)
+        try:
+            return cls.from_json(d, path.parent)
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError) as err:
+            # Valid JSON of the wrong shape: name the file, not a bare KeyError.
+            raise LogFormatError(
+                f"{path}: not a slam-ann report ({type(err).__name__}: {err})"
+            ) from None
 
     def eval_config(self) -> EvalConfig:
         """The ``EvalConfig`` stored in the report (defaults if none was stored)."""

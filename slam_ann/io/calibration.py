@@ -120,13 +120,18 @@ def read_calibration_table(path: str | Path) -> CalibrationTable:
         header = list(cols)
         rows = None
     else:
-        with open(path, newline="") as f:
-            reader = csv.reader(f)
-            try:
-                header = [h.strip() for h in next(reader)]
-            except StopIteration:
-                raise LogFormatError(f"{path}: empty calibration table (no header)") from None
-            rows = list(reader)
+        try:
+            with open(path, newline="", encoding="utf-8") as f:
+                reader = csv.reader(f)
+                try:
+                    header = [h.strip() for h in next(reader)]
+                except StopIteration:
+                    raise LogFormatError(f"{path}: empty calibration table (no header)") from None
+                rows = list(reader)
+        except (UnicodeDecodeError, csv.Error) as err:
+            raise LogFormatError(
+                f"{path}: not a CSV calibration table ({_one_line(err)})"
+            ) from None
     missing = [c for c in ("true_distance", "reading") if c not in header]
     if missing:
         raise LogFormatError(
@@ -157,11 +162,25 @@ def read_calibration_table(path: str | Path) -> CalibrationTable:
                 f"{bad + 2} (value {numeric[name][bad]!r}); drop or fix them"
             )
     profile = str(cols["profile"][0]) if "profile" in cols and len(cols["profile"]) else "unknown"
-    unit = int(float(cols["unit"][0])) if "unit" in cols and len(cols["unit"]) else 0
+    try:
+        unit = int(float(cols["unit"][0])) if "unit" in cols and len(cols["unit"]) else 0
+    except (ValueError, OverflowError):
+        raise DataError(
+            f"{path}: row 2 column 'unit' is not a whole number: {cols['unit'][0]!r}"
+        ) from None
     meta = {}
     side = sidecar_path(path)
     if side.is_file():
-        meta = json.loads(side.read_text())
+        try:
+            meta = json.loads(side.read_text())
+        except (OSError, ValueError) as err:  # ValueError: bad JSON, or bytes that are not UTF-8
+            raise LogFormatError(
+                f"{side}: unreadable calibration sidecar ({_one_line(err)}); fix or delete it"
+            ) from None
+        if not isinstance(meta, dict):
+            raise LogFormatError(
+                f"{side}: calibration sidecar must be a JSON object, got {type(meta).__name__}"
+            )
     return CalibrationTable(
         numeric["true_distance"],
         numeric["reading"],
@@ -171,6 +190,10 @@ def read_calibration_table(path: str | Path) -> CalibrationTable:
         meta,
         str(path),
     )
+
+
+def _one_line(err: BaseException) -> str:
+    return f"{type(err).__name__}: {' '.join(str(err).split())}"
 
 
 def _is_float(v: str) -> bool:

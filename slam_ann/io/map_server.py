@@ -285,10 +285,14 @@ def write_map(
         f"free_thresh: {float(free_thresh)!r}\n"
     )
     header = f"P5\n# slam_ann map, mode {mode}\n{w} {h}\n{MAXVAL_8}\n".encode("ascii")
-    # YAML outermost: the PGM is renamed into place first, so a YAML never names a missing image
     with atomic_path(yaml_path) as tmp_yaml, atomic_path(pgm_path) as tmp_pgm:
         tmp_pgm.write_bytes(header + np.ascontiguousarray(pix).tobytes())
         tmp_yaml.write_text(text)
+        # Both written: commit. The PGM is renamed first (so a YAML never names a missing
+        # image), and an old YAML goes before it, so that an interruption between the renames
+        # leaves a PGM without a YAML (a reader says "not found"), never the new image under
+        # the old YAML's resolution and origin (a mismatched pair).
+        yaml_path.unlink(missing_ok=True)
     return yaml_path
 
 

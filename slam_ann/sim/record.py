@@ -271,16 +271,17 @@ def write_run(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     bag = out / ("run.bag" if bag_format == "ros1" else "bag")
+    gt_yaml, tum = out / "gt_map.yaml", out / "gt_trajectory.tum"
+    # Each write is atomic, so a path is listed only once its own write succeeded: a failing
+    # write leaves what was there before (an earlier run's bag, say) for the cleanup to spare.
     written: list[Path] = []
     try:
-        written.append(bag)
         write_bag(bag, run.log, fmt=bag_format, odom_stream=run.odom_stream)
-        gt_yaml = out / "gt_map.yaml"
-        written += [gt_yaml, out / "gt_map.pgm"]
+        written.append(bag)
         write_map(run.world.rasterise(resolution, margin), gt_yaml)
-        tum = out / "gt_trajectory.tum"
-        written.append(tum)
+        written += [gt_yaml, out / "gt_map.pgm"]
         write_tum(tum, run.gt_trajectory)
+        written.append(tum)
     except BaseException:
         for p in written:
             if p.is_dir():
