@@ -22,6 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 from export.config import ExportConfig
 from slam_ann.cli.common import cli_entry, register_schema, run_app, to_object
 from slam_ann.errors import ConfigError, ModelFileError
+from slam_ann.io.atomic import check_output_file
 
 register_schema("export_schema", ExportConfig)
 
@@ -54,6 +55,7 @@ def export(cfg: DictConfig):
         )
     c: ExportConfig = to_object(cfg)
     ckpt = resolve_checkpoint(c.checkpoint)
+    check_output_file(c.out, "out")  # before the export's work, not at its last step
 
     from export.onnx_export import export_corrector
     from slam_ann.sensor.corrector import load_corrector

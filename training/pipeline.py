@@ -189,6 +189,45 @@ def _file_digest(path: str | Path | None) -> str | None:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
+#: Outputs a later stage reads from a stage's marker (each a relative path).
+STAGE_OUTPUTS = {"simulate": ("bag",)}
+#: What a stage marker must hold, with the JSON types each key may have.
+MARKER_KEYS = {
+    "version": (int,),
+    "fingerprint": (str,),
+    "paths": (list,),
+    "outputs": (dict,),
+    "compute_s": (int, float),
+}
+
+
+def _marker_problem(path: Path) -> dict | str:
+    """The marker at ``path`` as a dict, or what is wrong with it (one line)."""
+    try:
+        m = json.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as err:
+        return f"not UTF-8 text (byte {err.start})"
+    except json.JSONDecodeError as err:
+        return f"not JSON ({err.msg} at line {err.lineno})"
+    except OSError as err:
+        return f"unreadable ({err.strerror or err})"
+    if not isinstance(m, dict):
+        return f"not a stage marker: a JSON {type(m).__name__}, not an object"
+    if m.get("stage") != path.stem:
+        return f"not the marker of stage {path.stem}: 'stage' is {m.get('stage')!r}"
+    for key, types in MARKER_KEYS.items():
+        if key not in m:
+            return f"not a stage marker: no {key!r}"
+        if isinstance(m[key], bool) or not isinstance(m[key], types):
+            return f"not a stage marker: {key!r} is a {type(m[key]).__name__}"
+    if not all(isinstance(p, str) for p in m["paths"]):
+        return "not a stage marker: 'paths' must be a list of strings"
+    for key in STAGE_OUTPUTS.get(str(m.get("stage")), ()):
+        if not isinstance(m["outputs"].get(key), str):
+            return f"not a stage marker: outputs has no {key!r}"
+    return m
+
+
 @dataclass
 class StageRecord:
     """One stage's outcome: ``fingerprint``, ``outputs`` (paths and figures), ``wall_s`` (this
@@ -225,13 +264,16 @@ class StageRunner:
         path = self.marker(name)
         if self.force or not path.is_file():
             return None
-        try:
-            m = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError):
+        problem = _marker_problem(path)
+        if isinstance(problem, str):
+            # A marker only saves work: one we cannot trust means "not done", so the stage runs
+            # again and rewrites it (the user sees why), rather than failing the whole run.
+            log.warning("%s: %s; running stage %s again", path, problem, name)
             return None
-        if m.get("fingerprint") != fp or m.get("version") != MARKER_VERSION:
+        m = problem
+        if m["fingerprint"] != fp or m["version"] != MARKER_VERSION:
             return None
-        missing = [p for p in m.get("paths", []) if not (self.out / p).exists()]
+        missing = [p for p in m["paths"] if not (self.out / p).exists()]
         return None if missing else m
 
     def run(self, name: str, parts: dict, fn: Callable[[], dict]) -> StageRecord:

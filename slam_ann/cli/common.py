@@ -23,6 +23,7 @@ from typing import Any, TypeVar
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from slam_ann.errors import ConfigError, SlamAnnError
+from slam_ann.io.atomic import check_output_folder
 
 T = TypeVar("T")
 log = logging.getLogger("slam_ann")
@@ -308,7 +309,7 @@ def report_errors(body: Callable[[], int]) -> int:
 
 
 # ---------------------------------------------------------------------------------------------
-# Output checks (before anything is written)
+# Checks before any work starts (output folders: slam_ann.io.atomic.check_output_folder)
 
 
 def resolve_device(value: str, key: str = "device") -> str:
@@ -332,53 +333,6 @@ def resolve_device(value: str, key: str = "device") -> str:
     if index >= torch.cuda.device_count():
         raise ConfigError(f"{key}: no such GPU; torch sees {torch.cuda.device_count()} ({value})")
     return name
-
-
-def _nearest_existing(path: Path) -> Path:
-    probe = path
-    while not (probe.exists() or probe.is_symlink()) and probe != probe.parent:
-        probe = probe.parent
-    return probe
-
-
-def _probe_writable(folder: Path, key: str, target: Path) -> None:
-    # A real create-and-remove: os.access says yes to root on a read-only mount, and knows no ACLs.
-    import tempfile
-
-    try:
-        fd, name = tempfile.mkstemp(prefix=".slam-ann-probe-", dir=folder)
-    except OSError as err:
-        raise ConfigError(
-            f"{key}: cannot write into {folder}: {err.strerror or err} ({target})"
-        ) from None
-    os.close(fd)
-    os.unlink(name)
-
-
-def check_output_folder(path: str | os.PathLike, key: str = "out") -> Path:
-    """Raise ``ConfigError`` unless ``path`` is a folder this process can write into, or one it
-    can create (its nearest existing ancestor is a writable folder). Creates nothing; returns
-    ``path``."""
-    target = Path(path).expanduser()
-    probe = _nearest_existing(target.absolute())
-    if probe == target.absolute() and not probe.is_dir():
-        raise ConfigError(f"{key}: exists and is not a folder ({target})")
-    if not probe.is_dir():
-        raise ConfigError(f"{key}: cannot create the folder: {probe} is a file ({target})")
-    _probe_writable(probe, key, target)
-    return target
-
-
-def check_output_file(path: str | os.PathLike, key: str = "out") -> Path:
-    """Raise ``ConfigError`` unless ``path`` can be written as a file: not an existing folder,
-    and its folder writable or creatable (``check_output_folder``). Creates nothing."""
-    target = Path(path).expanduser()
-    if target.is_dir():
-        raise ConfigError(f"{key}: is a folder, not a file ({target})")
-    if target.name in ("", ".", ".."):
-        raise ConfigError(f"{key}: not a file name ({target})")
-    check_output_folder(target.absolute().parent, key)
-    return target
 
 
 try:  # Hydra is a dependency; the callback base is only needed inside a Hydra app
@@ -407,7 +361,7 @@ class RunFolderCheck(_HydraCallback):
     def _check(folder: Any) -> None:
         try:
             check_output_folder(str(folder), "out")
-        except ConfigError as err:
+        except SlamAnnError as err:
             if _is_verbose():
                 traceback.print_exc()
             print(error_line(err), file=sys.stderr)

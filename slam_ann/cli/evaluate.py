@@ -354,10 +354,11 @@ def run_evaluate(
     if cfg.threads is not None:
         torch.set_num_threads(cfg.threads)
 
+    # Every input (log, ground truth, corrector) is read and checked before anything is
+    # written into out: a bad corrector must not leave a gt_map behind.
     t0 = time.perf_counter()
     base = scan_log if scan_log is not None else open_log(cfg.input, cfg.input_opts)
     truth, gt_info = resolve_ground_truth(cfg, base, world)
-    truth = write_truth(truth, out / GT_MAP, cfg.eval)
     timings["ground_truth"] = time.perf_counter() - t0
     align_kwargs, align_mode = _alignment_kwargs(cfg, base)
     reference = None if base.gt_poses is None else Trajectory(base.stamps, base.gt_poses)
@@ -367,6 +368,9 @@ def run_evaluate(
         t0 = time.perf_counter()
         logs[WITH] = correct_log(base, cfg.corrector)
         timings["correct"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    truth = write_truth(truth, out / GT_MAP, cfg.eval)
+    timings["ground_truth"] += time.perf_counter() - t0
     results: dict[str, list] = {}
     slam_info: dict[str, dict] = {}
     for name, clog in logs.items():

@@ -51,7 +51,10 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
     tmp.unlink()  # callers create it (as a file or a folder) themselves
     try:
         yield tmp
-        replace_path(tmp, final)
+        try:
+            replace_path(tmp, final)
+        except OSError as err:
+            raise _output_error(final, err) from err
     finally:
         _remove(tmp)
 
@@ -73,6 +76,47 @@ def replace_path(src: str | os.PathLike, dst: str | os.PathLike) -> None:
         os.replace(aside, dst)
         raise
     shutil.rmtree(aside, ignore_errors=True)
+
+
+def _nearest_existing(path: Path) -> Path:
+    probe = path
+    while not (probe.exists() or probe.is_symlink()) and probe != probe.parent:
+        probe = probe.parent
+    return probe
+
+
+def check_output_folder(path: str | os.PathLike, key: str = "out") -> Path:
+    """Raise ``OutputError`` (naming ``key``) unless ``path`` is a folder this process can write
+    into, or one it can create (its nearest existing ancestor is a writable folder). Leaves
+    nothing behind; returns ``path``."""
+    target = Path(path).expanduser()
+    probe = _nearest_existing(target.absolute())
+    if probe == target.absolute() and not probe.is_dir():
+        raise OutputError(f"{key}: exists and is not a folder ({target})")
+    if not probe.is_dir():
+        raise OutputError(f"{key}: cannot create the folder: {probe} is a file ({target})")
+    # A real create-and-remove: os.access says yes to root on a read-only mount, knows no ACLs.
+    try:
+        fd, name = tempfile.mkstemp(prefix=".slam-ann-probe-", dir=probe)
+    except OSError as err:
+        raise OutputError(
+            f"{key}: cannot write into {probe}: {err.strerror or err} ({target})"
+        ) from None
+    os.close(fd)
+    os.unlink(name)
+    return target
+
+
+def check_output_file(path: str | os.PathLike, key: str = "out") -> Path:
+    """Raise ``OutputError`` unless ``path`` can be written as a file: not an existing folder,
+    and its folder writable or creatable (``check_output_folder``). Leaves nothing behind."""
+    target = Path(path).expanduser()
+    if target.is_dir():
+        raise OutputError(f"{key}: is a folder, not a file ({target})")
+    if target.name in ("", ".", ".."):
+        raise OutputError(f"{key}: not a file name ({target})")
+    check_output_folder(target.absolute().parent, key)
+    return target
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:

@@ -22,11 +22,12 @@ they were by default (``nonfinite="keep"``): a ROS consumer reads their meaning;
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -34,7 +35,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from slam_ann.errors import ConfigError, DataError, LogFormatError, ShapeError, SlamAnnError
-from slam_ann.io.atomic import atomic_path
+from slam_ann.io.atomic import atomic_path, check_output_file
 from slam_ann.io.rosbag import CUSTOM_DATA_PREFIX, SCAN_TYPE, bag_format, open_reader
 
 NONFINITE_POLICIES = ("keep", "invalid")
@@ -158,6 +159,8 @@ def _check_paths(
         )
     if keep_raw and raw == scan:
         raise ConfigError(f"raw_topic must differ from scan_topic ({scan})")
+    # Before the input is even opened: an unwritable place is the output's fault, said so.
+    check_output_file(output, "output")
 
 
 class _Ros1Index:
@@ -252,7 +255,10 @@ def correct_bag(
         layout = _ros2_layout(input) if fmt == "ros2" else {"storage": None}
         total = int(reader.message_count)
         job = _Job(output, scan_topic, keep_raw, raw_topic, nonfinite, on_progress, total)
-        with atomic_path(output, suffix=".bag" if fmt == "ros1" else "") as tmp:
+        with (
+            atomic_path(output, suffix=".bag" if fmt == "ros1" else "") as tmp,
+            _writing(output),
+        ):
             if fmt == "ros1":
                 counts = _rewrite_ros1(reader, tmp, job, corrector)
             else:
@@ -308,8 +314,15 @@ class _ScanFixer:
         self.changed = 0
 
     def __call__(self, raw: bytes, msgtype: str) -> bytes:
-        msg = self.reader.deserialize(raw, msgtype)
-        ranges = np.asarray(msg.ranges, dtype=np.float32)
+        try:
+            msg = self.reader.deserialize(raw, msgtype)
+            ranges = np.asarray(msg.ranges, dtype=np.float32)
+        except Exception as err:
+            raise LogFormatError(
+                f"{self.source}: topic {self.scan_topic}: scan {self.scans}: cannot decode the "
+                f"{msgtype} message ({type(err).__name__}: {' '.join(str(err).split())}); the "
+                "bag may be corrupt"
+            ) from err
         B = len(ranges)
         key = (float(msg.angle_min), float(msg.angle_increment), B)
         angles = self.angles.get(key)
@@ -345,10 +358,44 @@ class _ScanFixer:
         return self.serialize(dataclasses.replace(msg, ranges=fixed), msgtype)
 
 
+def _read_messages(reader, source):
+    # The input side of the copy loop: a failure to read is the input bag's, named as such.
+    it = iter(reader.messages())
+    n = 0
+    while True:
+        try:
+            item = next(it)
+        except StopIteration:
+            return
+        except SlamAnnError:
+            raise
+        except Exception as err:
+            raise LogFormatError(
+                f"{source}: cannot read message {n} ({type(err).__name__}: "
+                f"{' '.join(str(err).split())}); the bag may be truncated or corrupt"
+            ) from err
+        n += 1
+        yield item
+
+
+@contextlib.contextmanager
+def _writing(output: Path) -> Iterator[None]:
+    # Any error inside that is not already a slam-ann error is the output's: every input
+    # failure has been named by then (_read_messages, _ScanFixer).
+    try:
+        yield
+    except SlamAnnError:
+        raise
+    except Exception as err:
+        raise BagWriteError(
+            f"{output}: cannot write bag ({type(err).__name__}: {' '.join(str(err).split())})"
+        ) from err
+
+
 def _copy_messages(reader, writer, outs, raws, fix, job: _Job, after_write=None):
     """The one loop: every message in bag order, raw bytes out unless it is a scan."""
     n = raw_n = 0
-    for conn, ts, raw in reader.messages():
+    for conn, ts, raw in _read_messages(reader, fix.source):
         try:
             if conn.id in fix.topics:
                 data = fix(raw, conn.msgtype)
