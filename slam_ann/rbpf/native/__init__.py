@@ -1,10 +1,13 @@
 """Hand-fused CPU kernels (``kernels.c``), built on first use with the system C compiler.
 
 The shared library is cached under ``$SLAM_ANN_CACHE`` (default ``$XDG_CACHE_HOME/slam-ann`` or
-``~/.cache/slam-ann``), keyed by a hash of the source and the compiler command, and loaded with
-ctypes: no build step at install time, no torch headers, about a second to compile. When no
-compiler is found or the build fails, ``load()`` returns None and the filter runs its tensor
-programs instead (``backend: auto``).
+``~/.cache/slam-ann``), keyed by a hash of the source, the compiler's identity (its
+``--version``, ``-dumpmachine`` target and this machine's architecture) and the flags, and loaded
+with ctypes: no build step at install time, no torch headers, about a second to compile. The
+build is portable (no ``-march=native``, which bought no measurable speed): a cache shared by
+machines of one architecture never hands one of them code for another CPU's instruction set.
+When no compiler is found, the cache cannot be written or the build fails, ``load()`` logs why
+at WARNING and returns None, and the filter runs its tensor programs instead (``backend: auto``).
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import ctypes
 import hashlib
 import logging
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -23,9 +27,9 @@ log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("kernels.c")
 # No FMA contraction: endpoints must round exactly as the torch reference computes them.
+# No -march=native: the .so must run on every CPU of the target architecture (see the module doc).
 FLAGS = [
     "-O3",
-    "-march=native",
     "-fPIC",
     "-shared",
     "-std=c11",
@@ -33,6 +37,8 @@ FLAGS = [
     "-fno-math-errno",
 ]
 OPENMP = ["-fopenmp"]
+#: Seconds a compiler gets to say who it is / to build the kernels.
+IDENTIFY_TIMEOUT_S, BUILD_TIMEOUT_S = 30, 120
 
 
 def cache_dir() -> Path:
@@ -50,49 +56,98 @@ def _compiler() -> str | None:
     return None
 
 
-def _build(cc: str, flags: list[str], target: Path) -> bool:
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".build-", suffix=".so", dir=target.parent)
-    os.close(fd)
-    cmd = [cc, *flags, "-o", tmp, str(SOURCE), "-lm"]
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+def compiler_identity(cc: str) -> str | None:
+    """What the cache key needs to know about ``cc``: the first line of ``cc --version``, its
+    ``-dumpmachine`` target triple and this machine's architecture; None when ``cc`` does not
+    answer (then it cannot build either)."""
+    parts = []
+    for arg in ("--version", "-dumpmachine"):
+        try:
+            proc = subprocess.run(
+                [cc, arg], capture_output=True, text=True, timeout=IDENTIFY_TIMEOUT_S
+            )
+        except (OSError, subprocess.SubprocessError):
+            return None
         if proc.returncode != 0:
-            log.info("native kernels: %s failed: %s", " ".join(cmd), proc.stderr.strip()[:500])
-            return False
+            return None
+        lines = proc.stdout.strip().splitlines()
+        parts.append(lines[0].strip() if lines else "")
+    return " | ".join([*parts, platform.machine()])
+
+
+def cache_key(source: bytes, identity: str, flags: list[str]) -> str:
+    """The build's cache key: a hash of the kernel source, the compiler identity and flags."""
+    blob = source + b"\0" + identity.encode() + b"\0" + " ".join(flags).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def _build(cc: str, flags: list[str], target: Path) -> str | None:
+    # Returns None when built, else why not (one line). Every step is inside the try: an
+    # unwritable cache must mean "no native kernels", never an exception in the filter.
+    tmp = None
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".build-", suffix=".so", dir=target.parent)
+        os.close(fd)
+        cmd = [cc, *flags, "-o", tmp, str(SOURCE), "-lm"]
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=BUILD_TIMEOUT_S)
+        if proc.returncode != 0:
+            detail = " ".join(proc.stderr.split())[:300] or f"exit status {proc.returncode}"
+            return f"{' '.join(cmd)} failed: {detail}"
         os.replace(tmp, target)
-        return True
+        return None
     except (OSError, subprocess.SubprocessError) as err:
-        log.info("native kernels: build failed: %s", err)
-        return False
+        return f"cannot build into {target.parent}: {type(err).__name__}: {err}"
     finally:
-        if os.path.exists(tmp):
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
 
 
 @lru_cache(maxsize=1)
 def load() -> ctypes.CDLL | None:
-    """The kernel library, built if needed; None when it cannot be built or loaded here."""
+    """The kernel library, built if needed; None when it cannot be built or loaded here (the
+    reason is logged at WARNING; ``SLAM_ANN_NATIVE=0`` turns the kernels off silently)."""
     if os.environ.get("SLAM_ANN_NATIVE", "1") == "0":
         return None
     cc = _compiler()
-    if cc is None or not SOURCE.is_file():
+    if cc is None:
+        log.warning(
+            "native kernels: no C compiler (tried $CC, cc, gcc, clang); using the tensor programs"
+        )
+        return None
+    if not SOURCE.is_file():
+        log.warning("native kernels: %s is missing; using the tensor programs", SOURCE)
+        return None
+    identity = compiler_identity(cc)
+    if identity is None:
+        log.warning(
+            "native kernels: %s does not answer --version / -dumpmachine; using the tensor "
+            "programs",
+            cc,
+        )
         return None
     source = SOURCE.read_bytes()
+    reasons = []
     for flags in (FLAGS + OPENMP, FLAGS):
-        key = hashlib.sha256(source + " ".join([cc, *flags]).encode()).hexdigest()[:16]
-        target = cache_dir() / f"slam_ann_kernels_{key}.so"
-        if target.is_file() or _build(cc, flags, target):
-            # libgomp reads this when it loads: idle threads sleep instead of spinning, which on a
-            # busy 2-core machine otherwise burns CPU time for nothing.
-            os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-            try:
-                lib = ctypes.CDLL(str(target))
-            except OSError as err:
-                log.info("native kernels: cannot load %s: %s", target, err)
+        target = cache_dir() / f"slam_ann_kernels_{cache_key(source, identity, flags)}.so"
+        if not target.is_file():
+            why = _build(cc, flags, target)
+            if why is not None:
+                reasons.append(why)
                 continue
+        # libgomp reads this when it loads: idle threads sleep instead of spinning, which on a
+        # busy 2-core machine otherwise burns CPU time for nothing.
+        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+        try:
+            lib = ctypes.CDLL(str(target))
             _declare(lib)
-            return lib
+        except (OSError, AttributeError) as err:  # AttributeError: a symbol is missing
+            reasons.append(f"cannot load {target}: {err}")
+            continue
+        if flags is FLAGS and reasons:
+            log.warning("native kernels: built without OpenMP (single-threaded): %s", reasons[0])
+        return lib
+    log.warning("native kernels: %s; using the tensor programs", "; ".join(reasons))
     return None
 
 
