@@ -75,8 +75,12 @@ def collect(folder: str | Path) -> list[dict[str, Any]]:
         if m_path.is_file():
             try:
                 m = json.loads(m_path.read_text())
-            except json.JSONDecodeError as err:
+            except (OSError, ValueError) as err:  # ValueError: bad JSON, or not UTF-8
                 row.update(status="failed", error=f"unreadable metrics.json: {err}")
+                rows.append(row)
+                continue
+            if not isinstance(m, dict):
+                row.update(status="failed", error="metrics.json is not a JSON object")
                 rows.append(row)
                 continue
             row.update(
@@ -97,9 +101,10 @@ def collect(folder: str | Path) -> list[dict[str, Any]]:
             )
         elif f_path.is_file():
             try:
-                err = json.loads(f_path.read_text()).get("error")
-            except json.JSONDecodeError:
-                err = "unreadable failed.json"
+                doc = json.loads(f_path.read_text())
+            except (OSError, ValueError):
+                doc = None
+            err = (doc.get("error") if isinstance(doc, dict) else None) or "unreadable failed.json"
             row.update(status="failed", error=err)
         else:
             row.update(status="incomplete")
