@@ -1,9 +1,10 @@
 # CARMEN logs (../shared/datasets/*.clf.gz) read as GMapping reads them: odometry from the pose
-# fields of each FLASER line, readings above 80 m dropped. The MIT CSAIL log seems to lag about
-# 0.1 s between laser and odometry (datasets/README.md): input_opts=mit_csail sets
-# time_offset=-0.1 (the pose of scan t is the odometry 0.1 s earlier), as measured there.
+# fields of each FLASER line, readings above 80 m dropped. The laser-odometry lag is estimated from
+# the log (time_offset: auto, slam_ann.io.lag): on the MIT CSAIL log -0.128 s (the pose of scan t is
+# the odometry 0.128 s earlier; datasets/README.md saw "about 0.1 s" from a heading fit); a number
+# turns estimation off. Its tunables are input_opts.lag (schema defaults, see default.yaml).
 format: carmen
-time_offset: 0.0
+time_offset: auto
 carmen:
   max_range: 80.0
   odometry: flaser

@@ -11,10 +11,26 @@ topics:
   odom_frame: odom
   world_frame: map
 nonfinite: error        # error | invalid (NaN/inf/negative ranges -> 0.0, as the LDS-01 driver)
-time_offset: 0.0        # s, odometry lag: scan t gets the odometry at stamps[t] + time_offset
+# s, odometry lag: scan t gets the odometry at stamps[t] + time_offset; auto estimates it from the
+# log (slam_ann.io.lag; measured by benchmarks/lag.py: simulated bags, which have no lag, within
+# 0.015 s of 0, the MIT CSAIL log -0.128 s); a number turns estimation off
+time_offset: auto
 laser_profile: null     # null: the profile the bag recorded, else "unknown"
 carmen:
   max_range: 80.0       # m; GMapping's maxrange for the classic logs (81.91 m = no return)
   odometry: flaser      # flaser (pose fields of each laser line, as GMapping) | odom (ODOM lines)
   laser_profile: sick_lms
   out_of_order: error   # error | drop laser lines whose timestamp goes back
+lag:                    # time_offset=auto (slam_ann.io.lag.LagOptions says why each value)
+  search_s: 0.3         # s, candidates over [-search_s, +search_s]
+  step_s: 0.01          # s, candidate spacing (a parabola refines below it)
+  bin_deg: 0.5          # angle-histogram bin
+  smooth_deg: 1.0       # histogram smoothing (Gaussian std)
+  segment_deg: 6.0      # beam span of one direction segment (2 deg: simulated bags off by 0.03 s)
+  max_segment_m: 0.5    # longer segments join two surfaces
+  max_rotation_deg: 30.0  # largest rotation between two scans searched
+  max_gap_s: 1.0        # s, scan pairs further apart are skipped
+  huber_deg: 0.5        # Huber loss knee: about one scan pair's rotation noise
+  min_peak: 0.3         # skip scan pairs whose histograms correlate less
+  min_informative_pairs: 20  # fewer pairs showing a rotation-rate change: use 0.0, warn
+  window_s: 60.0        # s, per-window estimates (their spread is reported)

@@ -24,8 +24,9 @@ Odometry (``odometry=``): ``"flaser"`` (default, as GMapping) takes the robot po
 laser line and its ipc timestamp; ``"odom"`` interpolates the ``ODOM`` lines at the scan stamps.
 ``time_offset`` (s) is how far the odometry lags the laser: the pose of scan ``t`` is the raw
 odometry at ``stamps[t] + time_offset``, interpolated (positive = odometry stamps are late, i.e.
-the odometry is shifted earlier; the CSAIL log needs -0.1 s: measured ATE 0.11 m vs one
-diverged seed of five at 0). With ``"flaser"``
+the odometry is shifted earlier; the CSAIL log needs about -0.1 s: measured ATE 0.11 m vs one
+diverged seed of five at 0); ``"auto"`` estimates it from the log (``slam_ann.io.lag``: -0.128 s
+on CSAIL). With ``"flaser"``
 every scan is kept and a query past either end of the stream takes the end pose (clamped);
 with ``"odom"`` scans outside the ODOM time span are dropped (counted in ``meta``).
 """
@@ -46,6 +47,7 @@ import numpy as np
 
 from slam_ann.errors import ConfigError, LogFormatError
 from slam_ann.geometry import interpolate_poses, relative
+from slam_ann.io.lag import LagOptions, resolve_time_offset
 from slam_ann.io.log import LaserInfo, ScanLog
 
 log = logging.getLogger(__name__)
@@ -308,15 +310,18 @@ def read_carmen(
     path: str | os.PathLike,
     max_range: float = 80.0,
     odometry: str = "flaser",
-    time_offset: float = 0.0,
+    time_offset: float | str = 0.0,
     laser_profile: str = "sick_lms",
     out_of_order: str = "error",
+    lag: LagOptions | None = None,
 ) -> ScanLog:
     """Load a CARMEN log as a ``ScanLog`` (see the module docstring for conventions).
 
     ``max_range`` (m): readings above it become 0.0 (invalid) and it is the laser's
     ``range_max``. ``odometry``: ``"flaser"`` or ``"odom"``. ``time_offset`` (s): odometry lag,
-    positive reads the odometry that much later than each scan stamp. ``out_of_order``: what to do
+    positive reads the odometry that much later than each scan stamp; ``"auto"`` estimates it
+    from the log (``slam_ann.io.lag``, tuned by ``lag``; ``meta["time_offset"]`` records how it
+    was set). ``out_of_order``: what to do
     with a laser line whose timestamp does not exceed every earlier one: ``"error"`` (default) or
     ``"drop"`` (counted in ``meta``). Shapes: ``stamps (T,)``, ``ranges (T, B)``, ``angles (B,)``,
     ``odom (T, 3)``, ``gt_poses (T, 3)`` from TRUEPOS lines or None.
@@ -339,7 +344,6 @@ def read_carmen(
         "truepos_lines": len(rec.truepos_stamps),
         "skipped": dict(rec.skipped),
         "odometry": odometry,
-        "time_offset": float(time_offset),
         "max_range": float(max_range),
     }
 
@@ -364,9 +368,10 @@ def read_carmen(
     meta["scans_dropped_out_of_order"] = int((~keep).sum())
 
     stamps = rec.stamps
-    query = stamps + time_offset
     if odometry == "flaser":
         raw_s, raw_p = stamps[keep], rec.robot_poses[keep]
+        time_offset = _time_offset(time_offset, rec, keep, max_range, raw_s, raw_p, lag, meta)
+        query = stamps + time_offset
         if time_offset == 0.0:
             odom = rec.robot_poses
         else:
@@ -382,6 +387,8 @@ def read_carmen(
                 f"{path}: odometry=odom, but the log has no ODOM line (use odometry=flaser to "
                 "take the pose fields of each laser line)"
             )
+        time_offset = _time_offset(time_offset, rec, keep, max_range, raw_s, raw_p, lag, meta)
+        query = stamps + time_offset
         inside = (query >= raw_s[0]) & (query <= raw_s[-1])
         meta["scans_dropped_outside_odom"] = int((keep & ~inside).sum())
         if meta["scans_dropped_outside_odom"]:
@@ -435,6 +442,24 @@ def read_carmen(
         source=str(path),
         meta=meta,
     )
+
+
+def _time_offset(time_offset, rec, keep, max_range, raw_s, raw_p, lag, meta) -> float:
+    """The offset to apply (estimated for ``"auto"``), recorded in ``meta["time_offset"]``."""
+    valid = (rec.ranges > 0) & (rec.ranges <= max_range)
+    value, meta["time_offset"] = resolve_time_offset(
+        time_offset,
+        rec.stamps[keep],
+        rec.ranges[keep],
+        valid[keep],
+        rec.angles,
+        raw_s,
+        raw_p[:, 2],
+        beam_times=None,  # one timestamp per scan: the SICK sweeps 180 deg in ~7 ms
+        options=lag,
+        source=rec.path,
+    )
+    return value
 
 
 def _front_params(rec: CarmenRecords) -> dict[str, float]:

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 from slam_ann.errors import ConfigError
 from slam_ann.io.carmen import ODOMETRY_SOURCES, OUT_OF_ORDER
+from slam_ann.io.lag import LagOptions, parse_time_offset
 from slam_ann.io.rosbag import NONFINITE, BagTopics
 
 LOG_FORMATS = ("auto", "ros2", "ros1", "carmen")
@@ -50,7 +51,10 @@ class InputConfig:
     ``.clf`` / ``.log`` / ``.gz`` -> carmen) or one of ``ros2``, ``ros1``, ``carmen``.
     ``topics``: bag topic and frame names. ``nonfinite``: ``error`` or ``invalid`` (NaN/inf/
     negative bag ranges become 0.0). ``time_offset`` (s): how far the odometry lags the laser; the
-    pose of scan ``t`` is the odometry at ``stamps[t] + time_offset`` (bags and CARMEN alike).
+    pose of scan ``t`` is the odometry at ``stamps[t] + time_offset`` (bags and CARMEN alike);
+    ``"auto"`` (default) estimates it from the log (``slam_ann.io.lag``, tuned by ``lag``), a
+    number turns estimation off. A float-or-string union, which OmegaConf 2.3 types and checks:
+    ``input_opts.time_offset=-0.1`` arrives as a float, ``=auto`` as a string.
     ``laser_profile``: the sensor profile name of a bag's laser (``None``: what the bag recorded,
     else ``unknown``).
     """
@@ -58,9 +62,10 @@ class InputConfig:
     format: str = "auto"
     topics: BagTopics = field(default_factory=BagTopics)
     nonfinite: str = "error"
-    time_offset: float = 0.0
+    time_offset: float | str = "auto"
     laser_profile: str | None = None
     carmen: CarmenOptions = field(default_factory=CarmenOptions)
+    lag: LagOptions = field(default_factory=LagOptions)
 
     def __post_init__(self) -> None:
         if self.format not in LOG_FORMATS:
@@ -71,5 +76,7 @@ class InputConfig:
             raise ConfigError(
                 f"input_opts.nonfinite must be one of {list(NONFINITE)}, got {self.nonfinite!r}"
             )
+        # "auto" or a finite float (a numeric string from Python code is parsed, not refused)
+        object.__setattr__(self, "time_offset", parse_time_offset(self.time_offset))
         if not self.topics.scan or not self.topics.odom:
             raise ConfigError("input_opts.topics.scan and input_opts.topics.odom must be set")

@@ -60,7 +60,8 @@ def open_log(path: str | os.PathLike, options: InputConfig | None = None) -> Sca
 
     ``options.format`` ``auto`` picks the reader by ``log_kind(path)``; otherwise it names the
     reader. Bags use ``options.topics``, ``nonfinite``, ``time_offset`` and ``laser_profile``;
-    CARMEN logs ``options.carmen`` and ``time_offset``.
+    CARMEN logs ``options.carmen`` and ``time_offset``; both ``options.lag`` when
+    ``time_offset`` is ``"auto"`` (the default: ``meta["time_offset"]`` holds the estimate).
     """
     options = options or InputConfig()
     path = Path(path)
@@ -76,6 +77,7 @@ def open_log(path: str | os.PathLike, options: InputConfig | None = None) -> Sca
             time_offset=options.time_offset,
             laser_profile=c.laser_profile,
             out_of_order=c.out_of_order,
+            lag=options.lag,
         )
     if path.is_dir() and not (path / "metadata.yaml").is_file():
         path = _single_storage_file(path) or path
@@ -85,4 +87,5 @@ def open_log(path: str | os.PathLike, options: InputConfig | None = None) -> Sca
         nonfinite=options.nonfinite,
         time_offset=options.time_offset,
         profile=options.laser_profile,
+        lag=options.lag,
     )

@@ -46,6 +46,7 @@ from slam_ann.errors import (
 )
 from slam_ann.geometry import compose, interpolate_poses, relative, wrap_angle
 from slam_ann.io.atomic import atomic_path
+from slam_ann.io.lag import LagOptions, resolve_time_offset
 from slam_ann.io.log import LaserInfo, ScanLog
 
 log = logging.getLogger(__name__)
@@ -623,9 +624,10 @@ def read_bag(
     path: str | os.PathLike,
     topics: BagTopics | None = None,
     nonfinite: str = "error",
-    time_offset: float = 0.0,
+    time_offset: float | str = 0.0,
     profile: str | None = None,
     require_odom: bool = True,
+    lag: LagOptions | None = None,
 ) -> ScanLog:
     """Load a ROS 1 or ROS 2 bag as a ``ScanLog``.
 
@@ -633,7 +635,9 @@ def read_bag(
     dropped). Odometry (``nav_msgs/Odometry``, ``PoseStamped`` or ``PoseWithCovarianceStamped``
     on ``topics.odom``, or ``/tf`` when ``topics.odom == "/tf"``) is interpolated at each scan
     stamp; ``time_offset`` (s) is how far the odometry lags the laser: the pose of scan ``t`` is
-    the odometry at ``stamps[t] + time_offset`` (positive = odometry stamps are late). Scans outside
+    the odometry at ``stamps[t] + time_offset`` (positive = odometry stamps are late; ``"auto"``
+    estimates it from the bag, ``slam_ann.io.lag`` tuned by ``lag``, and ``meta["time_offset"]``
+    records how it was set). Scans outside
     the odometry time span (and outside the ground-truth span, when ``topics.ground_truth`` is in
     the bag) are dropped, counted in ``meta`` and logged as a warning. The mount comes from the
     ``/tf_static`` chain from the odometry child frame (else ``topics.base_frame``) to the scan
@@ -756,6 +760,7 @@ def read_bag(
         profile,
         custom,
         meta_fmt,
+        lag,
     )
 
 
@@ -770,7 +775,7 @@ def _custom_data(reader: Any) -> dict[str, str]:
 
 
 def _build_log(
-    path, topics, scans, odom, gt, static, nonfinite, time_offset, profile, custom, fmt
+    path, topics, scans, odom, gt, static, nonfinite, time_offset, profile, custom, fmt, lag=None
 ) -> ScanLog:
     odom_ns_l, odom_p_l, odom_child = odom
     gt_topic, gt_ns_l, gt_p_l = gt
@@ -808,6 +813,22 @@ def _build_log(
     n_dup = int((~keep).sum())
 
     o_ns, o_p, o_dup = _sorted_unique(odom_ns_l, odom_p_l)
+    # seconds relative to the first odometry stamp keep full precision
+    base = o_ns[0]
+    band = (ranges > 0) & (ranges >= _decode_f32(first.range_min))
+    band &= ranges <= _decode_f32(first.range_max)
+    time_offset, offset_meta = resolve_time_offset(
+        time_offset,
+        (scan_ns[keep] - base) / NS,
+        ranges[keep],
+        band[keep],
+        _decode_f32(first.angle_min) + _decode_f32(first.angle_increment) * np.arange(B),
+        (o_ns - base) / NS,
+        o_p[:, 2],
+        beam_times=_decode_f32(first.time_increment) * np.arange(B),
+        options=lag,
+        source=f"{path} ({topics.scan}, {topics.odom})",
+    )
     offset_ns = int(round(time_offset * NS))
     query_ns = scan_ns + offset_ns
     inside = (query_ns >= o_ns[0]) & (query_ns <= o_ns[-1])
@@ -840,8 +861,6 @@ def _build_log(
     scan_ns, ranges, query_ns = scan_ns[keep], ranges[keep], query_ns[keep]
     if intensities is not None:
         intensities = intensities[keep]
-    # interpolate in seconds relative to the first odometry stamp: keeps full precision
-    base = o_ns[0]
     odom_poses = interpolate_poses((o_ns - base) / NS, o_p, (query_ns - base) / NS)
     gt_poses = None
     if g_ns is not None:
@@ -886,7 +905,7 @@ def _build_log(
         "odom_duplicate_stamps": o_dup,
         "nonfinite_policy": nonfinite,
         "nonfinite_replaced": n_bad,
-        "time_offset": float(time_offset),
+        "time_offset": offset_meta,
         "mount_source": mount_source,
         "intensities": intensities is not None,
     }

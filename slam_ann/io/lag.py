@@ -1,0 +1,434 @@
+"""Laser-odometry lag estimation: find ``time_offset`` from the log itself.
+
+A log's odometry and laser clocks can disagree: on the MIT CSAIL log the pose of scan ``t`` is the
+odometry about 0.1 s before the scan's stamp (../shared/datasets/README.md). The lag shows where the
+robot's rotation rate changes (starting or stopping a turn): the odometry's rotation between two
+scans then disagrees with the rotation the scans themselves see, unless the odometry is read at the
+right offset. ``estimate_time_offset`` therefore
+
+1. estimates the rotation between consecutive scans from the scans alone, by circular
+   cross-correlation of their *angle histograms* (the directions of short segments between
+   neighbouring beam endpoints; Hinkel & Knieriemen 1988, Weiss, Wetzler & von Puttkamer 1994):
+   a rotation of the robot by ``d`` shifts every direction seen in the laser frame by ``-d``, and a
+   translation shifts none, so no pose guess and no ICP are needed;
+2. for every candidate offset ``c`` on a grid over ``[-search_s, +search_s]`` re-interpolates the
+   *raw* odometry yaw at ``stamps + c`` (plus the scan's mean beam time for a spinning head, whose
+   rotation estimate refers to the middle of the sweep, not its first beam) and scores the
+   disagreement of the two rotation increments with a Huber loss (convex, so a wrong correlation
+   peak costs linearly, and the minimum does not move with the loss scale: on CSAIL -0.13 s for
+   every scale from 0.25 to 4 deg, where a bounded Geman-McClure loss moved from -0.10 to -0.14 s
+   with its scale);
+3. takes the best candidate and refines it by a parabola through it and its two neighbours.
+
+The sign is that of ``InputConfig.time_offset``: the pose of scan ``t`` is the odometry at
+``stamps[t] + time_offset`` (CSAIL: about -0.1 s). Pure numpy; a few tens of milliseconds on the
+whole CSAIL log.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from slam_ann.errors import ConfigError, ShapeError
+
+log = logging.getLogger(__name__)
+
+TIME_OFFSET_AUTO = "auto"
+
+
+@dataclass(frozen=True)
+class LagOptions:
+    """Tunables of ``estimate_time_offset`` (the ``input_opts.lag`` config block).
+
+    ``search_s`` (s): candidate offsets span ``[-search_s, +search_s]`` (issue 11: lags of real
+    logs are a few tenths of a second at most). ``step_s`` (s): candidate spacing; the parabola
+    refines below it. ``bin_deg``: angle-histogram bin width. ``smooth_deg``: Gaussian smoothing of
+    the histogram (std), which makes the correlation peak smooth enough for a sub-bin parabola.
+    ``segment_deg``: angular span between the two beams of one direction segment; a longer span
+    averages range noise. Measured (benchmarks/lag.py's logs): 2 deg left the ~1 cm noise of a
+    1-deg LDS-01 at 3 cm segments and the simulated bags at -0.02..-0.03 s; 6 deg brings every
+    simulated bag within 0.015 s of 0, while CSAIL stays at -0.127..-0.130 s for 2..6 deg.
+    ``max_segment_m``: segments longer
+    than this join two different surfaces and are dropped. ``max_rotation_deg``: the largest
+    rotation between two scans searched for (a Turtlebot3 turning at 1.5 rad/s turns 17 deg in
+    0.2 s). ``max_gap_s``: scan pairs further apart in time are skipped (a gap in the log).
+    ``huber_deg``: where the Huber loss turns from quadratic to linear (about the noise of one
+    scan-pair rotation: the histogram estimate differs from a point-to-line ICP's by 0.43 deg
+    median on CSAIL); also the smallest change of an odometry increment over the candidates that
+    makes a pair informative. ``min_peak``: a scan
+    pair whose normalised correlation peak is below it is skipped (too little structure).
+    ``min_informative_pairs``: below this many pairs whose odometry increment changes with the
+    offset, the log cannot show a lag and 0.0 is used (with a warning). ``window_s`` (s): the log
+    is also split into windows of this length, each estimated alone; their spread is reported.
+    """
+
+    search_s: float = 0.3
+    step_s: float = 0.01
+    bin_deg: float = 0.5
+    smooth_deg: float = 1.0
+    segment_deg: float = 6.0
+    max_segment_m: float = 0.5
+    max_rotation_deg: float = 30.0
+    max_gap_s: float = 1.0
+    huber_deg: float = 0.5
+    min_peak: float = 0.3
+    min_informative_pairs: int = 20
+    window_s: float = 60.0
+
+    def __post_init__(self) -> None:
+        positive = (
+            "search_s",
+            "step_s",
+            "bin_deg",
+            "smooth_deg",
+            "segment_deg",
+            "max_segment_m",
+            "max_rotation_deg",
+            "max_gap_s",
+            "huber_deg",
+            "window_s",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"input_opts.lag.{name} must be a number > 0, got {value!r}")
+        if self.step_s > self.search_s:
+            raise ConfigError(
+                f"input_opts.lag.step_s ({self.step_s}) must not exceed search_s ({self.search_s})"
+            )
+        if not 0 <= self.min_peak < 1:
+            raise ConfigError(f"input_opts.lag.min_peak must be in [0, 1), got {self.min_peak}")
+        if self.min_informative_pairs < 3:
+            raise ConfigError(
+                "input_opts.lag.min_informative_pairs must be >= 3 (a parabola needs three), got "
+                f"{self.min_informative_pairs}"
+            )
+
+
+@dataclass(frozen=True)
+class LagEstimate:
+    """What ``estimate_time_offset`` found.
+
+    ``value_s``: the offset to use (s; sign of ``InputConfig.time_offset``). ``best_s``: the
+    refined minimum of the objective (equal to ``value_s``; None with a ``fallback``).
+    ``pairs``: scan pairs scored; ``informative_pairs``: those whose odometry increment depends on
+    the offset. ``cost_best`` / ``cost_zero``: mean Huber loss (rad) at the estimate and at
+    offset 0 (None with a ``fallback``).
+    ``at_bound``: the minimum lies on the edge of the search range (the lag may be larger).
+    ``window_s_values``: per-window estimates; ``window_median_s`` / ``window_mad_s`` their median
+    and median absolute deviation (None with fewer than two windows). ``fallback``: why 0.0 was
+    used instead of an estimate (None when the estimate is used). ``seconds``: time taken.
+    """
+
+    value_s: float
+    best_s: float | None
+    pairs: int
+    informative_pairs: int
+    cost_best: float | None
+    cost_zero: float | None
+    at_bound: bool
+    window_s_values: list[float]
+    window_median_s: float | None
+    window_mad_s: float | None
+    fallback: str | None
+    seconds: float
+
+    def to_meta(self) -> dict[str, Any]:
+        """``ScanLog.meta["time_offset"]``: ``{"mode": "auto", "value_s": ..., diagnostics}``."""
+        out = {"mode": "auto", **asdict(self)}
+        out["window_s_values"] = [round(v, 4) for v in self.window_s_values]
+        return out
+
+
+def fixed_time_offset_meta(value_s: float) -> dict[str, Any]:
+    """``ScanLog.meta["time_offset"]`` for a configured number: ``{"mode": "fixed", ...}``."""
+    return {"mode": "fixed", "value_s": float(value_s)}
+
+
+def parse_time_offset(value: Any, where: str = "input_opts.time_offset") -> float | str:
+    """``"auto"`` or a finite float from a config value (a number or its string); else a one-line
+    ``ConfigError`` naming ``where`` and the value."""
+    if isinstance(value, str):
+        text = value.strip()
+        if text.lower() == TIME_OFFSET_AUTO:
+            return TIME_OFFSET_AUTO
+        try:
+            number = float(text)
+        except ValueError:
+            number = math.nan
+    elif isinstance(value, (int, float)) and not isinstance(value, bool):
+        number = float(value)
+    else:
+        number = math.nan
+    if not math.isfinite(number):
+        raise ConfigError(f"{where} must be 'auto' or a finite number of seconds, got {value!r}")
+    return number
+
+
+def angle_histograms(
+    ranges: np.ndarray, valid: np.ndarray, angles: np.ndarray, options: LagOptions
+) -> np.ndarray:
+    """``(T, nbins)`` circular histograms of segment directions (laser frame), Gaussian-smoothed
+    and normalised to zero mean and unit norm (so a dot product is a correlation coefficient).
+
+    ``ranges (T, B)`` m, ``valid (T, B)`` bool, ``angles (B,)`` rad increasing. A segment joins
+    the endpoints of beams ``b`` and ``b + k`` (``k`` beams span ``segment_deg``) when both are
+    valid and closer than ``max_segment_m``; its direction is soft-binned into ``bin_deg`` bins.
+    """
+    T, B = ranges.shape
+    nbins = int(round(360.0 / options.bin_deg))
+    res = float(np.median(np.diff(angles))) if B > 1 else 1.0
+    k = max(1, int(round(math.radians(options.segment_deg) / abs(res))))
+    if k >= B:
+        raise ShapeError(f"a scan of {B} beams is too narrow for segments of {k} beams")
+    x = ranges * np.cos(angles)[None, :]
+    y = ranges * np.sin(angles)[None, :]
+    dx, dy = x[:, k:] - x[:, :-k], y[:, k:] - y[:, :-k]
+    ok = valid[:, k:] & valid[:, :-k] & (np.hypot(dx, dy) < options.max_segment_m)
+    direction = np.arctan2(dy, dx)  # (T, B - k) rad
+    pos = (direction % (2 * math.pi)) / (2 * math.pi) * nbins
+    lo = np.floor(pos).astype(np.int64)
+    frac = pos - lo
+    row = np.broadcast_to(np.arange(T)[:, None] * nbins, lo.shape)
+    w = ok.astype(np.float64)
+    flat = np.zeros(T * nbins)
+    np.add.at(flat, (row + lo % nbins)[ok], (w * (1 - frac))[ok])
+    np.add.at(flat, (row + (lo + 1) % nbins)[ok], (w * frac)[ok])
+    hist = flat.reshape(T, nbins)
+    # circular Gaussian smoothing in the Fourier domain
+    freq = np.fft.rfftfreq(nbins, d=options.bin_deg)  # cycles per degree
+    kernel = np.exp(-2.0 * (math.pi * options.smooth_deg * freq) ** 2)
+    hist = np.fft.irfft(np.fft.rfft(hist, axis=1) * kernel, n=nbins, axis=1)
+    hist -= hist.mean(axis=1, keepdims=True)
+    norm = np.linalg.norm(hist, axis=1, keepdims=True)
+    return np.divide(hist, norm, out=np.zeros_like(hist), where=norm > 0)
+
+
+def scan_rotations(
+    ranges: np.ndarray, valid: np.ndarray, angles: np.ndarray, options: LagOptions
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation of the robot from scan ``t`` to scan ``t + 1`` seen by the scans alone.
+
+    Returns ``rot (T-1,)`` rad (counter-clockwise positive, as odometry yaw) and ``peak (T-1,)``,
+    the normalised correlation at the best shift (1: identical histograms up to the shift). The
+    best shift within ``max_rotation_deg`` is refined by a parabola through its neighbours.
+    """
+    hist = angle_histograms(ranges, valid, angles, options)
+    nbins = hist.shape[1]
+    spec = np.fft.rfft(hist, axis=1)
+    # corr[t, s] = sum_j hist[t+1, j] hist[t, j - s]: hist[t+1] is hist[t] shifted by s bins
+    corr = np.fft.irfft(spec[1:] * np.conj(spec[:-1]), n=nbins, axis=1)
+    reach = min(nbins // 2 - 1, int(math.ceil(options.max_rotation_deg / options.bin_deg)))
+    shifts = np.arange(-reach, reach + 1)
+    window = corr[:, shifts % nbins]  # (T-1, 2 reach + 1)
+    best = np.argmax(window, axis=1)
+    rows = np.arange(len(best))
+    peak = window[rows, best]
+    inner = np.clip(best, 1, len(shifts) - 2)
+    ym, y0, yp = window[rows, inner - 1], window[rows, inner], window[rows, inner + 1]
+    sub = _parabola_vertex(ym, y0, yp)
+    shift_bins = shifts[inner] + np.where(best == inner, sub, 0.0)
+    # directions in the laser frame turn by minus the robot's rotation
+    rot = -np.radians(shift_bins * options.bin_deg)
+    return rot, peak
+
+
+def _parabola_vertex(ym: np.ndarray, y0: np.ndarray, yp: np.ndarray) -> np.ndarray:
+    """Offset (in steps, within [-0.5, 0.5]) of the extremum of the parabola through
+    ``(-1, ym), (0, y0), (1, yp)``; 0 where the three are collinear."""
+    den = ym - 2 * y0 + yp
+    off = np.divide(0.5 * (ym - yp), den, out=np.zeros_like(np.asarray(den, float)), where=den != 0)
+    return np.clip(off, -0.5, 0.5)
+
+
+def _huber(residual: np.ndarray, scale: float) -> np.ndarray:
+    """Huber loss: ``r^2 / (2 s)`` for ``|r| < s``, else ``|r| - s / 2`` (same unit as ``r``)."""
+    a = np.abs(residual)
+    return np.where(a < scale, 0.5 * residual**2 / scale, a - 0.5 * scale)
+
+
+def _minimise(costs: np.ndarray, candidates: np.ndarray, step: float) -> tuple[float, bool]:
+    """Refined argmin of ``costs (C,)`` over ``candidates (C,)``; and whether it is on an edge."""
+    i = int(np.argmin(costs))
+    if i == 0 or i == len(costs) - 1:
+        return float(candidates[i]), True
+    off = float(_parabola_vertex(costs[i - 1], costs[i], costs[i + 1]))
+    return float(candidates[i] + off * step), False
+
+
+def estimate_time_offset(
+    stamps: np.ndarray,
+    ranges: np.ndarray,
+    valid: np.ndarray,
+    angles: np.ndarray,
+    odom_stamps: np.ndarray,
+    odom_yaw: np.ndarray,
+    beam_times: np.ndarray | None = None,
+    options: LagOptions | None = None,
+) -> LagEstimate:
+    """Estimate ``time_offset`` (s) such that the odometry at ``stamps + time_offset`` best
+    explains the rotation between consecutive scans (see the module docstring).
+
+    ``stamps (T,)`` s increasing, ``ranges (T, B)`` m, ``valid (T, B)`` bool, ``angles (B,)`` rad;
+    ``odom_stamps (M,)`` s increasing and ``odom_yaw (M,)`` rad: the *raw* odometry stream (not yet
+    interpolated at the scans); ``beam_times (B,)`` s after the stamp of each beam (None: all at
+    the stamp). Returns a ``LagEstimate``; a log with too little rotation to show a lag gives
+    ``value_s = 0.0`` with ``fallback`` saying why (and a warning).
+    """
+    t_start = time.perf_counter()
+    options = options or LagOptions()
+    stamps = np.asarray(stamps, dtype=np.float64)
+    odom_stamps = np.asarray(odom_stamps, dtype=np.float64)
+    T, B = np.shape(ranges)
+    if stamps.shape != (T,) or np.shape(valid) != (T, B) or np.shape(angles) != (B,):
+        raise ShapeError(
+            f"estimate_time_offset: stamps {stamps.shape}, ranges {(T, B)}, valid "
+            f"{np.shape(valid)}, angles {np.shape(angles)} do not match (T,), (T, B), (T, B), (B,)"
+        )
+    if odom_stamps.shape != np.shape(odom_yaw) or odom_stamps.ndim != 1:
+        raise ShapeError(
+            f"estimate_time_offset: odom_stamps {odom_stamps.shape} and odom_yaw "
+            f"{np.shape(odom_yaw)} must both be (M,)"
+        )
+    n = int(round(options.search_s / options.step_s))
+    candidates = np.arange(-n, n + 1) * options.step_s
+
+    def give_up(reason: str, pairs: int = 0, informative_pairs: int = 0) -> LagEstimate:
+        log.warning("time_offset=auto: %s; using 0.0 s", reason)
+        return LagEstimate(
+            value_s=0.0,
+            best_s=None,
+            pairs=pairs,
+            informative_pairs=informative_pairs,
+            cost_best=None,
+            cost_zero=None,
+            at_bound=False,
+            window_s_values=[],
+            window_median_s=None,
+            window_mad_s=None,
+            fallback=reason,
+            seconds=time.perf_counter() - t_start,
+        )
+
+    if T < 3 or len(odom_stamps) < 2:
+        return give_up(f"{T} scans and {len(odom_stamps)} odometry samples are too few")
+
+    valid = np.asarray(valid, dtype=bool)
+    # time the scan's rotation estimate refers to: its mean valid beam time after the stamp
+    if beam_times is None or not np.any(beam_times):
+        mid = np.zeros(T)
+    else:
+        count = valid.sum(axis=1)
+        mid = np.divide(
+            valid @ np.asarray(beam_times, dtype=np.float64),
+            count,
+            out=np.zeros(T),
+            where=count > 0,
+        )
+    rot, peak = scan_rotations(np.asarray(ranges, dtype=np.float64), valid, angles, options)
+    t0, t1 = stamps[:-1] + mid[:-1], stamps[1:] + mid[1:]
+    # only pairs whose every candidate query lies inside the odometry stream (no clamping)
+    lo, hi = odom_stamps[0] + options.search_s, odom_stamps[-1] - options.search_s
+    use = (peak >= options.min_peak) & (t1 - t0 <= options.max_gap_s) & (t0 >= lo) & (t1 <= hi)
+    if use.sum() < options.min_informative_pairs:
+        return give_up(f"only {int(use.sum())} usable scan pairs", pairs=int(use.sum()))
+    t0, t1, rot = t0[use], t1[use], rot[use]
+    yaw = np.unwrap(np.asarray(odom_yaw, dtype=np.float64))
+    q0 = np.interp(t0[None, :] + candidates[:, None], odom_stamps, yaw)
+    q1 = np.interp(t1[None, :] + candidates[:, None], odom_stamps, yaw)
+    odom_rot = q1 - q0  # (C, P) rad, unwrapped yaw: no wrap needed
+    # a pair informs only if its odometry increment changes with the offset by a visible amount
+    spread = odom_rot.max(axis=0) - odom_rot.min(axis=0)
+    informative = spread > math.radians(options.huber_deg)
+    n_inf = int(informative.sum())
+    if n_inf < options.min_informative_pairs:
+        return give_up(
+            f"only {n_inf} scan pairs where the rotation rate changes (need "
+            f"{options.min_informative_pairs})",
+            pairs=int(use.sum()),
+            informative_pairs=n_inf,
+        )
+    residual = odom_rot[:, informative] - rot[None, informative]  # (C, P') rad
+    cost = _huber(residual, math.radians(options.huber_deg))
+    total = cost.mean(axis=1)
+    best, at_bound = _minimise(total, candidates, options.step_s)
+    zero = int(np.argmin(np.abs(candidates)))
+
+    # the same estimate in windows of the log, to show how consistent the lag is
+    when = t0[informative]
+    edges = np.arange(when[0], when[-1] + options.window_s, options.window_s)
+    per_window: list[float] = []
+    for a in edges:
+        sel = (when >= a) & (when < a + options.window_s)
+        if sel.sum() >= options.min_informative_pairs:
+            per_window.append(_minimise(cost[:, sel].mean(axis=1), candidates, options.step_s)[0])
+    med = mad = None
+    if len(per_window) >= 2:
+        med = float(np.median(per_window))
+        mad = float(np.median(np.abs(np.asarray(per_window) - med)))
+    if at_bound:
+        log.warning(
+            "time_offset=auto: the best offset %.3f s lies on the edge of the search range "
+            "+-%.3f s (input_opts.lag.search_s); the lag may be larger",
+            best,
+            options.search_s,
+        )
+    return LagEstimate(
+        value_s=best,
+        best_s=best,
+        pairs=int(use.sum()),
+        informative_pairs=n_inf,
+        cost_best=float(np.interp(best, candidates, total)),
+        cost_zero=float(total[zero]),
+        at_bound=at_bound,
+        window_s_values=per_window,
+        window_median_s=med,
+        window_mad_s=mad,
+        fallback=None,
+        seconds=time.perf_counter() - t_start,
+    )
+
+
+def resolve_time_offset(
+    time_offset: float | str,
+    stamps: np.ndarray,
+    ranges: np.ndarray,
+    valid: np.ndarray,
+    angles: np.ndarray,
+    odom_stamps: np.ndarray,
+    odom_yaw: np.ndarray,
+    beam_times: np.ndarray | None = None,
+    options: LagOptions | None = None,
+    source: str = "<memory>",
+) -> tuple[float, dict[str, Any]]:
+    """The offset (s) a reader applies and its ``ScanLog.meta["time_offset"]`` record.
+
+    ``time_offset``: a number (used as is, ``mode: fixed``) or ``"auto"`` (estimated by
+    ``estimate_time_offset`` from the other arguments, whose shapes it documents, and logged at
+    INFO with ``source``). Raises ``ConfigError`` for any other value.
+    """
+    value = parse_time_offset(time_offset)
+    if value != TIME_OFFSET_AUTO:
+        return float(value), fixed_time_offset_meta(float(value))
+    est = estimate_time_offset(
+        stamps, ranges, valid, angles, odom_stamps, odom_yaw, beam_times, options
+    )
+    log.info(
+        "%s: time_offset=auto: %+.4f s (scan t takes the odometry at its stamp %+.4f s; %d "
+        "informative scan pairs, window median %s, MAD %s; %.2f s)%s",
+        source,
+        est.value_s,
+        est.value_s,
+        est.informative_pairs,
+        "n/a" if est.window_median_s is None else f"{est.window_median_s:+.4f} s",
+        "n/a" if est.window_mad_s is None else f"{est.window_mad_s:.4f} s",
+        est.seconds,
+        f"; fallback: {est.fallback}" if est.fallback else "",
+    )
+    return est.value_s, est.to_meta()
