@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from slam_ann.errors import DataError, LogFormatError
+from slam_ann.errors import DataError, LogFormatError, SlamAnnError
 from slam_ann.eval.align import Alignment, align_maps, alignment_from_initial_pose, score_alignment
 from slam_ann.eval.config import EvalConfig
 from slam_ann.eval.loop_closure import LoopClosureResult, loop_closure
@@ -338,6 +338,8 @@ class Report:
             raise LogFormatError(f"{path}: cannot read the report ({err})") from None
         try:
             return cls.from_json(d, path.parent)
+        except SlamAnnError:
+            raise
         except (KeyError, TypeError, ValueError, AttributeError, IndexError) as err:
             # Valid JSON of the wrong shape: name the file, not a bare KeyError.
             raise LogFormatError(

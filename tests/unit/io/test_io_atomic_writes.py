@@ -1,0 +1,122 @@
+"""Writes that are never half done: atomic files and folders, map pairs, simulated runs."""
+
+from __future__ import annotations
+
+import json
+import os
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from slam_ann.grid.spec import GridSpec, OccupancyMap
+from slam_ann.io import atomic
+from slam_ann.io.atomic import OutputError, atomic_path, write_text_atomic
+from slam_ann.io.map_server import read_map, write_map
+
+
+def _fail_on_call(monkeypatch, n: int):
+    # os.replace that fails on its n-th call (1-based): an interruption between two renames.
+    real, calls = os.replace, []
+
+    def replace(src, dst):
+        calls.append(dst)
+        if len(calls) == n:
+            raise OSError(28, "No space left on device", str(dst))
+        return real(src, dst)
+
+    monkeypatch.setattr(os, "replace", replace)
+    return calls
+
+
+def test_unwritable_folder_is_an_output_error_naming_the_output(tmp_path):
+    a_file = tmp_path / "f"
+    a_file.write_text("x")
+    with pytest.raises(OutputError, match=r"model.onnx: cannot write here: "):
+        write_text_atomic(a_file / "model.onnx", "data")
+    assert a_file.read_text() == "x"
+
+
+def test_replacing_a_folder_keeps_the_old_one_until_the_new_one_is_in_place(tmp_path, monkeypatch):
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "old.db3").write_text("old")
+    _fail_on_call(monkeypatch, 2)  # the old folder moved aside, the new one fails to arrive
+    with pytest.raises(OutputError), atomic_path(bag) as tmp:
+        tmp.mkdir()
+        (tmp / "new.db3").write_text("new")
+    assert [p.name for p in tmp_path.iterdir()] == ["bag"]  # put back; no temporary left
+    assert (bag / "old.db3").read_text() == "old"
+    monkeypatch.undo()
+    with atomic_path(bag) as tmp:
+        tmp.mkdir()
+        (tmp / "new.db3").write_text("new")
+    assert [p.name for p in tmp_path.iterdir()] == ["bag"]
+    assert [p.name for p in bag.iterdir()] == ["new.db3"]
+
+
+def _map(n: int, origin: float) -> OccupancyMap:
+    occ = np.zeros((n, n))
+    occ[0, :] = 1.0
+    return OccupancyMap(occ, GridSpec(origin, origin, 0.05, n, n))
+
+
+def test_an_interrupted_map_overwrite_never_leaves_a_mismatched_pair(tmp_path, monkeypatch):
+    yaml_path = write_map(_map(10, 0.0), tmp_path / "map.yaml")
+    old_yaml, old_pgm = yaml_path.read_text(), (tmp_path / "map.pgm").read_bytes()
+    _fail_on_call(monkeypatch, 2)  # the PGM is renamed into place, the YAML is not
+    with pytest.raises(OutputError):
+        write_map(_map(20, -3.0), yaml_path)
+    monkeypatch.undo()
+    new_pgm = (tmp_path / "map.pgm").read_bytes()
+    # Either the old pair, or no YAML at all: never the new image under the old origin.
+    if yaml_path.exists():
+        assert yaml_path.read_text() == old_yaml and new_pgm == old_pgm
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []
+    write_map(_map(20, -3.0), yaml_path)
+    m = read_map(yaml_path)
+    assert m.grid.width == 20 and m.grid.origin_x == -3.0
+
+
+def test_write_run_cleanup_spares_what_an_earlier_run_left(tmp_path, monkeypatch):
+    from slam_ann.io import rosbag
+    from slam_ann.sim.record import write_run
+
+    earlier = tmp_path / "bag"
+    earlier.mkdir()
+    (earlier / "metadata.yaml").write_text("earlier run\n")
+
+    def failing_write_bag(path, *args, **kwargs):
+        raise OutputError(f"{path}: cannot write here: No space left on device")
+
+    monkeypatch.setattr(rosbag, "write_bag", failing_write_bag)
+    with pytest.raises(OutputError):
+        write_run(SimpleNamespace(log=None, odom_stream=None), tmp_path)
+    assert (earlier / "metadata.yaml").read_text() == "earlier run\n"
+
+
+def test_sweep_summary_never_leaves_a_stale_best_checkpoint(tmp_path):
+    from training.sweep_summary import summarise
+
+    run = tmp_path / "model.hidden=5"
+    run.mkdir()
+    metrics = {"hidden": 5, "optim": "lm", "test": {"raw_mse": 3e-4, "corrected_mse": 1e-4}}
+    (run / "metrics.json").write_text(json.dumps(metrics))
+    (tmp_path / "best.ckpt").write_bytes(b"from an earlier sweep")
+    s = summarise(tmp_path)
+    assert not (tmp_path / "best.ckpt").exists()
+    best = json.loads((tmp_path / "best.json").read_text())
+    assert best["run"] == "model.hidden=5" and best["checkpoint"] is None
+    assert "no best.ckpt" in s["message"]
+    (run / "model.ckpt").write_bytes(b"ckpt 5")
+    summarise(tmp_path)
+    assert (tmp_path / "best.ckpt").read_bytes() == b"ckpt 5"
+    assert (
+        json.loads((tmp_path / "best.json").read_text())["checkpoint"]
+        == "model.hidden=5/model.ckpt"
+    )
+
+
+def test_atomic_module_keeps_no_probe_files(tmp_path):
+    atomic.check_output_folder(tmp_path)
+    assert list(tmp_path.iterdir()) == []

@@ -1,0 +1,75 @@
+"""Building the native kernels: a portable build, a cache keyed by the compiler, and a fallback
+to the tensor programs (with a WARNING saying why) whenever the build cannot happen."""
+
+from __future__ import annotations
+
+import logging
+import shutil
+
+import pytest
+
+from slam_ann.rbpf import native
+
+HAVE_CC = native._compiler() is not None
+
+
+def test_the_build_is_portable():
+    assert not any(f.startswith(("-march", "-mtune", "-mcpu")) for f in native.FLAGS)
+
+
+def test_the_cache_key_follows_the_compiler_and_target():
+    src = b"int f(void) { return 0; }"
+    gcc12 = "cc (Debian 12.2.0) 12.2.0 | x86_64-linux-gnu | x86_64"
+    gcc13 = "cc (Debian 13.1.0) 13.1.0 | x86_64-linux-gnu | x86_64"
+    arm = "cc (Debian 12.2.0) 12.2.0 | aarch64-linux-gnu | aarch64"
+    keys = {native.cache_key(src, ident, native.FLAGS) for ident in (gcc12, gcc13, arm)}
+    assert len(keys) == 3
+    assert native.cache_key(src, gcc12, native.FLAGS) != native.cache_key(
+        src, gcc12, native.FLAGS + native.OPENMP
+    )
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler")
+def test_identity_names_version_and_target():
+    ident = native.compiler_identity(native._compiler())
+    assert ident is not None and ident.count(" | ") == 2
+
+
+def test_an_unwritable_cache_falls_back_with_a_warning(tmp_path, monkeypatch, caplog):
+    a_file = tmp_path / "f"
+    a_file.write_text("x")
+    monkeypatch.setenv("SLAM_ANN_CACHE", str(a_file))  # the cache would be under a file
+    monkeypatch.delenv("SLAM_ANN_NATIVE", raising=False)
+    with caplog.at_level(logging.WARNING, logger=native.__name__):
+        assert native.load.__wrapped__() is None
+    text = " ".join(r.getMessage() for r in caplog.records if r.levelno == logging.WARNING)
+    assert "using the tensor programs" in text
+    if HAVE_CC:
+        assert "cannot build into" in text
+
+
+def test_a_compiler_that_does_not_answer_falls_back_with_a_warning(tmp_path, monkeypatch, caplog):
+    monkeypatch.setenv("CC", shutil.which("false") or "false")
+    monkeypatch.setenv("SLAM_ANN_CACHE", str(tmp_path))
+    with caplog.at_level(logging.WARNING, logger=native.__name__):
+        assert native.load.__wrapped__() is None
+    assert any("does not answer" in r.getMessage() for r in caplog.records)
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler")
+def test_a_failed_openmp_build_says_so(tmp_path, monkeypatch, caplog):
+    # A compiler without OpenMP (Apple clang): the plain build is used, and the log says why.
+    real = shutil.which(native._compiler())
+    fake = tmp_path / "cc-no-openmp"
+    fake.write_text(
+        '#!/bin/sh\nfor a in "$@"; do [ "$a" = -fopenmp ] && { echo \'unsupported option '
+        "-fopenmp' >&2; exit 1; }; done\nexec " + real + ' "$@"\n'
+    )
+    fake.chmod(0o755)
+    monkeypatch.setenv("CC", str(fake))
+    monkeypatch.setenv("SLAM_ANN_CACHE", str(tmp_path / "cache"))
+    with caplog.at_level(logging.WARNING, logger=native.__name__):
+        lib = native.load.__wrapped__()
+    assert lib is not None
+    msgs = [r.getMessage() for r in caplog.records]
+    assert any("without OpenMP" in m and "-fopenmp" in m for m in msgs)
