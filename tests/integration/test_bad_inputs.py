@@ -18,6 +18,7 @@ import io
 import logging
 import os
 import pickle
+import subprocess
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -997,3 +998,41 @@ def test_the_corpus_is_big_enough():
         "slam", "simulate", "calibrate", "train", "export", "correct-bag", "evaluate",
         "groundtruth", "pipeline", "evaluate-summary", "sweep-summary",
     }  # fmt: skip
+
+
+# ---------------------------------------------------------------------------------------------
+# The installed console scripts (a subprocess each: the same contract, end to end)
+
+BIN = Path(sys.executable).parent
+
+
+def _script(i: Inputs, w: Path, which: str) -> tuple[list[str], tuple[str, ...]]:
+    out = w / "out"
+    if which == "slam-out-file":
+        return ["slam-ann-slam", f"input={i.clf}", f"out={_a_file(i, w)}"], ("out", "a_file")
+    if which == "simulate-sensor":
+        return ["slam-ann-simulate", "sensor=nosuch", f"out={out}"], ("sensor", "gazebo, lds01")
+    if which == "export-unwritable":
+        target = _unwritable(i) / "m.onnx"
+        return ["slam-ann-export", f"checkpoint={i.ckpt}", f"out={target}"], ("out",)
+    bag = _edit_scans(i, "sub_junk", lambda k, m: b"\x00\x01")
+    return (
+        ["slam-ann-correct-bag", f"input={bag}", f"output={w / 'o'}", f"model={i.onnx}"],
+        ("sub_junk", "cannot decode"),
+    )
+
+
+@pytest.mark.parametrize(
+    "which", ["slam-out-file", "simulate-sensor", "export-unwritable", "correct-bag-input"]
+)
+def test_console_scripts_keep_the_contract(which: str, inputs: Inputs, tmp_path: Path):
+    work = tmp_path / "work"
+    work.mkdir()
+    (script, *args), culprits = _script(inputs, work, which)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
+    env.pop("HYDRA_FULL_ERROR", None)
+    r = subprocess.run(
+        [str(BIN / script), *args], capture_output=True, text=True, env=env, cwd=work, timeout=120
+    )
+    check_failure(r.returncode, r.stdout, r.stderr, culprits)
+    assert leftovers(work / "out") == [] and not (work / "o").exists()
