@@ -173,9 +173,11 @@ def parse_time_offset(value: Any, where: str = "input_opts.time_offset") -> floa
 
 def angle_histograms(
     ranges: np.ndarray, valid: np.ndarray, angles: np.ndarray, options: LagOptions
-) -> np.ndarray:
+) -> tuple[np.ndarray, np.ndarray]:
     """``(T, nbins)`` circular histograms of segment directions (laser frame), Gaussian-smoothed
-    and normalised to zero mean and unit norm (so a dot product is a correlation coefficient).
+    and normalised to zero mean and unit norm (so a dot product is a correlation coefficient), and
+    ``(T,)`` the mean beam index of the segments of each scan (NaN for none): for a spinning
+    head, the moment the histogram stands for.
 
     ``ranges (T, B)`` m, ``valid (T, B)`` bool, ``angles (B,)`` rad increasing. A segment joins
     the endpoints of beams ``b`` and ``b + k`` (``k`` beams span ``segment_deg``) when both are
@@ -201,25 +203,29 @@ def angle_histograms(
     np.add.at(flat, (row + lo % nbins)[ok], (w * (1 - frac))[ok])
     np.add.at(flat, (row + (lo + 1) % nbins)[ok], (w * frac)[ok])
     hist = flat.reshape(T, nbins)
+    count = ok.sum(axis=1)
+    centre = np.arange(B - k) + 0.5 * k  # beam index halfway along each segment
+    mean_beam = np.divide(ok @ centre, count, out=np.full(T, np.nan), where=count > 0)
     # circular Gaussian smoothing in the Fourier domain
     freq = np.fft.rfftfreq(nbins, d=options.bin_deg)  # cycles per degree
     kernel = np.exp(-2.0 * (math.pi * options.smooth_deg * freq) ** 2)
     hist = np.fft.irfft(np.fft.rfft(hist, axis=1) * kernel, n=nbins, axis=1)
     hist -= hist.mean(axis=1, keepdims=True)
     norm = np.linalg.norm(hist, axis=1, keepdims=True)
-    return np.divide(hist, norm, out=np.zeros_like(hist), where=norm > 0)
+    return np.divide(hist, norm, out=np.zeros_like(hist), where=norm > 0), mean_beam
 
 
 def scan_rotations(
     ranges: np.ndarray, valid: np.ndarray, angles: np.ndarray, options: LagOptions
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rotation of the robot from scan ``t`` to scan ``t + 1`` seen by the scans alone.
 
-    Returns ``rot (T-1,)`` rad (counter-clockwise positive, as odometry yaw) and ``peak (T-1,)``,
-    the normalised correlation at the best shift (1: identical histograms up to the shift). The
-    best shift within ``max_rotation_deg`` is refined by a parabola through its neighbours.
+    Returns ``rot (T-1,)`` rad (counter-clockwise positive, as odometry yaw), ``peak (T-1,)``,
+    the normalised correlation at the best shift (1: identical histograms up to the shift), and
+    ``mean_beam (T,)`` (see ``angle_histograms``). The best shift within ``max_rotation_deg`` is
+    refined by a parabola through its neighbours.
     """
-    hist = angle_histograms(ranges, valid, angles, options)
+    hist, mean_beam = angle_histograms(ranges, valid, angles, options)
     nbins = hist.shape[1]
     spec = np.fft.rfft(hist, axis=1)
     # corr[t, s] = sum_j hist[t+1, j] hist[t, j - s]: hist[t+1] is hist[t] shifted by s bins
@@ -236,7 +242,7 @@ def scan_rotations(
     shift_bins = shifts[inner] + np.where(best == inner, sub, 0.0)
     # directions in the laser frame turn by minus the robot's rotation
     rot = -np.radians(shift_bins * options.bin_deg)
-    return rot, peak
+    return rot, peak, mean_beam
 
 
 def _parabola_vertex(ym: np.ndarray, y0: np.ndarray, yp: np.ndarray) -> np.ndarray:
@@ -320,18 +326,16 @@ def estimate_time_offset(
         return give_up(f"{T} scans and {len(odom_stamps)} odometry samples are too few")
 
     valid = np.asarray(valid, dtype=bool)
-    # time the scan's rotation estimate refers to: its mean valid beam time after the stamp
+    rot, peak, mean_beam = scan_rotations(
+        np.asarray(ranges, dtype=np.float64), valid, angles, options
+    )
+    # the moment a scan's histogram stands for: the mean time of its segments after the stamp
+    # (measured on a synthetic spinning head: the mean time of all valid beams left 0.006 s)
     if beam_times is None or not np.any(beam_times):
         mid = np.zeros(T)
     else:
-        count = valid.sum(axis=1)
-        mid = np.divide(
-            valid @ np.asarray(beam_times, dtype=np.float64),
-            count,
-            out=np.zeros(T),
-            where=count > 0,
-        )
-    rot, peak = scan_rotations(np.asarray(ranges, dtype=np.float64), valid, angles, options)
+        at = np.nan_to_num(mean_beam, nan=0.5 * (B - 1))
+        mid = np.interp(at, np.arange(B), np.asarray(beam_times, dtype=np.float64))
     t0, t1 = stamps[:-1] + mid[:-1], stamps[1:] + mid[1:]
     # only pairs whose every candidate query lies inside the odometry stream (no clamping)
     lo, hi = odom_stamps[0] + options.search_s, odom_stamps[-1] - options.search_s
