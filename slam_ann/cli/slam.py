@@ -9,6 +9,7 @@ TensorBoard logs under ``<dir>/tensorboard``.
 
 from __future__ import annotations
 
+import gc
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -100,6 +101,10 @@ def run_slam(cfg: SlamAppConfig):
     rbpf = build_rbpf(cfg, scan_log, cfg.input)
     result = rbpf.run(scan_log, progress=cfg.progress)
     result.input_meta = scan_log.meta  # lands in slam.json as "input" (time offset etc.)
+    # The filter's tile pool and the log are done with: release them before the outputs load
+    # matplotlib and render maps, so the process peak is the filter's, not filter + outputs.
+    del rbpf, scan_log
+    gc.collect()
     out = Path(cfg.out)
     result.save(out)
     if cfg.tensorboard:

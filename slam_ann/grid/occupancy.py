@@ -2,8 +2,9 @@
 points and the match field kept in step, as tensor programs (the reference and the GPU path; the
 CPU's hand-fused twin is ``slam_ann/rbpf/native/kernels.c``).
 
-All particles of all trials are one ``words (P, MW)`` int32 tensor (``P = K * N``, ``MW`` words
-per tiled map; layout in ``slam_ann.grid.cells``). A scan is given as pose-independent robot-frame
+All particles of all trials share one pool of copy-on-write tiles (``slam_ann.grid.pool.TileMaps``;
+``P = K * N`` maps, cells addressed by logical index ``map * MW + flat_index``; word layout in
+``slam_ann.grid.cells``). A scan is given as pose-independent robot-frame
 sample points (``slam_ann.rbpf.scan.PreparedScan``); each particle's pose maps them to cells.
 
 Counting rule (STYLE: a cell changes at most once per scan per particle): every cell crossed by
@@ -35,6 +36,7 @@ from slam_ann.grid.cells import (
     unpack,
 )
 from slam_ann.grid.frame import grid_transform, to_cells
+from slam_ann.grid.pool import CELL_BITS, TileMaps
 
 
 @dataclass(frozen=True)
@@ -101,8 +103,7 @@ def index_to_cell(idx: torch.Tensor, geom: MapGeometry):
 
 
 def integrate_scan(
-    flat: torch.Tensor,
-    geom: MapGeometry,
+    maps: TileMaps,
     poses: torch.Tensor,
     origin: torch.Tensor,
     resolution: float,
@@ -111,31 +112,32 @@ def integrate_scan(
     table: FieldTable,
     fullness: float,
     border: int,
-    tile_mask: torch.Tensor,
     first_map: int = 0,
 ) -> None:
-    """Integrate one scan into maps ``first_map .. first_map + P - 1`` of ``flat`` (in place).
+    """Integrate one scan into maps ``first_map .. first_map + P - 1`` of ``maps`` (in place).
 
-    ``flat: (P_all * MW,)`` int32 words; ``poses: (P, 3)`` float64 world poses;
-    ``free_points (F, 2)`` and ``hit_points (E, 2)`` float32 robot-frame points (samples along the
-    beams, endpoints of beams shorter than ``max_urange``); ``tile_mask (P_all * TT,)`` bool, set
-    for every tile written.
+    ``poses: (P, 3)`` float64 world poses; ``free_points (F, 2)`` and ``hit_points (E, 2)``
+    float32 robot-frame points (samples along the beams, endpoints of beams shorter than
+    ``max_urange``). Every tile a map writes is first made its own (copy on write).
     """
+    geom = MapGeometry(maps.grid.width, maps.grid.height)
     _, fcell = cell_coords(poses, free_points, origin, resolution, geom, border)
     huv, hcell = cell_coords(poses, hit_points, origin, resolution, geom, border)
     free_idx = word_indices(fcell, geom, first_map).reshape(-1)
     hit_idx = word_indices(hcell, geom, first_map).reshape(-1)
     all_idx = torch.cat([free_idx, hit_idx])
+    maps.make_private(torch.unique(all_idx >> CELL_BITS))
+    flat = maps.tiles.view(-1)
+    all_phys = maps.physical(all_idx)
 
     # Visit pass.
-    v, h, has, tx, ty = unpack(flat[all_idx])
+    v, h, has, tx, ty = unpack(flat[all_phys])
     occ0 = is_occupied(v, h, fullness)
     v1 = v + 1
     sat = v1 > MAX_VISITS
     v1 = torch.where(sat, v1 >> 1, v1)
     h1 = torch.where(sat, h >> 1, h)
-    flat[all_idx] = pack(v1, h1, has, tx, ty)
-    tile_mask[(all_idx // geom.map_words) * geom.tiles + ((all_idx % geom.map_words) >> 10)] = True
+    flat[all_phys] = pack(v1, h1, has, tx, ty)
 
     # Hit pass: one hit per endpoint cell, this scan's mean sub-cell hit position per cell.
     dirty = [all_idx[occ0 & ~is_occupied(v1, h1, fullness)]]
@@ -150,7 +152,8 @@ def integrate_scan(
         mean = torch.div(sums, count[:, None], rounding_mode="trunc")
         before = torch.zeros(U, dtype=torch.bool, device=flat.device)
         before.scatter_(0, inv, occ0[free_idx.shape[0] :])
-        v, h, has, tx, ty = unpack(flat[cells])
+        phys = maps.physical(cells)
+        v, h, has, tx, ty = unpack(flat[phys])
         hh = h + 1
         sat = hh > MAX_HITS
         hh = torch.where(sat, (hh + 1) >> 1, hh)
@@ -162,57 +165,59 @@ def integrate_scan(
         nty = torch.where(
             before, ty + torch.div(mean[:, 1] - ty, hh, rounding_mode="trunc"), mean[:, 1]
         )
-        flat[cells] = pack(vv, hh, has | occ, torch.where(occ, ntx, tx), torch.where(occ, nty, ty))
+        flat[phys] = pack(vv, hh, has | occ, torch.where(occ, ntx, tx), torch.where(occ, nty, ty))
         moved = occ & (~before | (ntx != tx) | (nty != ty))
         dirty.append(cells[moved | (~occ & before)])
     dirty_idx = torch.cat(dirty)
     if dirty_idx.numel():
-        recompute_targets(flat, geom, dirty_idx, table, fullness, tile_mask)
+        recompute_targets(maps, geom, dirty_idx, table, fullness)
 
 
 def recompute_targets(
-    flat: torch.Tensor,
+    maps: TileMaps,
     geom: MapGeometry,
     changed: torch.Tensor,
     table: FieldTable,
     fullness: float,
-    tile_mask: torch.Tensor,
 ) -> None:
-    """Every non-occupied cell in the window of a ``changed (D,)`` cell takes as its target the mean
-    hit point, nearest to its centre, of an occupied cell in its own window (none if there is
-    none). Occupied cells keep their own mean."""
-    offs = table.offsets.to(flat.device)
+    """Every non-occupied cell in the window of a ``changed (D,)`` cell (logical indices) takes as
+    its target the mean hit point, nearest to its centre, of an occupied cell in its own window
+    (none if there is none). Occupied cells keep their own mean."""
+    offs = table.offsets.to(changed.device)
     m, ix, iy = index_to_cell(changed, geom)
     cx = (ix[:, None] + offs[None, :, 0]).reshape(-1)
     cy = (iy[:, None] + offs[None, :, 1]).reshape(-1)
     mm = m[:, None].expand(-1, offs.shape[0]).reshape(-1)
     cells = torch.unique(mm * geom.map_words + flat_index(cx, cy, geom.tiles_x))
-    m, cx, cy = index_to_cell(cells, geom)
-    v, h, *_ = unpack(flat[cells])
+    v, h, *_ = unpack(maps.read(cells))
     free = ~is_occupied(v, h, fullness)
-    cells, m, cx, cy = cells[free], m[free], cx[free], cy[free]
+    cells = cells[free]
     if not cells.numel():
         return
+    m, cx, cy = index_to_cell(cells, geom)
     nx = cx[:, None] + offs[None, :, 0]
     ny = cy[:, None] + offs[None, :, 1]
     nq = m[:, None] * geom.map_words + flat_index(nx, ny, geom.tiles_x)
-    qv, qh, _, qtx, qty = unpack(flat[nq])
+    qv, qh, _, qtx, qty = unpack(maps.read(nq))
     occupied = is_occupied(qv, qh, fullness)
     vx = offs[None, :, 0].to(torch.int32) * SUBCELL + qtx
     vy = offs[None, :, 1].to(torch.int32) * SUBCELL + qty
     d2 = torch.where(occupied, vx * vx + vy * vy, torch.full_like(vx, 1 << 30))
     pick = d2.argmin(dim=1, keepdim=True)
     found = occupied.any(dim=1)
-    v, h, *_ = unpack(flat[cells])
+    # Reads above see the maps before any of these writes (targets depend on occupancy only).
+    maps.make_private(torch.unique(cells >> CELL_BITS))
+    flat = maps.tiles.view(-1)
+    phys = maps.physical(cells)
+    v, h, *_ = unpack(flat[phys])
     zero = torch.zeros_like(v)
-    flat[cells] = pack(
+    flat[phys] = pack(
         v,
         h,
         found,
         torch.where(found, vx.gather(1, pick)[:, 0], zero),
         torch.where(found, vy.gather(1, pick)[:, 0], zero),
     )
-    tile_mask[m * geom.tiles + (flat_index(cx, cy, geom.tiles_x) >> 10)] = True
 
 
 def rebuild_targets(dense_words: torch.Tensor, table: FieldTable, fullness: float) -> torch.Tensor:

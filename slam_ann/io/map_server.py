@@ -296,41 +296,73 @@ def write_map(
     return yaml_path
 
 
+def preview_pixels(occ: np.ndarray, max_pixels: int) -> tuple[np.ndarray, int]:
+    """``occ (H, W)`` occupancy (NaN unknown) -> a uint8 grey image (white free, black occupied,
+    map_server grey unknown) shrunk by the smallest integer ``factor`` that fits ``max_pixels`` on
+    its longest side; each output pixel is the darkest of its block, so thin walls survive.
+    Returns ``(image (ceil(H/f), ceil(W/f)), factor)``."""
+    h, w = occ.shape
+    factor = max(1, math.ceil(max(h, w) / max(1, max_pixels)))
+    known = ~np.isnan(occ)
+    gray = np.full(occ.shape, PIXEL_UNKNOWN, dtype=np.uint8)
+    gray[known] = np.rint((1.0 - np.clip(occ[known], 0.0, 1.0)) * MAXVAL_8).astype(np.uint8)
+    if factor > 1:
+        hh, ww = -(-h // factor) * factor, -(-w // factor) * factor
+        padded = np.full((hh, ww), MAXVAL_8, dtype=np.uint8)
+        padded[:h, :w] = gray
+        gray = padded.reshape(hh // factor, factor, ww // factor, factor).min(axis=(1, 3))
+    return gray, factor
+
+
+# A preview larger than this (pixels on its longest side) is shrunk by an integer factor.
+PREVIEW_MAX_PIXELS = 2048
+PREVIEW_TRAJECTORY_RGB = (214, 39, 40)
+PREVIEW_MARGIN_PX = 18  # strip under the map for the scale bar and caption
+SCALE_BAR_STEPS_M = (0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0)
+
+
 def save_map_png(
     occ_map: OccupancyMap,
     path: str | os.PathLike,
     trajectory: Any = None,
-    dpi: int = 100,
     title: str | None = None,
 ) -> Path:
-    """A PNG preview of ``occ_map`` (white free, black occupied, grey unknown, metres on the
-    axes), with an optional ``trajectory`` (a ``Trajectory`` or ``(T, 3)`` / ``(T, 2)`` poses)
-    drawn on top. Written atomically; returns ``path``."""
-    from matplotlib.figure import Figure
+    """A PNG preview of ``occ_map`` (white free, black occupied, grey unknown), one pixel per
+    cell (maps wider than ``PREVIEW_MAX_PIXELS`` shrunk, darkest cell wins), north up, with an
+    optional ``trajectory`` (a ``Trajectory`` or ``(T, 3)`` / ``(T, 2)`` poses) drawn on top and a
+    strip below holding a metric scale bar, the origin and the ``title``. Written atomically;
+    returns ``path``.
+
+    Drawn with Pillow, not matplotlib: a matplotlib figure of the 2289 x 2294-cell MIT CSAIL map
+    held ~110 bytes per pixel (240 MiB at one pixel per cell, 140 MiB at 1145 pixels; measured
+    with ``VmHWM``), more than the SLAM run itself; this costs about 4 bytes per pixel.
+    """
+    from PIL import Image, ImageDraw
 
     path = Path(path)
-    occ = occ_map.occupancy
-    gray = np.where(np.isnan(occ), PIXEL_UNKNOWN / MAXVAL_8, 1.0 - np.nan_to_num(occ))
-    h, w = occ.shape
-    fig = Figure(figsize=(max(3.0, w / dpi), max(3.0, h / dpi)), dpi=dpi)
-    ax = fig.add_subplot()
-    ax.imshow(
-        gray,
-        cmap="gray",
-        vmin=0,
-        vmax=1,
-        origin="lower",
-        extent=occ_map.grid.extent,
-        interpolation="nearest",
-    )
+    img, factor = preview_pixels(occ_map.occupancy, PREVIEW_MAX_PIXELS)
+    h, w = img.shape
+    g = occ_map.grid
+    px_m = g.resolution * factor  # metres per pixel
+    canvas = Image.new("RGB", (max(w, 160), h + PREVIEW_MARGIN_PX), (255, 255, 255))
+    canvas.paste(Image.fromarray(np.ascontiguousarray(img[::-1]), mode="L").convert("RGB"))
+    draw = ImageDraw.Draw(canvas)
     if trajectory is not None:
         poses = np.asarray(getattr(trajectory, "poses", trajectory), dtype=np.float64)
-        ax.plot(poses[:, 0], poses[:, 1], "-", color="tab:red", linewidth=1)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
+        u = (poses[:, 0] - g.origin_x) / px_m
+        v = h - (poses[:, 1] - g.origin_y) / px_m
+        if len(poses) > 1:
+            draw.line(list(zip(u.tolist(), v.tolist(), strict=True)), fill=PREVIEW_TRAJECTORY_RGB)
+    # Scale bar: the largest step no longer than a fifth of the image.
+    fits = [s for s in SCALE_BAR_STEPS_M if s / px_m <= max(w, 160) / 5] or [SCALE_BAR_STEPS_M[0]]
+    bar_m = fits[-1]
+    y0 = h + PREVIEW_MARGIN_PX // 2
+    x1 = 4 + bar_m / px_m
+    draw.line([(4, y0), (x1, y0)], fill=(0, 0, 0), width=3)
+    caption = f"{bar_m:g} m   origin ({g.origin_x:.2f}, {g.origin_y:.2f}) m"
     if title:
-        ax.set_title(title)
-    fig.tight_layout()
+        caption += f"   {title}"
+    draw.text((x1 + 6, y0 - 6), caption, fill=(0, 0, 0))
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
+        canvas.save(tmp, format="PNG")
     return path

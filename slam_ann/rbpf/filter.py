@@ -22,10 +22,11 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from slam_ann.errors import ConfigError, ShapeError, SlamAnnError
+from slam_ann.errors import ConfigError, LogFormatError, ShapeError, SlamAnnError
 from slam_ann.geometry import relative
-from slam_ann.grid.cells import TILE, TILE_CELLS, field_table, occupancy, tiles_for
+from slam_ann.grid.cells import TILE, field_table, occupancy
 from slam_ann.grid.frame import grid_transform, to_cells
+from slam_ann.grid.pool import TileMaps, tile_box_count
 from slam_ann.grid.spec import GridSpec, OccupancyMap
 from slam_ann.io.log import LaserInfo, ScanLog
 from slam_ann.rbpf.config import GMappingConfig, OnOutside
@@ -40,7 +41,7 @@ from slam_ann.rbpf.resample import (
 )
 from slam_ann.rbpf.result import ScanRecord, SlamResult
 from slam_ann.rbpf.scan import prepare_scan
-from slam_ann.rbpf.state import FilterState, zero_words
+from slam_ann.rbpf.state import FilterState
 from slam_ann.trajectory import Trajectory
 
 STAGES = ("motion", "prepare", "scan_match", "likelihood", "resample", "map_update")
@@ -132,10 +133,8 @@ class RBPF:
         dev = self.device
         poses = torch.as_tensor(pose, dtype=torch.float64, device=dev).expand(K, N, 3).clone()
         zeros = torch.zeros(K, N, dtype=torch.float64, device=dev)
-        tw, th = tiles_for(grid.width, grid.height)
-        words = zero_words((K, N, tw * th * TILE_CELLS), dev)
-        mask = torch.zeros(K, N, tw * th, dtype=torch.bool, device=dev)
-        self.state = FilterState(poses, zeros.clone(), zeros.clone(), words, mask, grid)
+        maps = TileMaps(K * N, grid, dev)
+        self.state = FilterState(poses, zeros.clone(), zeros.clone(), maps)
         self.grid = grid
 
     # ------------------------------------------------------------------ per reading
@@ -151,6 +150,12 @@ class RBPF:
             )
         odom = np.asarray(odom, dtype=np.float64)
         frame = self.readings if frame is None else frame
+        if odom.shape != (3,) or not np.all(np.isfinite(odom)):
+            # NaN poses would reach integer cell casts in the kernels.
+            raise LogFormatError(
+                f"reading {frame} (stamp {stamp}): odometry must be 3 finite numbers (x, y, yaw), "
+                f"got {odom.tolist()}"
+            )
         self.readings += 1
         velocity = None
         if self._last_odom is not None:
@@ -210,16 +215,13 @@ class RBPF:
         rounds = 0
         # minimum_score = inf: mapping at given poses (odometry trusted), no matching at all.
         if self._count > 0 and scan.match_points.shape[0] > 0 and math.isfinite(cfg.minimum_score):
-            flat = st.words.view(-1)
             poses = st.poses.reshape(P, 3)
             with self._timed("scan_match"):
-                matched, score, rounds = self.kernels.scan_match(
-                    flat, st.grid, poses, scan.match_points
-                )
+                matched, score, rounds = self.kernels.scan_match(st.maps, poses, scan.match_points)
                 accepted = score > cfg.minimum_score
                 poses = torch.where(accepted[:, None], matched, poses)
             with self._timed("likelihood"):
-                ll = self.kernels.score(flat, st.grid, ids, poses, scan.match_points, loglik=True)
+                ll = self.kernels.score(st.maps, ids, poses, scan.match_points, loglik=True)
                 ll = ll.to(torch.float64).reshape(K, N)
                 st.poses = poses.reshape(K, N, 3)
                 st.log_weights = st.log_weights + ll
@@ -263,7 +265,7 @@ class RBPF:
         idx = keep_survivors_in_place(systematic_resample(log_wn, offsets))
         identity = torch.arange(N, device=self.device).expand(K, N)
         idx = torch.where(which[:, None], idx, identity)
-        st.gather(idx, reset=which, copy_tiles=self.kernels.copy_tiles)
+        st.gather(idx, reset=which)
         return idx
 
     # ------------------------------------------------------------------ map update
@@ -271,20 +273,20 @@ class RBPF:
         st = self.state
         K, N = st.trials, st.particles
         P = K * N
-        self._ensure_inside(scan.extent_points)
+        box = self._ensure_inside(scan.extent_points)
+        # Writes stay within the match window (kernel_size cells) of the cells the scan touches,
+        # so no map can newly own more tiles than that box holds: the C kernels allocate inside a
+        # parallel loop and need the rows reserved first.
+        halo = self.cfg.kernel_size + 1
+        st.maps.reserve(P * tile_box_count(*box, halo))
         self.kernels.integrate(
-            st.words.view(-1),
-            st.tile_mask.view(-1),
-            st.grid,
-            st.poses.reshape(P, 3),
-            scan.free_points,
-            scan.hit_points,
-            BORDER_CELLS,
+            st.maps, st.poses.reshape(P, 3), scan.free_points, scan.hit_points, BORDER_CELLS
         )
 
-    def _ensure_inside(self, points: torch.Tensor) -> None:
+    def _ensure_inside(self, points: torch.Tensor) -> tuple[int, int, int, int]:
         """Grow the map (or fail) so every cell this scan touches, seen from every particle, lies
-        inside it. ``points (E, 2)``: the scan's extent points."""
+        inside it. ``points (E, 2)``: the scan's extent points. Returns the cell box
+        ``(ix0, iy0, ix1, iy1)`` (end exclusive) on the final grid."""
         st = self.state
         P = st.trials * st.particles
 
@@ -307,9 +309,11 @@ class RBPF:
                     "(slam.on_outside=error; use grow or a larger extent)"
                 )
             self._grow(ix0, iy0, ix1, iy1)
+            ix0, iy0, ix1, iy1 = cell_box()
+        return ix0, iy0, ix1, iy1
 
     def _grow(self, ix0: int, iy0: int, ix1: int, iy1: int) -> None:
-        """Re-allocate the maps on a larger grid, in whole tiles, copying only written tiles."""
+        """Move the maps to a larger grid, in whole tiles: the tile tables grow, tiles stay."""
         st = self.state
         g = st.grid
         b = BORDER_CELLS
@@ -322,7 +326,7 @@ class RBPF:
         bottom = tiles(max(0, b - iy0) + step) if iy0 < b else 0
         right = tiles(max(0, ix1 - (g.width - b)) + step) if ix1 > g.width - b else 0
         top = tiles(max(0, iy1 - (g.height - b)) + step) if iy1 > g.height - b else 0
-        tw, th = tiles_for(g.width, g.height)
+        tw, th = st.maps.tiles_x, st.maps.tiles_y
         new_grid = GridSpec(
             round(g.origin_x - left * TILE * g.resolution, 9),
             round(g.origin_y - bottom * TILE * g.resolution, 9),
@@ -330,17 +334,7 @@ class RBPF:
             (tw + left + right) * TILE,
             (th + bottom + top) * TILE,
         )
-        K, N = st.trials, st.particles
-        ntw, nth = tiles_for(new_grid.width, new_grid.height)
-        words = zero_words((K, N, ntw * nth * TILE_CELLS), self.device)
-        mask = torch.zeros(K, N, ntw * nth, dtype=torch.bool, device=self.device)
-        used = torch.nonzero(st.tile_mask.reshape(K * N, -1).any(dim=0)).flatten()
-        self.kernels.regrid(
-            st.words.view(K * N, -1), words.view(K * N, -1), tw, ntw, used, left, bottom
-        )
-        moved = (used // tw + bottom) * ntw + (used % tw + left)
-        mask.view(K * N, -1)[:, moved] = st.tile_mask.view(K * N, -1)[:, used]
-        st.words, st.tile_mask, st.grid = words, mask, new_grid
+        st.maps.regrid(new_grid, left, bottom)
         self.grid = new_grid
 
     # ------------------------------------------------------------------ results
@@ -361,14 +355,19 @@ class RBPF:
     def occupancy_map(self, trial: int, particle: int) -> OccupancyMap:
         """The particle's map as occupancy probability (hits / visits, NaN where unvisited),
         cropped to the tiles it has written (map_server origin and size follow the crop)."""
-        g = self.state.grid
-        tw, th = tiles_for(g.width, g.height)
-        written = self.state.tile_mask[trial, particle].view(th, tw)
-        ys, xs = torch.nonzero(written, as_tuple=True)
+        maps = self.state.maps
+        g = maps.grid
+        p = int(trial) * self.state.particles + int(particle)
+        ys, xs = torch.nonzero(maps.written(p), as_tuple=True)
         if not len(ys):
             return OccupancyMap(np.full(g.shape, np.nan, dtype=np.float32), g)
         box = (int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1)
-        occ = occupancy(self.state.words[trial, particle], g.width, g.height, box)
+        bw, bh = (box[2] - box[0]) * TILE, (box[3] - box[1]) * TILE
+        # One row of tiles at a time: no full-size integer copy of the map is ever made.
+        occ = torch.empty(bh, bw, dtype=torch.float32)
+        for r, ty in enumerate(range(box[1], box[3])):
+            row = maps.map_tiles(p, (box[0], ty, box[2], ty + 1))
+            occ[r * TILE : (r + 1) * TILE] = occupancy(row, bw, TILE).cpu()
         crop = GridSpec(
             round(g.origin_x + box[0] * TILE * g.resolution, 9),
             round(g.origin_y + box[1] * TILE * g.resolution, 9),
@@ -424,4 +423,5 @@ class RBPF:
             wall_time=wall_time,
             occ_thresh=self.cfg.occ_thresh,
             seeds=[self.seed + k for k in range(self.trials)],
+            memory=self.state.maps.stats(),
         )

@@ -1,9 +1,10 @@
 """The filter's hot loops, as tensor programs (eager or fused with ``torch.compile``) or as the
 hand-fused C kernels of ``slam_ann/rbpf/native``.
 
-Both implement ``score``, ``scan_match`` and ``integrate`` with the same semantics; the tensor
-programs are the reference and run on any device, the C kernels are the fast CPU path. Map
-contents agree bit for bit; scores differ only by float summation order.
+Both implement ``score``, ``scan_match`` and ``integrate`` with the same semantics over the one
+copy-on-write tile layout (``slam_ann.grid.pool.TileMaps``); the tensor programs are the reference
+and run on any device, the C kernels are the fast CPU path. Map contents agree bit for bit; scores
+differ only by float summation order.
 """
 
 from __future__ import annotations
@@ -13,9 +14,10 @@ import warnings
 
 import torch
 
-from slam_ann.grid.cells import TILE_CELLS, FieldTable
+from slam_ann.grid.cells import FieldTable
 from slam_ann.grid.frame import grid_transform
-from slam_ann.grid.occupancy import MapGeometry, integrate_scan
+from slam_ann.grid.occupancy import integrate_scan
+from slam_ann.grid.pool import TileMaps
 from slam_ann.grid.spec import GridSpec
 from slam_ann.rbpf.config import GMappingConfig, MatchTarget
 from slam_ann.rbpf.likelihood import pose_scores
@@ -36,15 +38,26 @@ def _origin(grid: GridSpec, device) -> torch.Tensor:
 
 
 class Kernels:
-    """Tensor-program kernels (any device); ``use_compile`` fuses the pure ones."""
+    """Tensor-program kernels (any device); ``use_compile`` fuses the pure ones.
+
+    ``compact``: the hill climb drops converged particles after every round (one host
+    synchronisation per round: cheap on CPU); otherwise it runs a fixed budget of ``max_rounds``
+    masked rounds with no host synchronisation at all (the GPU path).
+    """
 
     def __init__(
-        self, cfg: GMappingConfig, table: FieldTable, device: torch.device, use_compile: bool
+        self,
+        cfg: GMappingConfig,
+        table: FieldTable,
+        device: torch.device,
+        use_compile: bool,
+        compact: bool | None = None,
     ):
         self.cfg = cfg
         self.table = table
         self.device = device
         self.compiled = bool(use_compile)
+        self.compact = device.type == "cpu" if compact is None else bool(compact)
         self.mean_hits = cfg.match_target is MatchTarget.mean_hits
         wrap = self._compile if use_compile else (lambda f: f)
         self._scores = wrap(pose_scores)
@@ -52,14 +65,15 @@ class Kernels:
 
     @staticmethod
     def _compile(fn):
-        # Sizes that happen to coincide (30 particles, 30 rows) must not become a guard.
-        torch.fx.experimental._config.use_duck_shape = False
         compiled = torch.compile(fn, dynamic=True)
         state = {"fn": compiled}
 
         def call(*args, **kwargs):
             try:
-                return state["fn"](*args, **kwargs)
+                # Sizes that happen to coincide (30 particles, 30 rows) must not become a guard;
+                # patched per call, not process-wide.
+                with torch.fx.experimental._config.patch(use_duck_shape=False):
+                    return state["fn"](*args, **kwargs)
             except Exception as err:  # a broken toolchain must not stop a SLAM run
                 if state["fn"] is fn:
                     raise
@@ -69,120 +83,129 @@ class Kernels:
 
         return call
 
-    def score(self, flat_words, grid: GridSpec, map_ids, poses, points, loglik: bool = False):
+    def _geo(self, maps: TileMaps):
+        g = maps.grid
+        return (
+            _origin(g, self.device),
+            g.resolution,
+            g.width,
+            g.height,
+            maps.tiles_x,
+            maps.tiles_per_map,
+        )
+
+    def score(self, maps: TileMaps, map_ids, poses, points, loglik: bool = False):
         """``(R,)`` score (or log-likelihood) of ``poses (R, 3)`` against maps ``map_ids (R,)``."""
-        g = MapGeometry(grid.width, grid.height)
         t = self.table
         scale, none = (t.loglik_scale, t.null_loglik) if loglik else (t.score_scale, 0.0)
         return self._scores(
-            flat_words,
+            maps.tiles.view(-1),
+            maps.table.view(-1),
             map_ids,
             poses,
             points,
-            _origin(grid, self.device),
-            grid.resolution,
-            g.width,
-            g.height,
-            g.tiles_x,
-            g.map_words,
+            *self._geo(maps),
             scale,
             not loglik,
             none,
             self.mean_hits,
         )
 
-    def scan_match(self, flat_words, grid: GridSpec, poses, points):
-        """Hill-climb ``poses (P, 3)``; returns ``(matched (P, 3), score (P,), rounds)``."""
+    def scan_match(self, maps: TileMaps, poses, points):
+        """Hill-climb ``poses (P, 3)`` (map ``p`` for pose ``p``); returns
+        ``(matched (P, 3), score (P,), rounds)`` with ``rounds`` a 0-d int64 tensor (the most
+        rounds any particle took)."""
         cfg = self.cfg
         dev = self.device
-        g = MapGeometry(grid.width, grid.height)
         P = poses.shape[0]
-        origin = _origin(grid, dev)
-        geo = (grid.resolution, g.width, g.height, g.tiles_x, g.map_words, self.table.score_scale)
+        tiles, table = maps.tiles.view(-1), maps.table.view(-1)
+        geo = (*self._geo(maps), self.table.score_scale)
         ids = torch.arange(P, device=dev)
         cur = poses.clone()
-        cur_score = self._scores(
-            flat_words, ids, cur, points, origin, *geo, True, 0.0, self.mean_hits
-        )
+        cur_score = self._scores(tiles, table, ids, cur, points, *geo, True, 0.0, self.mean_hits)
         best = torch.full_like(cur_score, -1.0)
         steps = torch.tensor([cfg.lstep, cfg.lstep, cfg.astep], dtype=poses.dtype, device=dev)
         steps = steps.expand(P, 3).clone()
         refinements = torch.zeros(P, dtype=torch.int64, device=dev)
+        if self.compact:
+            out_pose, out_score, rounds = self._climb_compact(
+                tiles, table, geo, ids, cur, cur_score, best, steps, refinements, points
+            )
+        else:
+            out_pose, out_score, rounds = self._climb_masked(
+                tiles, table, geo, ids, cur, cur_score, best, steps, refinements, points
+            )
+        out_pose[:, 2] = torch.remainder(out_pose[:, 2] + torch.pi, 2 * torch.pi) - torch.pi
+        return out_pose, out_score, rounds
+
+    def _climb_compact(self, tiles, table, geo, ids, cur, cur_score, best, steps, ref, points):
+        """Rounds until every particle stops; converged particles leave the batch."""
+        cfg = self.cfg
         out_pose, out_score = cur.clone(), cur_score.clone()
         rounds = 0
         while ids.numel() and rounds < cfg.max_rounds:
             rounds += 1
             if ids.numel() == 1 and self.compiled:  # compiled kernels specialise size 1
                 ids, cur, cur_score = ids.repeat(2), cur.repeat(2, 1), cur_score.repeat(2)
-                best, steps, refinements = best.repeat(2), steps.repeat(2, 1), refinements.repeat(2)
-            cur, cur_score, best, steps, refinements, keep = self._round(
-                flat_words,
-                ids,
-                cur,
-                cur_score,
-                best,
-                steps,
-                refinements,
-                points,
-                origin,
-                *geo,
-                cfg.iterations,
-                self.mean_hits,
-            )
+                best, steps, ref = best.repeat(2), steps.repeat(2, 1), ref.repeat(2)
+            cur, cur_score, best, steps, ref, keep = self._round(
+                tiles, table, ids, cur, cur_score, best, steps, ref, points, *geo,
+                cfg.iterations, self.mean_hits,
+            )  # fmt: skip
             if not bool(keep.all()):
                 done = ~keep
                 out_pose[ids[done]] = cur[done]
                 out_score[ids[done]] = cur_score[done]
                 ids, cur, cur_score = ids[keep], cur[keep], cur_score[keep]
-                best, steps, refinements = best[keep], steps[keep], refinements[keep]
+                best, steps, ref = best[keep], steps[keep], ref[keep]
         if ids.numel():  # hit max_rounds: keep the best pose found so far
             out_pose[ids] = cur
             out_score[ids] = cur_score
-        out_pose[:, 2] = torch.remainder(out_pose[:, 2] + torch.pi, 2 * torch.pi) - torch.pi
-        return out_pose, out_score, rounds
+        return out_pose, out_score, torch.tensor(rounds, dtype=torch.int64)
 
-    def integrate(
-        self, flat_words, tile_mask, grid: GridSpec, poses, free_points, hit_points, border: int
-    ) -> None:
-        """Integrate one scan into every map of ``flat_words (P*MW,)`` seen from ``poses (P, 3)``
-        (in place); ``tile_mask (P*TT,)`` records written tiles."""
+    def _climb_masked(self, tiles, table, geo, ids, cur, cur_score, best, steps, ref, points):
+        """``max_rounds`` rounds for everyone; a particle that stopped keeps its pose (the same
+        result as ``_climb_compact``, with no host synchronisation)."""
         cfg = self.cfg
-        g = MapGeometry(grid.width, grid.height)
-        origin = _origin(grid, self.device)
+        active = torch.ones(ids.shape[0], dtype=torch.bool, device=ids.device)
+        taken = torch.zeros(ids.shape[0], dtype=torch.int64, device=ids.device)
+        for _ in range(cfg.max_rounds):
+            n_cur, n_score, n_best, n_steps, n_ref, keep = self._round(
+                tiles, table, ids, cur, cur_score, best, steps, ref, points, *geo,
+                cfg.iterations, self.mean_hits,
+            )  # fmt: skip
+            a = active[:, None]
+            cur = torch.where(a, n_cur, cur)
+            steps = torch.where(a, n_steps, steps)
+            cur_score = torch.where(active, n_score, cur_score)
+            best = torch.where(active, n_best, best)
+            ref = torch.where(active, n_ref, ref)
+            taken = taken + active.to(torch.int64)
+            active = active & keep
+        return cur, cur_score, taken.max()
+
+    def integrate(self, maps: TileMaps, poses, free_points, hit_points, border: int) -> None:
+        """Integrate one scan into every map of ``maps`` seen from ``poses (P, 3)`` (in place,
+        copy on write)."""
+        cfg = self.cfg
+        g = maps.grid
+        origin = _origin(g, self.device)
         P = poses.shape[0]
         per = free_points.shape[0] + hit_points.shape[0]
         chunk = max(1, cfg.chunk_samples // max(1, per))
         for p0 in range(0, P, chunk):
             integrate_scan(
-                flat_words,
-                g,
+                maps,
                 poses[p0 : p0 + chunk],
                 origin,
-                grid.resolution,
+                g.resolution,
                 free_points,
                 hit_points,
                 self.table,
                 cfg.fullness_threshold,
                 border,
-                tile_mask,
                 first_map=p0,
             )
-
-    def copy_tiles(self, words, dst: int, src: int, tiles: torch.Tensor) -> None:
-        """Copy ``tiles`` of map ``src`` onto map ``dst`` of ``words (P, MW)``."""
-        view = words.view(words.shape[0], -1, TILE_CELLS)
-        view[dst, tiles] = view[src, tiles]
-
-    def regrid(
-        self, old, new, old_tiles_x: int, new_tiles_x: int, tiles, left: int, bottom: int
-    ) -> None:
-        """Copy written ``tiles`` of every map of ``old (P, MW)`` into ``new (P, MW')``, shifted by
-        ``(left, bottom)`` tiles."""
-        moved = (tiles // old_tiles_x + bottom) * new_tiles_x + (tiles % old_tiles_x + left)
-        o = old.view(old.shape[0], -1, TILE_CELLS)
-        n = new.view(new.shape[0], -1, TILE_CELLS)
-        for p in range(old.shape[0]):
-            n[p, moved] = o[p, tiles]
 
 
 def _ptr(t: torch.Tensor) -> int:
@@ -211,21 +234,28 @@ class NativeKernels:
         rot, shift = grid_transform(poses, _origin(grid, "cpu"), grid.resolution)
         return rot.reshape(-1, 4).contiguous(), shift.reshape(-1, 2).contiguous()
 
-    def score(self, flat_words, grid: GridSpec, map_ids, poses, points, loglik: bool = False):
+    @staticmethod
+    def _geo(maps: TileMaps):
+        g = maps.grid
+        return (
+            _ptr(maps.tiles),
+            _ptr(maps.table),
+            maps.tiles_per_map,
+            g.width,
+            g.height,
+            maps.tiles_x,
+        )
+
+    def score(self, maps: TileMaps, map_ids, poses, points, loglik: bool = False):
         """``(R,)`` score (or log-likelihood) of ``poses (R, 3)`` against maps ``map_ids (R,)``."""
-        g = MapGeometry(grid.width, grid.height)
         t = self.table
         scale, none = (t.loglik_scale, t.null_loglik) if loglik else (t.score_scale, 0.0)
-        rot, shift = self._frames(grid, poses)
+        rot, shift = self._frames(maps.grid, poses)
         ids = map_ids.to(torch.int64).contiguous()
         pts = points.contiguous()
         out = torch.empty(poses.shape[0], dtype=torch.float32)
         self.lib.score_poses(
-            _ptr(flat_words),
-            g.width,
-            g.height,
-            g.tiles_x,
-            g.map_words,
+            *self._geo(maps),
             _ptr(ids),
             _ptr(rot),
             _ptr(shift),
@@ -241,26 +271,21 @@ class NativeKernels:
         )
         return out
 
-    def scan_match(self, flat_words, grid: GridSpec, poses, points):
+    def scan_match(self, maps: TileMaps, poses, points):
         """Hill-climb ``poses (P, 3)``; returns ``(matched (P, 3), score (P,), rounds)``."""
         cfg = self.cfg
-        g = MapGeometry(grid.width, grid.height)
         out = poses.to(torch.float64).contiguous().clone()
         P = out.shape[0]
         pts = points.contiguous()
         score = torch.empty(P, dtype=torch.float32)
-        rounds = torch.empty(P, dtype=torch.int32)
-        origin = _origin(grid, "cpu")  # held: ctypes gets only its address
+        rounds = torch.zeros(max(P, 1), dtype=torch.int32)
+        origin = _origin(maps.grid, "cpu")  # held: ctypes gets only its address
         self.lib.climb(
-            _ptr(flat_words),
-            g.width,
-            g.height,
-            g.tiles_x,
-            g.map_words,
+            *self._geo(maps),
             P,
             _ptr(out),
             _ptr(origin),
-            grid.resolution,
+            maps.grid.resolution,
             _ptr(pts),
             pts.shape[0],
             self.table.score_scale,
@@ -273,22 +298,18 @@ class NativeKernels:
             _ptr(rounds),
             self._threads(),
         )
-        return out, score, int(rounds.max()) if P else 0
+        return out, score, rounds.max().to(torch.int64)
 
-    def integrate(
-        self, flat_words, tile_mask, grid: GridSpec, poses, free_points, hit_points, border: int
-    ) -> None:
-        """Integrate one scan into every map of ``flat_words (P*MW,)`` (in place)."""
-        g = MapGeometry(grid.width, grid.height)
-        rot, shift = self._frames(grid, poses)
+    def integrate(self, maps: TileMaps, poses, free_points, hit_points, border: int) -> None:
+        """Integrate one scan into every map of ``maps`` (in place, copy on write). The caller
+        has reserved enough pool rows (``TileMaps.reserve``): C cannot move the pool."""
+        rot, shift = self._frames(maps.grid, poses)
         free, hit = free_points.contiguous(), hit_points.contiguous()
-        mask = tile_mask.view(torch.uint8)
         self.lib.integrate(
-            _ptr(flat_words),
-            g.width,
-            g.height,
-            g.tiles_x,
-            g.map_words,
+            *self._geo(maps),
+            _ptr(maps.refcount),
+            _ptr(maps.free),
+            _ptr(maps.header),
             poses.shape[0],
             _ptr(rot),
             _ptr(shift),
@@ -300,40 +321,9 @@ class NativeKernels:
             self.offsets.shape[0],
             self.cfg.fullness_threshold,
             border,
-            _ptr(mask),
-            g.tiles,
             self._threads(),
         )
-
-
-def _native_copy_tiles(self, words, dst: int, src: int, tiles: torch.Tensor) -> None:
-    """Copy ``tiles`` of map ``src`` onto map ``dst`` of ``words (P, MW)`` (touches only them)."""
-    t = tiles.to(torch.int64).contiguous()
-    self.lib.copy_tiles(_ptr(words), words.shape[1], dst, src, _ptr(t), t.numel(), 0)
-
-
-def _native_regrid(
-    self, old, new, old_tiles_x: int, new_tiles_x: int, tiles, left: int, bottom: int
-) -> None:
-    """Copy written ``tiles`` of every map of ``old (P, MW)`` into ``new (P, MW')``."""
-    t = tiles.to(torch.int64).contiguous()
-    self.lib.regrid_tiles(
-        _ptr(old),
-        old.shape[1],
-        old_tiles_x,
-        _ptr(new),
-        new.shape[1],
-        new_tiles_x,
-        old.shape[0],
-        _ptr(t),
-        t.numel(),
-        left,
-        bottom,
-    )
-
-
-NativeKernels.copy_tiles = _native_copy_tiles
-NativeKernels.regrid = _native_regrid
+        maps.check()
 
 
 def make_kernels(backend: str, cfg: GMappingConfig, table: FieldTable, device: torch.device):

@@ -23,8 +23,9 @@ from __future__ import annotations
 
 import torch
 
-from slam_ann.grid.cells import SUBCELL, TARGET_BIT, flat_index
+from slam_ann.grid.cells import SUBCELL, TARGET_BIT, TILE_CELLS, flat_index
 from slam_ann.grid.frame import grid_transform, to_cells
+from slam_ann.grid.pool import CELL_BITS
 
 
 def target_d2(u, v, cx, cy, w, mean_hits: bool) -> torch.Tensor:
@@ -44,7 +45,8 @@ def target_d2(u, v, cx, cy, w, mean_hits: bool) -> torch.Tensor:
 
 
 def endpoint_values(
-    flat_words: torch.Tensor,
+    tiles: torch.Tensor,
+    table: torch.Tensor,
     base: torch.Tensor,
     uv: torch.Tensor,
     width: int,
@@ -57,7 +59,8 @@ def endpoint_values(
 ) -> torch.Tensor:
     """Sum over beams of the per-endpoint value.
 
-    ``flat_words (P*MW,)`` int32, ``base (R, 1)`` int64 first word of each row's map,
+    ``tiles (C*1024,)`` int32 pool words and ``table (P*TT,)`` int32 tile tables
+    (``slam_ann.grid.pool``), ``base (R, 1)`` int64 first table entry of each row's map,
     ``uv (R, B, 2)`` float32 endpoints in cell units. At each of the four cell centres around an
     endpoint the value is ``exp(scale * d2)`` (``is_score``) or ``scale * d2`` with ``d2`` from
     ``target_d2`` (``none`` without a target); the four are interpolated bilinearly.
@@ -70,7 +73,10 @@ def endpoint_values(
     fy = ((v - 0.5) - y0).clamp(0.0, 1.0)
 
     def corner(cx, cy):
-        w = flat_words[base + flat_index(cx.to(torch.int64), cy.to(torch.int64), tiles_x)]
+        cell = flat_index(cx.to(torch.int64), cy.to(torch.int64), tiles_x)
+        t = table[base + (cell >> CELL_BITS)].to(torch.int64)
+        w = tiles[(t.clamp(min=0) << CELL_BITS) | (cell & (TILE_CELLS - 1))]
+        w = torch.where(t >= 0, w, torch.zeros_like(w))  # a never-written tile: empty cells
         d2 = target_d2(u, v, cx, cy, w, mean_hits)
         value = torch.exp(scale * d2) if is_score else scale * d2
         return torch.where((w & TARGET_BIT) != 0, value, torch.full_like(value, none))
@@ -83,7 +89,8 @@ def endpoint_values(
 
 
 def pose_scores(
-    flat_words: torch.Tensor,
+    tiles: torch.Tensor,
+    table: torch.Tensor,
     map_ids: torch.Tensor,
     poses: torch.Tensor,
     points: torch.Tensor,
@@ -92,7 +99,7 @@ def pose_scores(
     width: int,
     height: int,
     tiles_x: int,
-    map_words: int,
+    tiles_per_map: int,
     scale: float,
     is_score: bool,
     none: float,
@@ -100,12 +107,13 @@ def pose_scores(
 ) -> torch.Tensor:
     """Score (``is_score``) or log-likelihood of each pose against its particle's map.
 
+    ``tiles``/``table``: the pool and tile tables (see ``endpoint_values``),
     ``map_ids: (R,)``, ``poses: (R, 3)`` float64, ``points: (B, 2)`` float32 robot-frame endpoints,
     ``origin (2,)`` float64 -> ``(R,)`` float32.
     """
     rot, shift = grid_transform(poses, origin, resolution)
     uv = to_cells(points, rot, shift)
-    base = (map_ids.to(torch.int64) * map_words)[:, None]
+    base = (map_ids.to(torch.int64) * tiles_per_map)[:, None]
     return endpoint_values(
-        flat_words, base, uv, width, height, tiles_x, scale, is_score, none, mean_hits
+        tiles, table, base, uv, width, height, tiles_x, scale, is_score, none, mean_hits
     )

@@ -58,7 +58,9 @@ class SlamResult:
     """A finished run. Per trial ``k``: ``trajectories[k]`` the best particle's poses at every
     processed scan, ``maps[k]`` its occupancy probability (NaN unknown), ``best_particles[k]`` its
     index; ``records`` the per-scan log; ``timings`` seconds per stage; ``readings`` and
-    ``processed`` counts; ``wall_time`` seconds for ``run``; ``input_meta`` how the log was read
+    ``processed`` counts; ``wall_time`` seconds for ``run``; ``memory`` the map store's
+    accounting (``slam_ann.grid.pool.TileMaps.stats``: tiles in the pool, shared, peak
+    bytes); ``input_meta`` how the log was read
     (``ScanLog.meta``, written to ``slam.json`` under ``input``)."""
 
     grid: GridSpec
@@ -72,6 +74,7 @@ class SlamResult:
     wall_time: float
     occ_thresh: float
     seeds: list[int] = field(default_factory=list)
+    memory: dict = field(default_factory=dict)
     # How the input log was read (``ScanLog.meta``: format, time offset, ...); None: unknown.
     input_meta: dict | None = None
 
@@ -130,6 +133,7 @@ class SlamResult:
                 int(sum(bool(r.resampled[k]) for r in self.records)) for k in range(self.trials)
             ],
             "grid": self.grid.to_dict(),
+            "memory": self.memory,
             **({"input": _plain(self.input_meta)} if self.input_meta is not None else {}),
         }
 

@@ -26,7 +26,8 @@ MOVES = (
 
 
 def climb_round(
-    flat_words: torch.Tensor,
+    tiles: torch.Tensor,
+    table: torch.Tensor,
     ids: torch.Tensor,
     cur: torch.Tensor,
     cur_score: torch.Tensor,
@@ -39,13 +40,14 @@ def climb_round(
     width: int,
     height: int,
     tiles_x: int,
-    map_words: int,
+    tiles_per_map: int,
     scale: float,
     iterations: int,
     mean_hits: bool = False,
 ):
     """One round of the batched hill climb for ``A`` active particles (pure: returns new state).
 
+    ``tiles``/``table``: the map pool and tile tables (``slam_ann.grid.pool``);
     ``ids (A,)`` map of each particle, ``cur (A, 3)`` float64 pose, ``cur_score (A,)`` its score,
     ``best (A,)`` the score at the start of the previous round, ``steps (A, 3)`` current
     (ldelta, ldelta, adelta), ``refinements (A,)`` int64. Returns
@@ -59,7 +61,8 @@ def climb_round(
     moves = torch.tensor(MOVES, dtype=cur.dtype, device=cur.device)
     cand = cur[:, None, :] + moves[None, :, :] * steps[:, None, :]  # (A, 6, 3)
     scores = pose_scores(
-        flat_words,
+        tiles,
+        table,
         ids.repeat_interleave(6),
         cand.reshape(A * 6, 3),
         points,
@@ -68,7 +71,7 @@ def climb_round(
         width,
         height,
         tiles_x,
-        map_words,
+        tiles_per_map,
         scale,
         True,
         0.0,

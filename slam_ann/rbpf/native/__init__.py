@@ -159,14 +159,13 @@ def _declare(lib: ctypes.CDLL) -> None:
         ctypes.c_float,
         ctypes.c_double,
     )
-    geo = [i64, i64, i64, i64]  # width, height, tiles_x, map_words
-    lib.score_poses.argtypes = [p, *geo, p, p, p, i64, p, i64, f32, i32, f32, i32, p, i32]
+    # tiles, table, tiles_per_map, width, height, tiles_x (slam_ann/grid/pool.py)
+    geo = [p, p, i64, i64, i64, i64]
+    lib.score_poses.argtypes = [*geo, p, p, p, i64, p, i64, f32, i32, f32, i32, p, i32]
     lib.score_poses.restype = None
-    lib.climb.argtypes = [p, *geo, i64, p, p, f64, p, i64, f32, i32, f64, f64, i32, i32, p, p, i32]
+    lib.climb.argtypes = [*geo, i64, p, p, f64, p, i64, f32, i32, f64, f64, i32, i32, p, p, i32]
     lib.climb.restype = None
-    lib.integrate.argtypes = [p, *geo, i64, p, p, p, i64, p, i64, p, i32, f32, i32, p, i64, i32]
+    # ... refcount, free stack, header, P, rot, shift, free pts, F, hit pts, E, offsets, O,
+    # fullness, border, threads
+    lib.integrate.argtypes = [*geo, p, p, p, i64, p, p, p, i64, p, i64, p, i32, f32, i32, i32]
     lib.integrate.restype = None
-    lib.copy_tiles.argtypes = [p, i64, i64, i64, p, i64, i64]
-    lib.copy_tiles.restype = None
-    lib.regrid_tiles.argtypes = [p, i64, i64, p, i64, i64, i64, p, i64, i64, i64]
-    lib.regrid_tiles.restype = None

@@ -8,8 +8,10 @@
  *   - climb:       GMapping's hill climb (ScanMatcher::optimize) for every particle;
  *   - integrate:   one scan into every particle's map: visits, hits, mean hit points and the
  *                  match field, each cell counted at most once per scan.
- * Map layout and word bits: slam_ann/grid/cells.py (32x32-cell tiles; int32 words
- * visits:8 | hits:4 | - | target:1 | tx:8 | ty:8). Endpoints are computed in float32 in the same
+ * Map layout: slam_ann/grid/pool.py: every particle's map is a row of a tile table (P, TT) whose
+ * entries name rows of one shared pool of 32x32-cell tiles (-1: never written, reads as empty);
+ * a map writes only tiles it owns alone (refcount 1) and copies a shared tile first (copy on
+ * write). Word bits: slam_ann/grid/cells.py (visits:8 | hits:4 | - | target:1 | tx:8 | ty:8). Endpoints are computed in float32 in the same
  * operation order as the torch code, without FMA contraction (-ffp-contract=off), so cells and
  * integer map contents agree bit for bit; score sums differ only in summation order.
  */
@@ -27,6 +29,14 @@
 #define MAX_VISITS 255
 #define MAX_HITS 15
 #define SUBCELL 32
+#define CELL_BITS (2 * TILE_SHIFT) /* logical cell index -> (tile position, word in tile) */
+#define CELL_MASK ((1 << CELL_BITS) - 1)
+#define TILE_WORDS (1 << CELL_BITS)
+/* header slots, as slam_ann/grid/pool.py: FREE_COUNT, NEXT_FRESH, CAPACITY, ERROR */
+#define H_FREE 0
+#define H_FRESH 1
+#define H_CAP 2
+#define H_ERROR 3
 
 /* mark bits (per cell, per thread, during one particle's update) */
 #define M_VISITED 1
@@ -35,8 +45,19 @@
 #define M_RECOMPUTED 8
 
 typedef struct {
-    int64_t width, height, tiles_x, map_words;
+    int64_t width, height, tiles_x, tiles_per_map;
 } Geometry;
+
+/* One map's view: the pool and this map's row of the tile table. */
+typedef struct {
+    const int32_t *tiles;
+    const int32_t *tab;
+} MapView;
+
+static inline int32_t read_cell(const MapView *m, int64_t c) {
+    int32_t t = m->tab[c >> CELL_BITS];
+    return t < 0 ? 0 : m->tiles[((int64_t)t << CELL_BITS) | (c & CELL_MASK)];
+}
 
 static inline float clampf(float x, float lo, float hi) {
     return x < lo ? lo : (x > hi ? hi : x);
@@ -96,9 +117,9 @@ static Scoring make_scoring(float scale, int is_score, float none, int mean_hits
     return sc;
 }
 
-static inline float corner_value(const int32_t *map, const Geometry *g, float u, float v, float cx,
+static inline float corner_value(const MapView *map, const Geometry *g, float u, float v, float cx,
                                  float cy, const Scoring *sc) {
-    int32_t w = map[flat(g, (int64_t)cx, (int64_t)cy)];
+    int32_t w = read_cell(map, flat(g, (int64_t)cx, (int64_t)cy));
     if (!w_has(w)) return sc->none;
     if (!sc->mean_hits) {
         int32_t ox = (w_tx(w) + SUBCELL / 2) >> 5, oy = (w_ty(w) + SUBCELL / 2) >> 5;
@@ -108,7 +129,7 @@ static inline float corner_value(const int32_t *map, const Geometry *g, float u,
     return sc->is_score ? expf(sc->scale * d2) : sc->scale * d2;
 }
 
-static inline float endpoint_value(const int32_t *map, const Geometry *g, float u, float v,
+static inline float endpoint_value(const MapView *map, const Geometry *g, float u, float v,
                                    const Scoring *sc) {
     float uu = u - 0.5f, vv = v - 0.5f;
     float x0 = clampf(floorf(uu), 0.0f, (float)(g->width - 2));
@@ -123,7 +144,7 @@ static inline float endpoint_value(const int32_t *map, const Geometry *g, float 
     return bottom + fy * (top - bottom);
 }
 
-static float score_one(const int32_t *map, const Geometry *g, const float rot[4],
+static float score_one(const MapView *map, const Geometry *g, const float rot[4],
                        const float shift[2], const float *pts, int64_t B, const Scoring *sc) {
     double acc = 0.0;
     for (int64_t b = 0; b < B; b++) {
@@ -136,16 +157,16 @@ static float score_one(const int32_t *map, const Geometry *g, const float rot[4]
 }
 
 /* rot (R, 4) = [r00, r01, r10, r11] and shift (R, 2), as slam_ann.grid.frame.grid_transform. */
-void score_poses(const int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
-                 int64_t map_words, const int64_t *map_ids, const float *rot, const float *shift,
-                 int64_t R, const float *pts, int64_t B, float scale, int is_score, float none,
-                 int mean_hits, float *out, int nthreads) {
-    Geometry g = {width, height, tiles_x, map_words};
+void score_poses(const int32_t *tiles, const int32_t *table, int64_t tiles_per_map,
+                 int64_t width, int64_t height, int64_t tiles_x, const int64_t *map_ids,
+                 const float *rot, const float *shift, int64_t R, const float *pts, int64_t B,
+                 float scale, int is_score, float none, int mean_hits, float *out, int nthreads) {
+    Geometry g = {width, height, tiles_x, tiles_per_map};
     Scoring sc = make_scoring(scale, is_score, none, mean_hits);
 #pragma omp parallel for schedule(dynamic, 4) num_threads(nthreads)
     for (int64_t r = 0; r < R; r++) {
-        out[r] = score_one(words + map_ids[r] * map_words, &g, rot + 4 * r, shift + 2 * r, pts,
-                           B, &sc);
+        MapView m = {tiles, table + map_ids[r] * tiles_per_map};
+        out[r] = score_one(&m, &g, rot + 4 * r, shift + 2 * r, pts, B, &sc);
     }
 }
 
@@ -164,15 +185,17 @@ static void pose_frame(const double pose[3], const double origin[2], double res,
 static const double MOVES[6][3] = {{1, 0, 0}, {-1, 0, 0}, {0, -1, 0},
                                    {0, 1, 0}, {0, 0, 1},  {0, 0, -1}};
 
-void climb(const int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
-           int64_t map_words, int64_t P, double *poses, const double *origin, double res,
-           const float *pts, int64_t B, float scale, int mean_hits, double lstep, double astep,
-           int iterations, int max_rounds, float *out_score, int32_t *out_rounds, int nthreads) {
-    Geometry g = {width, height, tiles_x, map_words};
+void climb(const int32_t *tiles, const int32_t *table, int64_t tiles_per_map, int64_t width,
+           int64_t height, int64_t tiles_x, int64_t P, double *poses, const double *origin,
+           double res, const float *pts, int64_t B, float scale, int mean_hits, double lstep,
+           double astep, int iterations, int max_rounds, float *out_score, int32_t *out_rounds,
+           int nthreads) {
+    Geometry g = {width, height, tiles_x, tiles_per_map};
     Scoring sc = make_scoring(scale, 1, 0.0f, mean_hits);
 #pragma omp parallel for schedule(dynamic, 1) num_threads(nthreads)
     for (int64_t p = 0; p < P; p++) {
-        const int32_t *map = words + p * map_words;
+        MapView mv = {tiles, table + p * tiles_per_map};
+        const MapView *map = &mv;
         double cur[3] = {poses[3 * p], poses[3 * p + 1], poses[3 * p + 2]};
         float rot[4], shift[2];
         pose_frame(cur, origin, res, rot, shift);
@@ -219,12 +242,12 @@ void climb(const int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
 
 /* Target of a non-occupied cell (ix, iy): the mean hit point, nearest to its centre, of an
  * occupied cell in its window (offsets in scan order; ties keep the first). */
-static int32_t recompute_target(const int32_t *map, const Geometry *g, int64_t ix, int64_t iy,
+static int32_t recompute_target(const MapView *map, const Geometry *g, int64_t ix, int64_t iy,
                                 const int32_t *offs, int O, float fullness) {
     int best_d2 = -1, bx = 0, by = 0;
     for (int o = 0; o < O; o++) {
         int32_t dx = offs[2 * o], dy = offs[2 * o + 1];
-        int32_t wq = map[flat(g, ix + dx, iy + dy)];
+        int32_t wq = read_cell(map, flat(g, ix + dx, iy + dy));
         if (!is_occupied(wq, fullness)) continue;
         int32_t cx = dx * SUBCELL + w_tx(wq), cy = dy * SUBCELL + w_ty(wq);
         int d2 = cx * cx + cy * cy;
@@ -234,7 +257,7 @@ static int32_t recompute_target(const int32_t *map, const Geometry *g, int64_t i
             by = cy;
         }
     }
-    int32_t w = map[flat(g, ix, iy)];
+    int32_t w = read_cell(map, flat(g, ix, iy));
     return make_word(w_visits(w), w_hits(w), best_d2 >= 0, bx, by);
 }
 
@@ -267,14 +290,81 @@ static int hit_order(const void *a, const void *b) {
     return (x > y) - (x < y);
 }
 
+/* The shared pool (slam_ann/grid/pool.py). Rows are handed out and taken back under one critical
+ * section; reference counts are atomics, so two maps dropping the same shared tile at once agree
+ * on which of them releases it. The caller reserved enough rows: C never moves the pool. */
+typedef struct {
+    int32_t *tiles, *refcount, *free_stack;
+    int64_t *header;
+} Pool;
+
+static int32_t pool_take(Pool *pl) {
+    int32_t u = -1;
+#pragma omp critical(slam_ann_pool)
+    {
+        if (pl->header[H_FREE] > 0) {
+            u = pl->free_stack[--pl->header[H_FREE]];
+        } else if (pl->header[H_FRESH] < pl->header[H_CAP]) {
+            u = (int32_t)pl->header[H_FRESH]++;
+        } else {
+            pl->header[H_ERROR] = 1;
+        }
+    }
+    return u;
+}
+
+static void pool_give(Pool *pl, int32_t t) {
+#pragma omp critical(slam_ann_pool)
+    { pl->free_stack[pl->header[H_FREE]++] = t; }
+}
+
+/* A tile this map owns alone, copied (shared) or zeroed (never written) first. A tile with
+ * refcount 1 is never shared again during a map update (sharing only grows in resampling), so
+ * the caller may keep the pointer for the rest of this map's update. */
+static int32_t *own_tile(Pool *pl, int32_t *tab, int64_t tile, int32_t *spare) {
+    int32_t t = tab[tile];
+    if (t >= 0 && __atomic_load_n(&pl->refcount[t], __ATOMIC_ACQUIRE) == 1) {
+        return pl->tiles + ((int64_t)t << CELL_BITS);
+    }
+    int32_t u = pool_take(pl);
+    if (u < 0) return spare; /* flagged in the header; Python raises after the call */
+    int32_t *dst = pl->tiles + ((int64_t)u << CELL_BITS);
+    if (t >= 0) {
+        memcpy(dst, pl->tiles + ((int64_t)t << CELL_BITS), sizeof(int32_t) * TILE_WORDS);
+        if (__atomic_sub_fetch(&pl->refcount[t], 1, __ATOMIC_ACQ_REL) == 0) pool_give(pl, t);
+    } else {
+        memset(dst, 0, sizeof(int32_t) * TILE_WORDS);
+    }
+    __atomic_store_n(&pl->refcount[u], 1, __ATOMIC_RELEASE);
+    tab[tile] = u;
+    return dst;
+}
+
+/* The last tile written, so consecutive cells of a beam skip the table and the refcount. */
+typedef struct {
+    int64_t tile;
+    int32_t *ptr;
+} TileCache;
+
+static inline int32_t *cell_ptr(Pool *pl, int32_t *tab, TileCache *tc, int64_t c, int32_t *spare) {
+    int64_t tile = c >> CELL_BITS;
+    if (tile != tc->tile) {
+        tc->ptr = own_tile(pl, tab, tile, spare);
+        tc->tile = tile;
+    }
+    return tc->ptr + (c & CELL_MASK);
+}
+
 /* One scan into every particle's map. rot (P, 4), shift (P, 2); free_pts (F, 2), hit_pts (E, 2)
- * robot-frame points; offs (O, 2) the window; tile_mask (P, TH*TW) bytes set for written tiles. */
-void integrate(int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
-               int64_t map_words, int64_t P, const float *rot, const float *shift,
+ * robot-frame points; offs (O, 2) the window. Cells are logical indices within a map. */
+void integrate(int32_t *tiles, int32_t *table, int64_t tiles_per_map, int64_t width,
+               int64_t height, int64_t tiles_x, int32_t *refcount, int32_t *free_stack,
+               int64_t *header, int64_t P, const float *rot, const float *shift,
                const float *free_pts, int64_t F, const float *hit_pts, int64_t E,
-               const int32_t *offs, int O, float fullness, int border, uint8_t *tile_mask,
-               int64_t tiles_per_map, int nthreads) {
-    Geometry g = {width, height, tiles_x, map_words};
+               const int32_t *offs, int O, float fullness, int border, int nthreads) {
+    Geometry g = {width, height, tiles_x, tiles_per_map};
+    Pool pool = {tiles, refcount, free_stack, header};
+    const int64_t map_words = tiles_per_map << CELL_BITS;
 #pragma omp parallel num_threads(nthreads)
     {
         uint8_t *mark = scratch(map_words);
@@ -283,12 +373,14 @@ void integrate(int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
         int64_t *hcell = (int64_t *)malloc(sizeof(int64_t) * (size_t)(E + 1));
         int32_t *hsum = (int32_t *)malloc(sizeof(int32_t) * 3 * (size_t)(E + 1));
         int64_t *dirty = (int64_t *)malloc(sizeof(int64_t) * (size_t)(F + E + 1));
+        int32_t *spare = (int32_t *)malloc(sizeof(int32_t) * TILE_WORDS);
         int64_t *recomputed = NULL;
         size_t rec_cap = 0;
 #pragma omp for schedule(dynamic, 1)
         for (int64_t p = 0; p < P; p++) {
-            int32_t *map = words + p * map_words;
-            uint8_t *tmask = tile_mask + p * tiles_per_map;
+            int32_t *tab = table + p * tiles_per_map;
+            MapView view = {tiles, tab};
+            TileCache tc = {-1, NULL};
             const float *r = rot + 4 * p, *s = shift + 2 * p;
             int64_t n = 0, nh = 0, nd = 0, nrec = 0;
             /* Visit pass: every crossed or endpoint cell gains one visit, once. */
@@ -308,16 +400,16 @@ void integrate(int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
                 }
                 if (mark[c] & M_VISITED) continue;
                 mark[c] |= M_VISITED;
-                int32_t w = map[c];
+                int32_t *wp = cell_ptr(&pool, tab, &tc, c, spare);
+                int32_t w = *wp;
                 if (is_occupied(w, fullness)) mark[c] |= M_BEFORE;
                 touched[n++] = c;
-                tmask[c >> (2 * TILE_SHIFT)] = 1;
                 int32_t vv = w_visits(w) + 1, hh = w_hits(w);
                 if (vv > MAX_VISITS) {
                     vv >>= 1;
                     hh >>= 1;
                 }
-                map[c] = make_word(vv, hh, w_has(w), w_tx(w), w_ty(w));
+                *wp = make_word(vv, hh, w_has(w), w_tx(w), w_ty(w));
             }
             /* Group the hits by cell (sorted by index): per cell the sum of sub-cell offsets. */
             qsort(hits, (size_t)E, sizeof(Hit), hit_order);
@@ -334,7 +426,8 @@ void integrate(int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
             /* Hit pass: one hit per endpoint cell; occupied cells keep their mean hit point. */
             for (int64_t q = 0; q < nh; q++) {
                 int64_t c = hcell[q];
-                int32_t w = map[c];
+                int32_t *wp = cell_ptr(&pool, tab, &tc, c, spare);
+                int32_t w = *wp;
                 int32_t vv = w_visits(w), hh = w_hits(w) + 1;
                 if (hh > MAX_HITS) {
                     hh = (hh + 1) >> 1;
@@ -361,12 +454,13 @@ void integrate(int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
                         dirty[nd++] = c;
                     }
                 }
-                map[c] = nw;
+                *wp = nw;
             }
             /* Crossed-only cells that stopped being occupied. */
             for (int64_t i = 0; i < n; i++) {
                 int64_t c = touched[i];
-                if ((mark[c] & M_BEFORE) && !(mark[c] & M_HIT) && !is_occupied(map[c], fullness)) {
+                if ((mark[c] & M_BEFORE) && !(mark[c] & M_HIT) &&
+                    !is_occupied(read_cell(&view, c), fullness)) {
                     dirty[nd++] = c;
                 }
             }
@@ -374,17 +468,17 @@ void integrate(int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
              * The cell coordinates of a dirty cell are recovered from its flat index. */
             for (int64_t i = 0; i < nd; i++) {
                 int64_t c = dirty[i];
-                int64_t tile = c >> (2 * TILE_SHIFT), in = c & ((1 << (2 * TILE_SHIFT)) - 1);
+                int64_t tile = c >> CELL_BITS, in = c & CELL_MASK;
                 int64_t ix = (tile % tiles_x) * (1 << TILE_SHIFT) + (in & TILE_MASK);
                 int64_t iy = (tile / tiles_x) * (1 << TILE_SHIFT) + (in >> TILE_SHIFT);
                 for (int o = 0; o < O; o++) {
                     int64_t cx = ix + offs[2 * o], cy = iy + offs[2 * o + 1];
                     int64_t cc = flat(&g, cx, cy);
                     if (mark[cc] & M_RECOMPUTED) continue;
-                    if (is_occupied(map[cc], fullness)) continue;
-                    map[cc] = recompute_target(map, &g, cx, cy, offs, O, fullness);
+                    if (is_occupied(read_cell(&view, cc), fullness)) continue;
+                    int32_t nw = recompute_target(&view, &g, cx, cy, offs, O, fullness);
+                    *cell_ptr(&pool, tab, &tc, cc, spare) = nw;
                     mark[cc] |= M_RECOMPUTED;
-                    tmask[cc >> (2 * TILE_SHIFT)] = 1;
                     if ((size_t)nrec >= rec_cap) {
                         rec_cap = rec_cap ? 2 * rec_cap : 4096;
                         recomputed = (int64_t *)realloc(recomputed, sizeof(int64_t) * rec_cap);
@@ -400,34 +494,7 @@ void integrate(int32_t *words, int64_t width, int64_t height, int64_t tiles_x,
         free(hcell);
         free(hsum);
         free(dirty);
+        free(spare);
         free(recomputed);
-    }
-}
-
-/* Copy tiles `tiles (n,)` of map `src` to the same tiles of map `dst` (maps of map_words words,
- * tiles of 1024 words). Torch's indexed writes touch every page of a tensor; this touches only
- * the tiles copied, so maps allocated as lazily-zeroed memory stay small. */
-void copy_tiles(int32_t *words, int64_t map_words, int64_t dst, int64_t src, const int64_t *tiles,
-                int64_t n, int64_t dst_offset) {
-    const int64_t tw = (int64_t)1 << (2 * TILE_SHIFT);
-    for (int64_t i = 0; i < n; i++) {
-        memcpy(words + dst * map_words + (tiles[i] + dst_offset) * tw,
-               words + src * map_words + tiles[i] * tw, sizeof(int32_t) * (size_t)tw);
-    }
-}
-
-/* Growth: copy tiles of every map of `old_words` (P maps, tiles_x_old wide) into `new_words`
- * (tiles_x_new wide) shifted by (left, bottom) tiles. */
-void regrid_tiles(const int32_t *old_words, int64_t old_map_words, int64_t old_tiles_x,
-                  int32_t *new_words, int64_t new_map_words, int64_t new_tiles_x, int64_t P,
-                  const int64_t *tiles, int64_t n, int64_t left, int64_t bottom) {
-    const int64_t tw = (int64_t)1 << (2 * TILE_SHIFT);
-    for (int64_t p = 0; p < P; p++) {
-        for (int64_t i = 0; i < n; i++) {
-            int64_t t = tiles[i];
-            int64_t nt = (t / old_tiles_x + bottom) * new_tiles_x + (t % old_tiles_x + left);
-            memcpy(new_words + p * new_map_words + nt * tw, old_words + p * old_map_words + t * tw,
-                   sizeof(int32_t) * (size_t)tw);
-        }
     }
 }

@@ -15,6 +15,7 @@ from slam_ann.grid.cells import (
     unpack,
 )
 from slam_ann.grid.occupancy import MapGeometry, index_to_cell, rebuild_targets
+from slam_ann.grid.pool import TileMaps
 from slam_ann.grid.spec import GridSpec
 from slam_ann.io.log import LaserInfo
 from slam_ann.rbpf import native
@@ -36,12 +37,13 @@ def kernels():
     return out
 
 
-def empty_maps(P: int):
-    tw, th = tiles_for(GRID.width, GRID.height)
-    return (
-        torch.zeros(P * tw * th * TILE_CELLS, dtype=torch.int32),
-        torch.zeros(P * tw * th, dtype=torch.bool),
-    )
+def empty_maps(P: int) -> TileMaps:
+    return TileMaps(P, GRID, torch.device("cpu"))
+
+
+def words_of(maps: TileMaps, p: int = 0) -> torch.Tensor:
+    """Map ``p`` as a dense ``(H, W)`` grid of words."""
+    return dense(maps.map_tiles(p), GRID.width, GRID.height)
 
 
 def one_beam(r: float, angle: float = 0.0):
@@ -65,12 +67,12 @@ def test_flat_index_round_trips_and_dense_layout():
 @pytest.mark.parametrize("k", range(2))
 def test_one_beam_marks_the_analytic_cells(k):
     kern = kernels()[min(k, len(kernels()) - 1)]
-    words, mask = empty_maps(1)
+    maps = empty_maps(1)
     # Laser at the centre of cell (20, 30), beam along +x, 1.0 m: 20 cells, ending in cell 40.
     pose = torch.tensor([[20.5 * 0.05, 30.5 * 0.05, 0.0]], dtype=torch.float64)
     scan = one_beam(1.0)
-    kern.integrate(words, mask, GRID, pose, scan.free_points, scan.hit_points, BORDER)
-    v, h, has, tx, ty = unpack(dense(words, GRID.width, GRID.height))
+    kern.integrate(maps, pose, scan.free_points, scan.hit_points, BORDER)
+    v, h, has, tx, ty = unpack(words_of(maps))
     visited = torch.nonzero(v).tolist()
     assert visited == [[30, x] for x in range(20, 41)]
     assert torch.all(v[30, 20:41] == 1)
@@ -81,30 +83,30 @@ def test_one_beam_marks_the_analytic_cells(k):
     assert bool(has[30, 39]) and int(tx[30, 39]) == SUBCELL and int(ty[30, 39]) == 0
     assert bool(has[31, 41]) and int(tx[31, 41]) == -SUBCELL and int(ty[31, 41]) == -SUBCELL
     assert not bool(has[30, 42])
-    occ = occupancy(words, GRID.width, GRID.height)
+    occ = occupancy(maps.map_tiles(0), GRID.width, GRID.height)
     assert float(occ[30, 40]) == 1.0 and float(occ[30, 25]) == 0.0 and torch.isnan(occ[0, 0])
 
 
 def test_a_cell_counts_once_per_scan_however_many_beams_cross_it():
     for kern in kernels():
-        words, mask = empty_maps(1)
+        maps = empty_maps(1)
         laser = LaserInfo(range_min=0.0, range_max=10.0)
         # Five identical beams: every cell they cross still gains exactly one visit, one hit.
         scan = prepare_scan(np.full(5, 0.8), np.zeros(5), laser, CFG)
         pose = torch.tensor([[1.0, 1.0, 0.0]], dtype=torch.float64)
-        kern.integrate(words, mask, GRID, pose, scan.free_points, scan.hit_points, BORDER)
-        v, h, *_ = unpack(dense(words, GRID.width, GRID.height))
+        kern.integrate(maps, pose, scan.free_points, scan.hit_points, BORDER)
+        v, h, *_ = unpack(words_of(maps))
         assert int(v.max()) == 1 and int(h.sum()) == 1
 
 
 def test_mean_hit_point_follows_sub_cell_hits():
     kern = kernels()[-1]
-    words, mask = empty_maps(1)
+    maps = empty_maps(1)
     pose = torch.tensor([[20.5 * 0.05, 30.5 * 0.05, 0.0]], dtype=torch.float64)
     # 1.0125 m: a quarter cell past the centre of cell 40 -> offset +8/32.
     scan = one_beam(1.0125)
-    kern.integrate(words, mask, GRID, pose, scan.free_points, scan.hit_points, BORDER)
-    _, _, has, tx, _ = unpack(dense(words, GRID.width, GRID.height))
+    kern.integrate(maps, pose, scan.free_points, scan.hit_points, BORDER)
+    _, _, has, tx, _ = unpack(words_of(maps))
     assert bool(has[30, 40]) and int(tx[30, 40]) == 8
 
 
@@ -124,43 +126,41 @@ def random_scans(P: int, n: int, seed: int):
 def test_native_and_tensor_kernels_agree_bit_for_bit():
     P = 3
     kt, kn = kernels()
-    wt, mt = empty_maps(P)
-    wn, mn = empty_maps(P)
+    wt, wn = empty_maps(P), empty_maps(P)
     for poses, scan in random_scans(P, 25, 11):
-        kt.integrate(wt, mt, GRID, poses, scan.free_points, scan.hit_points, BORDER)
-        kn.integrate(wn, mn, GRID, poses, scan.free_points, scan.hit_points, BORDER)
-    assert torch.equal(wt, wn) and torch.equal(mt, mn)
+        kt.integrate(wt, poses, scan.free_points, scan.hit_points, BORDER)
+        kn.integrate(wn, poses, scan.free_points, scan.hit_points, BORDER)
+    for p in range(P):
+        assert torch.equal(wt.map_tiles(p), wn.map_tiles(p))
+        assert torch.equal(wt.written(p), wn.written(p))
     ids = torch.arange(P)
     pts = scan.match_points
+    assert torch.allclose(kt.score(wt, ids, poses, pts), kn.score(wn, ids, poses, pts), rtol=1e-5)
     assert torch.allclose(
-        kt.score(wt, GRID, ids, poses, pts), kn.score(wn, GRID, ids, poses, pts), rtol=1e-5
-    )
-    assert torch.allclose(
-        kt.score(wt, GRID, ids, poses, pts, loglik=True),
-        kn.score(wn, GRID, ids, poses, pts, loglik=True),
+        kt.score(wt, ids, poses, pts, loglik=True),
+        kn.score(wn, ids, poses, pts, loglik=True),
         rtol=1e-5,
     )
-    mt_, st_, rt = kt.scan_match(wt, GRID, poses, pts)
-    mn_, sn_, rn = kn.scan_match(wn, GRID, poses, pts)
-    assert torch.allclose(mt_, mn_, atol=1e-9) and rt == rn
+    mt_, st_, rt = kt.scan_match(wt, poses, pts)
+    mn_, sn_, rn = kn.scan_match(wn, poses, pts)
+    assert torch.allclose(mt_, mn_, atol=1e-9) and int(rt) == int(rn)
 
 
 def test_incremental_field_equals_a_rebuild_from_scratch():
     P = 2
     kern = kernels()[0]
-    words, mask = empty_maps(P)
+    maps = empty_maps(P)
     for poses, scan in random_scans(P, 25, 5):
-        kern.integrate(words, mask, GRID, poses, scan.free_points, scan.hit_points, BORDER)
-    mw = words.numel() // P
+        kern.integrate(maps, poses, scan.free_points, scan.hit_points, BORDER)
     for p in range(P):
-        d = dense(words[p * mw : (p + 1) * mw], GRID.width, GRID.height)
+        d = words_of(maps, p)
         has, tx, ty = rebuild_targets(d, TABLE, CFG.fullness_threshold)
         v, h, h2, x2, y2 = unpack(d)
         assert int(is_occupied(v, h, CFG.fullness_threshold).sum()) > 50
         assert torch.equal(has, h2)
         assert torch.equal(torch.where(has, tx, 0), torch.where(h2, x2, 0))
         assert torch.equal(torch.where(has, ty, 0), torch.where(h2, y2, 0))
-        # Every written tile is in the mask.
+        # Every tile holding a non-empty cell is one the map owns in its table.
         tw, th = tiles_for(GRID.width, GRID.height)
-        written = (words[p * mw : (p + 1) * mw].view(-1, TILE_CELLS) != 0).any(1)
-        assert not torch.any(written & ~mask[p * tw * th : (p + 1) * tw * th])
+        nonempty = (maps.map_tiles(p).view(-1, TILE_CELLS) != 0).any(1)
+        assert torch.equal(nonempty & maps.written(p).reshape(-1), nonempty)

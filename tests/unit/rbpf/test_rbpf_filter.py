@@ -44,8 +44,7 @@ def test_likelihood_ranks_the_true_pose_above_shifted_ones(tb3_run):
     shifts = [(0.1, 0, 0), (-0.1, 0, 0), (0, 0.1, 0), (0, -0.1, 0), (0, 0, 0.05), (0, 0, -0.05)]
     poses = torch.stack([true] + [true + torch.tensor(s, dtype=torch.float64) for s in shifts])
     ll = f.kernels.score(
-        f.state.words.view(-1),
-        f.state.grid,
+        f.state.maps,
         torch.zeros(len(poses), dtype=torch.int64),
         poses,
         scan.match_points,
@@ -81,7 +80,9 @@ def test_same_seed_same_map_bit_for_bit(tb3_run, backend):
     a = RBPF(small_cfg(), log.laser, log.angles, seed=3, backend=backend)
     b = RBPF(small_cfg(), log.laser, log.angles, seed=3, backend=backend)
     a.run(log), b.run(log)
-    assert torch.equal(a.state.words, b.state.words)
+    maps_a, maps_b = a.state.maps, b.state.maps
+    for p in range(maps_a.maps):
+        assert torch.equal(maps_a.map_tiles(p), maps_b.map_tiles(p))
     assert torch.equal(a.state.poses, b.state.poses)
     c = RBPF(small_cfg(), log.laser, log.angles, seed=4, backend=backend)
     c.run(log)

@@ -1,0 +1,306 @@
+"""Copy-on-write map tiles shared by every particle of every trial (GMapping's shared patches).
+
+GMapping keeps 30 particles in about 100 MiB because particles share 32x32-cell patches: a
+particle owns only the patches it changed since its lineage split from the others. ``TileMaps``
+does the same for a whole batch of K trials x N particles (``P = K * N`` maps):
+
+- ``tiles (C, 1024)`` int32: the pool, one 32x32 tile of cell words per row (word layout:
+  ``slam_ann.grid.cells``); the match-field target bits live in the same words, so they are
+  shared too;
+- ``table (P, TT)`` int32: per map and tile position (``TT = TH * TW``, row-major), the pool row
+  holding it, ``NEVER_WRITTEN`` (-1) for a tile the map never wrote (it reads as empty cells);
+- ``refcount (C,)`` int32: how many table entries point at each pool tile;
+- ``free (C,)`` int32: a stack of released pool rows, and ``header`` (CPU int64): its depth, the
+  first never-used row, the capacity and an error flag (shared with the C kernels).
+
+A cell read is table -> tile -> word. A map writes a tile only when it owns it alone
+(``refcount == 1``); otherwise it first copies it to a fresh row (copy on write). Resampling
+gathers table rows and recounts references: no cell is copied. Growing the grid grows the tables,
+not the tiles. Pool rows come from the free stack first, then from never-used rows; on CPU the
+pool is lazily zeroed memory (``zero_words``), so never-used rows cost address space, not RAM.
+
+Logical cell indices stay what they were for per-map tiled words: ``map * MW + flat_index(ix,
+iy)`` with ``MW = TT * 1024``, so ``logical >> 10`` is the table entry and ``logical & 1023`` the
+word inside the tile.
+"""
+
+from __future__ import annotations
+
+import mmap
+
+import numpy as np
+import torch
+
+from slam_ann.errors import SlamAnnError
+from slam_ann.grid.cells import TILE_CELLS, TILE_SHIFT, tiles_for
+from slam_ann.grid.spec import GridSpec
+
+NEVER_WRITTEN = -1
+TILE_BYTES = TILE_CELLS * 4
+# header slots (int64, CPU), read and written by slam_ann/rbpf/native/kernels.c too
+FREE_COUNT, NEXT_FRESH, CAPACITY, ERROR = range(4)
+CELL_BITS = 2 * TILE_SHIFT  # logical index -> (table entry, word in tile)
+# On CUDA the pool is real memory: start small and double (a CPU pool is address space only).
+CUDA_INITIAL_TILES = 4096
+
+
+def zero_words(shape: tuple[int, ...], device: torch.device) -> torch.Tensor:
+    """A zeroed int32 tensor. On CPU it is an anonymous private mapping (``MAP_NORESERVE``): page
+    aligned, so a 4 KiB tile is exactly one page, and pages nobody writes cost no RAM (an empty
+    cell is the all-zero word, see ``slam_ann.grid.cells``)."""
+    if device.type == "cpu":
+        count = int(np.prod(shape))
+        flags = mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | getattr(mmap, "MAP_NORESERVE", 0)
+        buf = mmap.mmap(-1, max(1, count) * 4, flags=flags)
+        return torch.from_numpy(np.frombuffer(buf, dtype=np.int32, count=count).reshape(shape))
+    return torch.zeros(shape, dtype=torch.int32, device=device)
+
+
+class TileMaps:
+    """The maps of ``maps`` particles on one ``grid``, as copy-on-write tiles in one pool.
+
+    ``capacity`` (pool rows) defaults to ``maps * TT`` on CPU (the address space per-particle
+    maps would take; RAM follows the rows used) and to ``CUDA_INITIAL_TILES`` on CUDA.
+    """
+
+    def __init__(
+        self, maps: int, grid: GridSpec, device: torch.device, capacity: int | None = None
+    ):
+        self.device = torch.device(device)
+        self.grid = grid
+        tw, th = tiles_for(grid.width, grid.height)
+        self.table = torch.full((maps, tw * th), NEVER_WRITTEN, dtype=torch.int32, device=device)
+        if capacity is None:
+            capacity = maps * tw * th if self.device.type == "cpu" else CUDA_INITIAL_TILES
+        capacity = max(int(capacity), 64)
+        self.tiles = zero_words((capacity, TILE_CELLS), self.device)
+        self.refcount = zero_words((capacity,), self.device)
+        self.free = zero_words((capacity,), self.device)
+        self.header = torch.zeros(4, dtype=torch.int64)
+        self.header[CAPACITY] = capacity
+        self.peak_tiles = 0
+        self.peak_live = 0
+
+    # ------------------------------------------------------------------ geometry
+    @property
+    def maps(self) -> int:
+        """P: maps (particles of all trials)."""
+        return int(self.table.shape[0])
+
+    @property
+    def tiles_x(self) -> int:
+        """TW: tiles per grid row."""
+        return tiles_for(self.grid.width, self.grid.height)[0]
+
+    @property
+    def tiles_y(self) -> int:
+        """TH: tile rows."""
+        return tiles_for(self.grid.width, self.grid.height)[1]
+
+    @property
+    def tiles_per_map(self) -> int:
+        """TT: tile positions per map."""
+        return int(self.table.shape[1])
+
+    @property
+    def map_words(self) -> int:
+        """MW: logical words per map (``TT * 1024``)."""
+        return self.tiles_per_map * TILE_CELLS
+
+    @property
+    def capacity(self) -> int:
+        """C: pool rows allocated (address space on CPU)."""
+        return int(self.header[CAPACITY])
+
+    @property
+    def free_count(self) -> int:
+        """Released rows waiting on the free stack."""
+        return int(self.header[FREE_COUNT])
+
+    @property
+    def next_fresh(self) -> int:
+        """Rows ever used (the first never-used row)."""
+        return int(self.header[NEXT_FRESH])
+
+    # ------------------------------------------------------------------ reads
+    def read(self, logical: torch.Tensor) -> torch.Tensor:
+        """Words at ``logical`` int64 indices (any shape); never-written tiles read as 0."""
+        t = self.table.view(-1)[logical >> CELL_BITS].to(torch.int64)
+        w = self.tiles.view(-1)[(t.clamp(min=0) << CELL_BITS) | (logical & (TILE_CELLS - 1))]
+        return torch.where(t >= 0, w, torch.zeros_like(w))
+
+    def physical(self, logical: torch.Tensor) -> torch.Tensor:
+        """Pool word indices of ``logical`` cells whose tiles this map owns (after
+        ``make_private``)."""
+        t = self.table.view(-1)[logical >> CELL_BITS].to(torch.int64)
+        return (t << CELL_BITS) | (logical & (TILE_CELLS - 1))
+
+    def map_tiles(self, p: int, box: tuple[int, int, int, int] | None = None) -> torch.Tensor:
+        """Map ``p``'s tiled words ``(TT * 1024,)`` as per-map storage lays them out (empty tiles
+        zero), or with ``box = (tx0, ty0, tx1, ty1)`` the words of that block of tiles,
+        ``((ty1-ty0) * (tx1-tx0) * 1024,)`` (block rows of tiles, as ``cells.dense`` reads)."""
+        tab = self.table[p].view(self.tiles_y, self.tiles_x)
+        if box is not None:
+            tx0, ty0, tx1, ty1 = box
+            tab = tab[ty0:ty1, tx0:tx1]
+        tab = tab.reshape(-1).to(torch.int64)
+        out = torch.zeros(tab.shape[0], TILE_CELLS, dtype=torch.int32, device=self.device)
+        sel = torch.nonzero(tab >= 0).flatten()
+        out[sel] = self.tiles[tab[sel]]
+        return out.view(-1)
+
+    def written(self, p: int) -> torch.Tensor:
+        """``(TH, TW)`` bool: tile positions map ``p`` has written."""
+        return (self.table[p] >= 0).view(self.tiles_y, self.tiles_x)
+
+    # ------------------------------------------------------------------ writes
+    def reserve(self, rows: int) -> None:
+        """Make sure ``rows`` more pool rows can be handed out without growing (the C kernels
+        allocate inside a parallel loop and cannot move the pool)."""
+        available = self.free_count + self.capacity - self.next_fresh
+        if available < rows:
+            need = self.next_fresh + rows - self.free_count
+            self._grow_pool(max(2 * self.capacity, need))
+
+    def make_private(self, entries: torch.Tensor) -> None:
+        """Copy on write: after this, every table entry in ``entries (M,)`` (unique int64 indices
+        into ``table.view(-1)``) points at a pool row its map owns alone. A never-written tile
+        gets a zeroed row; a shared one is copied and its count dropped (released at 0)."""
+        tf = self.table.view(-1)
+        t = tf[entries].to(torch.int64)
+        held = t >= 0
+        counts = torch.where(
+            held, self.refcount[t.clamp(min=0)], torch.zeros_like(t, dtype=torch.int32)
+        )
+        need = torch.nonzero(~held | (counts > 1)).flatten()
+        if need.numel() == 0:
+            return
+        sel, old = entries[need], t[need]
+        new = self._allocate(int(sel.numel()))
+        had = old >= 0
+        rows = self.tiles[old.clamp(min=0)]
+        self.tiles[new] = torch.where(had[:, None], rows, torch.zeros_like(rows))
+        tf[sel] = new.to(torch.int32)
+        self.refcount[new] = 1
+        dropped = old[had]
+        if dropped.numel():
+            self.refcount.index_add_(0, dropped, torch.full_like(dropped, -1, dtype=torch.int32))
+            gone = torch.unique(dropped[self.refcount[dropped] == 0])
+            self._release(gone)
+        self._note_peak()
+
+    def _allocate(self, n: int) -> torch.Tensor:
+        """``(n,)`` int64 pool rows: the free stack's top first, then never-used rows."""
+        fc, nf = self.free_count, self.next_fresh
+        take = min(n, fc)
+        rest = n - take
+        if nf + rest > self.capacity:
+            self._grow_pool(max(2 * self.capacity, nf + rest))
+        popped = self.free[fc - take : fc].to(torch.int64)
+        fresh = torch.arange(nf, nf + rest, dtype=torch.int64, device=self.device)
+        self.header[FREE_COUNT] = fc - take
+        self.header[NEXT_FRESH] = nf + rest
+        return torch.cat([popped, fresh])
+
+    def _release(self, rows: torch.Tensor) -> None:
+        """Push released pool ``rows`` (unique) on the free stack."""
+        m, fc = int(rows.numel()), self.free_count
+        if m:
+            self.free[fc : fc + m] = rows.to(torch.int32)
+            self.header[FREE_COUNT] = fc + m
+
+    def _grow_pool(self, capacity: int) -> None:
+        """Move the pool to ``capacity`` rows (only the rows ever used are copied)."""
+        nf, fc = self.next_fresh, self.free_count
+        tiles = zero_words((capacity, TILE_CELLS), self.device)
+        refcount = zero_words((capacity,), self.device)
+        free = zero_words((capacity,), self.device)
+        # Chunked, so a CPU copy never holds a second full copy of a large intermediate.
+        chunk = 1 << 14
+        for a in range(0, nf, chunk):
+            b = min(nf, a + chunk)
+            tiles[a:b] = self.tiles[a:b]
+        refcount[:nf] = self.refcount[:nf]
+        free[:fc] = self.free[:fc]
+        self.tiles, self.refcount, self.free = tiles, refcount, free
+        self.header[CAPACITY] = capacity
+
+    def check(self) -> None:
+        """Raise if a C kernel reported that the pool ran out (``reserve`` was too small)."""
+        if int(self.header[ERROR]):
+            raise SlamAnnError(
+                f"internal error: the map tile pool ({self.capacity} tiles) ran out during a map "
+                "update; please report this with the log and config"
+            )
+
+    # ------------------------------------------------------------------ resampling, growth
+    def gather(self, idx: torch.Tensor) -> None:
+        """Resample: map ``n`` of trial ``k`` becomes map ``idx[k, n]`` of the same trial
+        (``idx (K, N)`` int64, ``K * N == P``). Only tables move; tiles stay where they are."""
+        K, N = idx.shape
+        TT = self.tiles_per_map
+        tab = self.table.view(K, N, TT)
+        self.table = torch.gather(tab, 1, idx[..., None].expand(K, N, TT)).reshape(K * N, TT)
+        self.recount()
+
+    def recount(self) -> None:
+        """Rebuild reference counts from the tables and the free stack from rows nobody holds."""
+        nf = self.next_fresh
+        ones = torch.ones(self.table.numel(), dtype=torch.int32, device=self.device)
+        counts = torch.zeros(self.capacity + 1, dtype=torch.int32, device=self.device)
+        counts.scatter_add_(0, self.table.view(-1).to(torch.int64) + 1, ones)
+        self.refcount[:nf] = counts[1 : nf + 1]
+        unused = torch.nonzero(counts[1 : nf + 1] == 0).flatten()
+        self.header[FREE_COUNT] = 0
+        self._release(unused)
+        self._note_peak()
+
+    def regrid(self, grid: GridSpec, left: int, bottom: int) -> None:
+        """Move to a larger ``grid`` that adds ``left`` / ``bottom`` tiles before the old ones
+        (map growth): the tables grow, tiles are not touched."""
+        tw, th = self.tiles_x, self.tiles_y
+        ntw, nth = tiles_for(grid.width, grid.height)
+        P = self.maps
+        table = torch.full((P, nth, ntw), NEVER_WRITTEN, dtype=torch.int32, device=self.device)
+        table[:, bottom : bottom + th, left : left + tw] = self.table.view(P, th, tw)
+        self.table = table.view(P, nth * ntw)
+        self.grid = grid
+
+    # ------------------------------------------------------------------ accounting
+    def _note_peak(self) -> None:
+        self.peak_tiles = max(self.peak_tiles, self.next_fresh)
+        self.peak_live = max(self.peak_live, self.next_fresh - self.free_count)
+
+    def stats(self) -> dict:
+        """Memory accounting (plain types): pool rows used, live, shared, free; table entries
+        written; peak bytes; and what per-particle maps would have held for comparison."""
+        self._note_peak()
+        nf = self.next_fresh
+        rc = self.refcount[:nf]
+        written = int((self.table >= 0).sum())
+        table_bytes = self.table.numel() * 4
+        return {
+            "maps": self.maps,
+            "tiles_per_map": self.tiles_per_map,
+            "pool_capacity_tiles": self.capacity,
+            "pool_tiles_used": nf,
+            "live_tiles": int((rc > 0).sum()),
+            "shared_tiles": int((rc > 1).sum()),
+            "free_tiles": self.free_count,
+            "table_entries_written": written,
+            "tile_bytes": TILE_BYTES,
+            "table_bytes": table_bytes,
+            "peak_tiles": self.peak_tiles,
+            "peak_live_tiles": self.peak_live,
+            "peak_bytes": self.peak_tiles * TILE_BYTES + table_bytes,
+            # what the same maps take when every particle owns the tiles it has written
+            "owned_equivalent_bytes": written * TILE_BYTES,
+        }
+
+
+def tile_box_count(ix0: int, iy0: int, ix1: int, iy1: int, halo: int) -> int:
+    """Tiles a cell box ``[ix0, ix1) x [iy0, iy1)`` grown by ``halo`` cells touches: the most one
+    map can newly own after one scan (writes stay within the window of touched cells)."""
+    tx = ((ix1 - 1 + halo) >> TILE_SHIFT) - ((ix0 - halo) >> TILE_SHIFT) + 1
+    ty = ((iy1 - 1 + halo) >> TILE_SHIFT) - ((iy0 - halo) >> TILE_SHIFT) + 1
+    return max(1, tx) * max(1, ty)
