@@ -64,18 +64,37 @@ class RangeErrorModel:
         bound = n.accuracy_near_abs * (1.0 - s) + n.accuracy_far_frac * d * s
         return n.envelope_margin * bound
 
-    def bias(self, d, angle=None):
-        """Systematic error ``b(d)`` (m) at true distance ``d``; ``angle`` (rad) adds the
-        optional beam-angle term ``angle_bias_amp * cos(angle)``."""
+    @property
+    def bias_gain(self) -> float:
+        """The effective gain on the unit's bias curve: ``noise.bias_gain``, 0 when
+        ``noise.bias_enabled`` is false."""
+        return float(self.noise.bias_gain) if self.noise.bias_enabled else 0.0
+
+    def unit_bias(self, d):
+        """The unit's own bias curve ``b1(d)`` (m) at gain 1: the drawn offset + slope + wave,
+        squashed into the envelope ``e(d)`` by ``e tanh(u / e)`` (``NoiseConfig``)."""
         n, c = self.noise, self.coefficients
         xp = _lib(d)
-        if not n.bias_enabled:
+        u = c.offset + c.scale * (d - n.bias_pivot)
+        u = u + c.amp * xp.sin(2.0 * np.pi * d / c.period + c.phase)
+        env = self.accuracy_envelope(d)
+        return env * xp.tanh(u / env)
+
+    def bias(self, d, angle=None):
+        """Systematic error ``b(d) = clip(g * b1(d), -e(d), e(d))`` (m) at true distance ``d``,
+        ``g`` = ``bias_gain``, ``e`` = ``accuracy_envelope``; ``angle`` (rad) adds the optional
+        beam-angle term ``angle_bias_amp * cos(angle)``. This is the curve every reading is drawn
+        around, so anything that wants the "true" bias (calibration analysis, figures) reads it
+        here."""
+        n = self.noise
+        xp = _lib(d)
+        g = self.bias_gain
+        if g == 0.0:
             out = d * 0.0
         else:
-            u = c.offset + c.scale * (d - n.bias_pivot)
-            u = u + c.amp * xp.sin(2.0 * np.pi * d / c.period + c.phase)
+            # |b1| <= e (tanh <= 1) and 1.0 * x == x: gain 1 is the old curve, bit for bit.
             env = self.accuracy_envelope(d)
-            out = env * xp.tanh(u / env)
+            out = xp.clip(g * self.unit_bias(d), -env, env)
         if angle is not None and n.angle_bias_amp != 0.0:
             out = out + n.angle_bias_amp * xp.cos(angle)
         return out

@@ -24,7 +24,12 @@ class NoiseConfig:
     ``bias_enabled``, ``u(d) = offset + scale * (d - bias_pivot) + amp * sin(2 pi d / period +
     phase)``
     with the coefficients drawn once per unit from the ``*_range`` intervals (seeded by the sensor's
-    ``unit``), squashed smoothly into the datasheet accuracy envelope: ``b = e(d) tanh(u / e(d))``.
+    ``unit``), squashed smoothly into the datasheet accuracy envelope: ``b1 = e(d) tanh(u / e(d))``.
+    ``bias_gain`` ``g`` sizes it: ``b(d) = clip(g * b1(d), -e(d), e(d))`` (0: no bias, 1: the
+    unit's own curve, bit for bit as before the knob existed; large gains saturate at the
+    envelope ``e``). ``bias_enabled: false`` is the same as ``bias_gain: 0`` (kept so older
+    configs read the same). The optional beam-angle term ``angle_bias_amp`` is its own knob and
+    is not scaled.
     """
 
     std0: float = 0.01
@@ -32,6 +37,7 @@ class NoiseConfig:
     dropout_prob: float = 0.0
     outlier_prob: float = 0.0
     bias_enabled: bool = False
+    bias_gain: float = 1.0
     bias_offset_range: tuple[float, float] = (0.0, 0.0)
     bias_scale_range: tuple[float, float] = (0.0, 0.0)
     bias_pivot: float = 1.5
@@ -50,6 +56,10 @@ class NoiseConfig:
         for name in ("std0", "std_slope", "dropout_prob", "outlier_prob"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"sensor.noise.{name} must be >= 0, got {getattr(self, name)}")
+        if not (math.isfinite(self.bias_gain) and self.bias_gain >= 0):
+            raise ConfigError(
+                f"sensor.noise.bias_gain must be a finite number >= 0, got {self.bias_gain}"
+            )
         if self.dropout_prob + self.outlier_prob >= 1:
             raise ConfigError(
                 "sensor.noise.dropout_prob + outlier_prob must be < 1, got "
