@@ -40,6 +40,7 @@ from slam_ann.rbpf.resample import (
     systematic_resample,
 )
 from slam_ann.rbpf.result import ScanRecord, SlamResult
+from slam_ann.rbpf.rng import CounterRNG
 from slam_ann.rbpf.scan import prepare_scan
 from slam_ann.rbpf.state import FilterState
 from slam_ann.trajectory import Trajectory
@@ -63,8 +64,15 @@ def resolve_device(device: str | torch.device) -> torch.device:
 class _History:
     stamps: list[float]
     frames: list[int]
-    poses: list[torch.Tensor]  # each (K, N, 3), on CPU
+    poses: list[torch.Tensor]  # each (K, N, 3), on the filter's device
     parents: list[torch.Tensor]  # each (K, N): slot at the previous processed scan
+
+    def on_cpu(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(T, K, N, 3)`` poses and ``(T, K, N)`` parents as numpy, in one copy each."""
+        return (
+            torch.stack(self.poses).cpu().numpy(),
+            torch.stack(self.parents).cpu().numpy(),
+        )
 
 
 class RBPF:
@@ -100,9 +108,9 @@ class RBPF:
         self.grid = grid
         self.table = field_table(config.kernel_size, config.delta, config.sigma, config.lsigma)
         self.kernels, self.backend = make_kernels(backend, config, self.table, self.device)
-        self.generators = [
-            torch.Generator(device=self.device).manual_seed(self.seed + k) for k in range(trials)
-        ]
+        # One counter-based stream per trial (seed + k): all trials draw in one tensor program,
+        # and a batch gives exactly what K separate runs give (slam_ann.rbpf.rng).
+        self.rng = CounterRNG([self.seed + k for k in range(trials)], self.device)
         self.state: FilterState | None = None
         self.history = _History([], [], [], [])
         self.records: list[ScanRecord] = []
@@ -193,13 +201,8 @@ class RBPF:
     def _sample_motion(self, delta: np.ndarray) -> None:
         if self.state is None:
             return
-        N = self.cfg.particles
-        noise = torch.stack(
-            [
-                torch.randn(N, 3, generator=g, dtype=torch.float64, device=self.device)
-                for g in self.generators
-            ]
-        )
+        K, N = self.trials, self.cfg.particles
+        noise = self.rng.normal(N * 3).view(K, N, 3)
         d = torch.as_tensor(delta, dtype=torch.float64, device=self.device)
         self.state.poses = sample_motion(self.state.poses, d, self.cfg, noise)
 
@@ -207,12 +210,13 @@ class RBPF:
         st, cfg = self.state, self.cfg
         K, N = st.trials, st.particles
         P = K * N
-        ids = torch.arange(P, device=self.device)
-        resampled = torch.zeros(K, dtype=torch.bool, device=self.device)
-        parents = torch.arange(N, device=self.device).expand(K, N).clone()
-        score = torch.zeros(P, dtype=torch.float32, device=self.device)
-        accepted = torch.ones(P, dtype=torch.bool, device=self.device)
-        rounds = 0
+        dev = self.device
+        ids = torch.arange(P, device=dev)
+        resampled = torch.zeros(K, dtype=torch.bool, device=dev)
+        parents = torch.arange(N, device=dev).expand(K, N).clone()
+        score = torch.zeros(P, dtype=torch.float32, device=dev)
+        accepted = torch.ones(P, dtype=torch.bool, device=dev)
+        rounds = torch.zeros((), dtype=torch.int64, device=dev)
         # minimum_score = inf: mapping at given poses (odometry trusted), no matching at all.
         if self._count > 0 and scan.match_points.shape[0] > 0 and math.isfinite(cfg.minimum_score):
             poses = st.poses.reshape(P, 3)
@@ -230,8 +234,11 @@ class RBPF:
                 log_wn = normalized_log_weights(st.log_weights, 1.0 / (cfg.ogain * N))
                 neff = effective_sample_size(log_wn)
                 resampled = neff < cfg.resample_threshold * N
-                if bool(resampled.any()):
-                    parents = self._resample(log_wn, resampled)
+                # Drawn for every trial at every matched scan, used or not, so each trial's
+                # stream advances the same way in a batch as alone.
+                offsets = self.rng.uniform(1)[:, 0]
+                if bool(resampled.any()):  # the one host sync of this stage
+                    parents = self._resample(log_wn, resampled, offsets)
         else:
             log_wn = normalized_log_weights(st.log_weights, 1.0 / (cfg.ogain * N))
             neff = effective_sample_size(log_wn)
@@ -239,29 +246,43 @@ class RBPF:
             self._integrate(scan)
         self.history.stamps.append(float(stamp))
         self.history.frames.append(int(frame))
-        self.history.poses.append(st.poses.detach().to("cpu", copy=True))
-        self.history.parents.append(parents.to("cpu"))
+        self.history.poses.append(st.poses.detach().clone())  # stays on the device until read
+        self.history.parents.append(parents)
+        # Everything the record needs, in one device-to-host copy.
+        packed = (
+            torch.cat(
+                [
+                    neff.to(torch.float64),
+                    resampled.to(torch.float64),
+                    torch.exp(log_wn.max(dim=1).values).to(torch.float64),
+                    score.reshape(K, N).mean(dim=1).to(torch.float64),
+                    accepted.reshape(K, N).to(torch.float64).mean(dim=1),
+                    rounds.reshape(1).to(torch.float64),
+                ]
+            )
+            .cpu()
+            .numpy()
+        )
         record = ScanRecord(
             frame=int(frame),
             stamp=float(stamp),
-            neff=neff.cpu().numpy(),
-            resampled=resampled.cpu().numpy(),
-            best_weight=torch.exp(log_wn.max(dim=1).values).cpu().numpy(),
-            match_score=score.reshape(K, N).mean(dim=1).cpu().numpy(),
-            accepted=accepted.reshape(K, N).to(torch.float32).mean(dim=1).cpu().numpy(),
-            rounds=int(rounds),
+            neff=packed[0:K],
+            resampled=packed[K : 2 * K] > 0.5,
+            best_weight=packed[2 * K : 3 * K],
+            match_score=packed[3 * K : 4 * K].astype(np.float32),
+            accepted=packed[4 * K : 5 * K].astype(np.float32),
+            rounds=int(packed[5 * K]),
         )
         self.records.append(record)
         return record
 
-    def _resample(self, log_wn: torch.Tensor, which: torch.Tensor) -> torch.Tensor:
+    def _resample(
+        self, log_wn: torch.Tensor, which: torch.Tensor, offsets: torch.Tensor
+    ) -> torch.Tensor:
+        """Resample the trials ``which (K,)`` with their draws ``offsets (K,)``; returns the
+        parent slot of every new slot ``(K, N)`` (identity in trials left alone)."""
         st = self.state
         K, N = st.trials, st.particles
-        offsets = torch.zeros(K, dtype=torch.float64, device=self.device)
-        for k in torch.nonzero(which).flatten().tolist():
-            offsets[k] = torch.rand(
-                (), generator=self.generators[k], dtype=torch.float64, device=self.device
-            )
         idx = keep_survivors_in_place(systematic_resample(log_wn, offsets))
         identity = torch.arange(N, device=self.device).expand(K, N)
         idx = torch.where(which[:, None], idx, identity)
@@ -345,11 +366,12 @@ class RBPF:
     def trajectory(self, trial: int, particle: int) -> Trajectory:
         """One particle's ancestry as poses at every processed scan (oldest first)."""
         h = self.history
+        all_poses, parents = h.on_cpu()
         n = int(particle)
         poses = []
         for t in range(len(h.poses) - 1, -1, -1):
-            poses.append(h.poses[t][trial, n].numpy())
-            n = int(h.parents[t][trial, n])
+            poses.append(all_poses[t, trial, n])
+            n = int(parents[t, trial, n])
         return Trajectory(np.array(h.stamps), np.array(poses[::-1]))
 
     def occupancy_map(self, trial: int, particle: int) -> OccupancyMap:

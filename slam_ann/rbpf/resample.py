@@ -42,16 +42,21 @@ def keep_survivors_in_place(idx: torch.Tensor) -> torch.Tensor:
     """Reorder resampling indices so every surviving particle keeps its own slot.
 
     ``idx: (K, N)`` source per new slot (any order) -> ``(K, N)`` a permutation of the same
-    multiset with ``out[k, j] == j`` whenever particle ``j`` survives. Then only dead slots need a
-    map copy, and they only read from survivors, so the copy needs no second set of maps.
+    multiset with ``out[k, j] == j`` whenever particle ``j`` survives; the dead slots of a trial,
+    in ascending order, take the extra copies in ascending source order. Maps are shared copy on
+    write, so this is not about copying: it keeps a particle's slot (and so its random stream
+    position) stable across resampling. All trials at once, without a Python loop.
     """
     K, N = idx.shape
-    counts = torch.zeros(K, N, dtype=torch.int64, device=idx.device)
+    dev = idx.device
+    counts = torch.zeros(K, N, dtype=torch.int64, device=dev)
     counts.scatter_add_(1, idx, torch.ones_like(idx))
-    out = torch.arange(N, device=idx.device).expand(K, N).clone()
-    for k in range(K):
-        c = counts[k]
-        extra = torch.repeat_interleave(torch.arange(N, device=idx.device), (c - 1).clamp(min=0))
-        dead = torch.nonzero(c == 0).flatten()
-        out[k, dead] = extra
-    return out
+    # Within a trial the extras (copies beyond the first) number exactly its dead slots, and both
+    # lists below are ordered by (trial, slot): the i-th extra fills the i-th dead slot.
+    extra = torch.repeat_interleave(
+        torch.arange(K * N, device=dev), (counts - 1).clamp(min=0).reshape(-1)
+    )
+    dead = torch.nonzero(counts.reshape(-1) == 0).flatten()
+    out = torch.arange(N, device=dev).repeat(K)
+    out[dead] = extra % N
+    return out.view(K, N)
