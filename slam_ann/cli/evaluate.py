@@ -52,7 +52,9 @@ from slam_ann.rbpf.config import GMappingConfig
 log = logging.getLogger("slam_ann.evaluate")
 
 WITHOUT, WITH = "without_corrector", "with_corrector"
-GT_MODES = ("auto", "observed", "raster", "map")
+GT_MODES = ("auto", "observed", "observed_processed", "raster", "map")
+# What gt_mode=auto picks for a world and a log with true poses (README "Ground truth").
+AUTO_OBSERVED_MODE = "observed"
 ALIGNMENTS = ("auto", "poses", "identity", "automatic")
 OBJECTIVES = ("mapscore", "free", "occupied", "f1", "ate")
 GT_MAP = "gt_map.yaml"
@@ -66,7 +68,8 @@ LOG_SUFFIXES = (".gz", ".bag", ".db3", ".mcap", ".clf", ".log", ".carmen")
 GT_NOTE = (
     "a simulator world's raw raster marks solid interiors and unseen rooms occupied/free, which "
     "no map can observe; 'observed' keeps only cells a noise-free laser saw along the true "
-    "trajectory"
+    "trajectory (every scan), 'observed_processed' only those seen from the scans the filter "
+    "processes under this run's slam gate"
 )
 
 
@@ -77,8 +80,10 @@ class EvaluateAppConfig:
     ``input``: the log (ROS 1/2 bag, CARMEN); ``gt``: a map_server YAML or a world (built-in name
     or map YAML) to score against; ``gt_mode``: ``auto`` (a world name: ``observed`` when the log
     has ground-truth poses, else ``raster``; a YAML: ``map``), ``observed`` (the world restricted to
-    what a noise-free laser saw along the log's true poses), ``raster`` (the world's full raster)
-    or ``map`` (read the YAML as the truth); ``gt_resolution`` / ``gt_margin`` (m): the grid of a
+    what a noise-free laser saw along the log's true poses, every scan), ``observed_processed``
+    (the same from only the scans the RBPF processes under ``slam``'s update gate:
+    ``slam_ann.rbpf.gate.processed_frames``), ``raster`` (the world's full raster) or ``map``
+    (read the YAML as the truth); ``gt_resolution`` / ``gt_margin`` (m): the grid of a
     world's truth. ``corrector``: ``.onnx`` or ``.ckpt`` applied to every beam for the
     ``with_corrector`` condition (null: only ``without_corrector``). ``trials``: K per condition,
     seeds ``seed .. seed+K-1`` in both. ``alignment``: estimate -> truth frame; ``auto``
@@ -176,10 +181,30 @@ def _is_map_yaml(text: str) -> bool:
 
 
 def resolve_ground_truth(cfg: EvaluateAppConfig, scan_log, world=None) -> tuple[OccupancyMap, dict]:
-    """The truth map ``(H, W)`` (0 free, 1 occupied, NaN unknown) and a description of it.
+    """The truth map ``(H, W)`` (0 free, 1 occupied, NaN unknown) and a description of it
+    (``mode``, ``source``, ``cells``: known / free / occupied counts, and for
+    ``observed_processed`` the ``scans`` cast).
 
     ``world`` (a ``slam_ann.sim.world.World``) replaces loading ``cfg.gt`` as a world."""
-    from slam_ann.eval.groundtruth import observed_ground_truth
+    truth, info = _resolve_ground_truth(cfg, scan_log, world)
+    info["cells"] = truth_cells(truth)
+    return truth, info
+
+
+def truth_cells(truth: OccupancyMap) -> dict[str, int]:
+    """``{"known", "free", "occupied"}`` cell counts of a 0 / 1 / NaN truth map."""
+    import numpy as np
+
+    occ = truth.occupancy
+    return {
+        "known": int(np.isfinite(occ).sum()),
+        "free": int((occ == 0.0).sum()),
+        "occupied": int((occ == 1.0).sum()),
+    }
+
+
+def _resolve_ground_truth(cfg: EvaluateAppConfig, scan_log, world) -> tuple[OccupancyMap, dict]:
+    from slam_ann.eval.groundtruth import observed_ground_truth, observed_processed_ground_truth
     from slam_ann.io.map_server import read_map
     from slam_ann.sim.world import load_world
 
@@ -189,23 +214,30 @@ def resolve_ground_truth(cfg: EvaluateAppConfig, scan_log, world=None) -> tuple[
         if is_yaml:
             mode = "map"
         else:
-            mode = "observed" if scan_log.gt_poses is not None else "raster"
+            mode = AUTO_OBSERVED_MODE if scan_log.gt_poses is not None else "raster"
     if mode == "map":
         if world is not None or not is_yaml:
             raise ConfigError(f"gt_mode=map needs gt=<map.yaml>, got gt={cfg.gt!r}")
         truth = read_map(cfg.gt)
         return truth, {"mode": "map", "source": str(cfg.gt)}
     w = world if world is not None else load_world(cfg.gt)
+    info = {"mode": mode, "source": f"world {w.name} ({w.source})", "note": GT_NOTE}
+    if mode in ("observed", "observed_processed") and scan_log.gt_poses is None:
+        raise DataError(
+            f"{scan_log.source}: gt_mode={mode} needs ground-truth poses in the log "
+            f"(topic input_opts.topics.ground_truth), found none; use gt_mode=raster"
+        )
     if mode == "observed":
-        if scan_log.gt_poses is None:
-            raise DataError(
-                f"{scan_log.source}: gt_mode=observed needs ground-truth poses in the log "
-                f"(topic input_opts.topics.ground_truth), found none; use gt_mode=raster"
-            )
         truth = observed_ground_truth(w, scan_log, cfg.gt_resolution, cfg.gt_margin)
+        info["scans"] = f"all {scan_log.num_scans}"
+    elif mode == "observed_processed":
+        truth, frames = observed_processed_ground_truth(
+            w, scan_log, cfg.slam, cfg.gt_resolution, cfg.gt_margin
+        )
+        info["scans"] = f"{len(frames)} processed of {scan_log.num_scans}"
     else:
         truth = w.rasterise(cfg.gt_resolution, cfg.gt_margin)
-    return truth, {"mode": mode, "source": f"world {w.name} ({w.source})", "note": GT_NOTE}
+    return truth, info
 
 
 def write_truth(truth: OccupancyMap, path: Path, cfg: EvalConfig) -> OccupancyMap:
@@ -370,6 +402,7 @@ def run_evaluate(
         timings["correct"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     truth = write_truth(truth, out / GT_MAP, cfg.eval)
+    gt_info["cells"] = truth_cells(truth)  # as scored: the truth read back under the thresholds
     timings["ground_truth"] += time.perf_counter() - t0
     results: dict[str, list] = {}
     slam_info: dict[str, dict] = {}
@@ -411,7 +444,8 @@ def run_evaluate(
     condition = cfg.objective_condition or (WITH if cfg.corrector else WITHOUT)
     metadata = {
         "input": str(cfg.input) if scan_log is None else scan_log.source,
-        "ground truth": f"{gt_info['mode']}: {gt_info['source']}",
+        "ground truth": f"{gt_info['mode']}: {gt_info['source']}"
+        + (f" ({gt_info['scans']} scans)" if "scans" in gt_info else ""),
         "corrector": cfg.corrector or "none",
         "trials per condition": cfg.trials,
         "seeds": f"{cfg.seed}..{cfg.seed + cfg.trials - 1} (paired across conditions)",
@@ -423,7 +457,7 @@ def run_evaluate(
     if "note" in gt_info:
         metadata["ground-truth note"] = gt_info["note"]
     t0 = time.perf_counter()
-    report = make_report(results, cfg.eval, out / GT_MAP, metadata)
+    report = make_report(results, cfg.eval, out / GT_MAP, metadata, ground_truth=gt_info)
     report.write(out, truth=truth)
     if cfg.tensorboard:
         write_tensorboard(report, out / "tensorboard")

@@ -7,6 +7,12 @@
   true pose at each beam's time (a spinning head included); every cell they cross or end in is
   known and takes the raster's value there. This is the paper's "map from a run with known poses",
   with a perfect sensor.
+* ``observed_processed_ground_truth``: the same, from only the scans the RBPF processes under the
+  run's config (``slam_ann.rbpf.gate.processed_frames``: the gate depends on odometry alone, so
+  the set is fixed per config), each beam used as the RBPF's map update uses it (a beam with no
+  return clears nothing; ``max_range`` / ``max_urange``). The SLAM map is built from exactly
+  those beams, so this truth holds what a map of the run can hold; ``observed`` also counts cells
+  seen only between processed scans and along beams that returned nothing.
 * ``map_from_poses``: a GMapping-rule map of any log integrated at given poses (e.g. the
   ground-truth poses of a long multi-loop run), for real data without a world.
 """
@@ -25,17 +31,21 @@ from slam_ann.io.log import ScanLog
 SCANS_PER_BATCH = 64
 
 
-def beam_poses(log: ScanLog, poses: np.ndarray | None = None) -> np.ndarray:
-    """``(T, B, 3)`` laser pose at every beam's time: the base pose interpolated at
-    ``stamps[t] + b * time_increment`` (``poses (T, 3)`` at the stamps, default the log's ground
-    truth), composed with the laser mount."""
+def beam_poses(
+    log: ScanLog, poses: np.ndarray | None = None, frames: np.ndarray | None = None
+) -> np.ndarray:
+    """``(F, B, 3)`` laser pose at every beam's time of the scans ``frames (F,)`` (None: all
+    ``T``): the base pose interpolated over the whole log at ``stamps[t] + b * time_increment``
+    (``poses (T, 3)`` at the stamps, default the log's ground truth), composed with the laser
+    mount."""
     base = log.gt_poses if poses is None else np.asarray(poses, dtype=np.float64)
     if base is None:
         raise DataError(
             f"{log.source}: the log has no ground-truth poses (give poses=<trajectory.tum>, or "
             "a log recorded with /ground_truth)"
         )
-    times = log.stamps[:, None] + log.beam_times()[None, :]
+    at_stamps = log.stamps if frames is None else log.stamps[frames]
+    times = at_stamps[:, None] + log.beam_times()[None, :]
     at = interpolate_poses(log.stamps, base, times.reshape(-1)).reshape(*times.shape, 3)
     mount = np.asarray(log.laser.mount, dtype=np.float64)
     return compose(at, mount[None, None, :])
@@ -64,11 +74,22 @@ def _mark_rays(
 
 
 def observed_ground_truth(
-    world, log: ScanLog, resolution: float = 0.05, margin: float = 0.5
+    world,
+    log: ScanLog,
+    resolution: float = 0.05,
+    margin: float = 0.5,
+    frames: np.ndarray | None = None,
+    slam_cfg=None,
 ) -> OccupancyMap:
     """The world's raster where the run's noise-free laser saw it, unknown (NaN) elsewhere.
 
-    ``world``: a ``slam_ann.sim.world.World``; ``log`` must carry ground-truth poses.
+    ``world``: a ``slam_ann.sim.world.World``; ``log`` must carry ground-truth poses; ``frames
+    (P,)``: indices of the scans to cast (None: every scan). Beams, by default: a return within
+    the laser's band marks the cells it crosses and its end; a beam with no return clears up to
+    ``range_max``. With ``slam_cfg`` (a ``GMappingConfig``) the beams follow the RBPF's map update
+    instead (``slam_ann.rbpf.scan.prepare_scan``): only returns up to ``min(max_range,
+    range_max)`` count, cleared up to ``max_urange``, their end marked only when shorter; a beam
+    with no return (the driver's 0.0) marks nothing.
     """
     from slam_ann.sim.raycast import cast_scans
 
@@ -81,23 +102,47 @@ def observed_ground_truth(
     circles = None
     if getattr(world, "circles", None) is not None and len(world.circles):
         circles = torch.as_tensor(world.circles, dtype=torch.float64)
-    for t0 in range(0, log.num_scans, SCANS_PER_BATCH):
-        sub = log.select(slice(t0, t0 + SCANS_PER_BATCH))
-        lp = beam_poses(sub)  # (T, B, 3)
-        ang = lp[..., 2] + sub.angles[None, :]
+    frames = np.arange(log.num_scans) if frames is None else np.asarray(frames, dtype=np.int64)
+    for t0 in range(0, len(frames), SCANS_PER_BATCH):
+        # Beam poses interpolate over the whole log (a spinning head's last beams lie between
+        # this scan and the next one, processed or not).
+        lp = beam_poses(log, frames=frames[t0 : t0 + SCANS_PER_BATCH])  # (F, B, 3)
+        ang = lp[..., 2] + log.angles[None, :]
         dist = cast_scans(
             torch.as_tensor(lp[..., :2]), torch.as_tensor(ang), segments, hi, circles
         ).numpy()
         ok = np.isfinite(dist) & (dist >= lo)
-        # A beam that hits nothing within range still clears space up to range_max.
-        reach = np.where(np.isfinite(dist), dist, hi)
-        keep = ok | ~np.isfinite(dist)
+        if slam_cfg is None:
+            # A beam that hits nothing within range still clears space up to range_max.
+            reach = np.where(np.isfinite(dist), dist, hi)
+            keep = ok | ~np.isfinite(dist)
+            ends = ok
+        else:
+            ok &= dist <= min(slam_cfg.max_range, hi)
+            reach = np.minimum(np.where(ok, dist, 0.0), slam_cfg.max_urange)
+            keep = ok
+            ends = ok & (dist < slam_cfg.max_urange)
         o = lp[..., :2][keep]
         e = o + reach[keep][:, None] * np.stack([np.cos(ang[keep]), np.sin(ang[keep])], 1)
-        _mark_rays(visited, hit, grid, o, e, ok[keep])
+        _mark_rays(visited, hit, grid, o, e, ends[keep])
     known = (visited | hit) & ~np.isnan(raster.occupancy)
     occ = np.where(known, raster.occupancy, np.nan).astype(np.float32)
     return OccupancyMap(occ, grid)
+
+
+def observed_processed_ground_truth(
+    world, log: ScanLog, slam_cfg, resolution: float = 0.05, margin: float = 0.5
+) -> tuple[OccupancyMap, np.ndarray]:
+    """``observed_ground_truth`` from only the scans the RBPF processes under ``slam_cfg`` (a
+    ``GMappingConfig``: its ``linear_update`` / ``angular_update`` / ``temporal_update`` gate on
+    ``log.odom`` and ``log.stamps``), their beams taken as the RBPF's map update takes them (no
+    return: nothing; ``max_range``, ``max_urange``). Returns the truth map and the processed
+    frames ``(P,)``."""
+    from slam_ann.rbpf.gate import processed_frames
+
+    frames = processed_frames(log.odom, log.stamps, slam_cfg)
+    truth = observed_ground_truth(world, log, resolution, margin, frames, slam_cfg)
+    return truth, frames
 
 
 def map_from_poses(

@@ -9,19 +9,25 @@ report.json layout (the contract the evaluate CLI and summaries read)::
 
     {"schema": "slam_ann.eval.report/1", "truth_map": ..., "config": {...}, "conventions": {...},
      "metadata": {...},
+     "ground_truth": {"mode", "source", "cells": {"known", "free", "occupied"}, ...},
      "conditions": {"<condition>": {
          "n_trials": K,
          "mapscore": {"overall": {"mean", "std", "n"}, "free": {...}, "occupied": {...}},
+         "coverage": {"overall": {"mean", "std", "n"}, "free": {...}, "occupied": {...}},
          "loop_closures": {"closed": k, "total": K', "not_applicable": K - K'},
          "ate_rmse": {"mean", "std", "n"}, "occupied_f1": {"mean", "std", "n"},
          "trials": [{"name", "seed", "map_yaml", "mapscore": {"overall", "free", "occupied", ...},
+                     "coverage": {"overall", "free", "occupied", "known_*", "n_*"},
                      "alignment", "occupancy", "ate", "rpe", "relations", "loop_closure",
                      "extra"}, ...]}}}
 
 Conditions are usually ``without_corrector`` and ``with_corrector`` (listed in that order when
 present). ``std`` is the sample standard deviation over trials (ddof 1; ``null`` for one trial);
 NaN values are ``null`` and skipped in the statistics. Map paths are stored relative to the report
-folder.
+folder. ``ground_truth`` says which truth the maps were scored against (``mode``: ``observed``,
+``observed_processed``, ``raster``, ``map``; ``"not recorded"`` in a report made without it), and
+every MapScore comes with its coverage (``slam_ann.eval.coverage``): the fraction of the truth's
+known cells that the estimate knows, which tells a map that is wrong from one that saw less.
 """
 
 from __future__ import annotations
@@ -39,6 +45,7 @@ import numpy as np
 from slam_ann.errors import DataError, LogFormatError, SlamAnnError
 from slam_ann.eval.align import Alignment, align_maps, alignment_from_initial_pose, score_alignment
 from slam_ann.eval.config import EvalConfig
+from slam_ann.eval.coverage import Coverage, coverage
 from slam_ann.eval.loop_closure import LoopClosureResult, loop_closure
 from slam_ann.eval.map_score import (
     MapScore,
@@ -62,6 +69,7 @@ from slam_ann.io.atomic import atomic_path, write_text_atomic
 from slam_ann.trajectory import Trajectory
 
 SCHEMA = "slam_ann.eval.report/1"
+GT_NOT_RECORDED = "not recorded"
 CONDITION_ORDER = ("without_corrector", "with_corrector")
 MAPSCORE_KEYS = ("overall", "free", "occupied")
 # Absolute tolerance when verify_report compares a recomputed MapScore with report.json: the same
@@ -128,6 +136,7 @@ class TrialResult:
     relations: RelativeError | None = None
     loop_closure: LoopClosureResult | None = None
     extra: dict = field(default_factory=dict)
+    coverage: Coverage | None = None
 
     def to_json(self, relative_to: Path | None = None) -> dict:
         """Plain-type dict; ``map_yaml`` relative to ``relative_to`` when given."""
@@ -139,6 +148,7 @@ class TrialResult:
             "seed": self.seed,
             "map_yaml": map_yaml,
             "mapscore": self.mapscore.to_json(),
+            "coverage": _opt_to_json(self.coverage),
             "alignment": _opt_to_json(self.alignment),
             "occupancy": _opt_to_json(self.occupancy),
             "ate": _opt_to_json(self.ate),
@@ -170,6 +180,7 @@ class TrialResult:
             relations=opt("relations", RelativeError),
             loop_closure=opt("loop_closure", LoopClosureResult),
             extra=dict(d.get("extra", {})),
+            coverage=opt("coverage", Coverage),
         )
 
 
@@ -183,6 +194,11 @@ class ConditionResult:
     def mapscore_stats(self) -> dict:
         """``{"overall"|"free"|"occupied": {"mean", "std", "n"}}`` over trials."""
         return {k: _stats(getattr(t.mapscore, k) for t in self.trials) for k in MAPSCORE_KEYS}
+
+    def coverage_stats(self) -> dict:
+        """``{"overall"|"free"|"occupied": {"mean", "std", "n"}}`` of coverage over trials."""
+        cov = [t.coverage for t in self.trials if t.coverage is not None]
+        return {k: _stats(getattr(c, k) for c in cov) for k in MAPSCORE_KEYS}
 
     def loop_closures(self) -> dict:
         """``{"closed": k, "total": K', "not_applicable": n}`` over trials with a criterion."""
@@ -216,6 +232,7 @@ class ConditionResult:
         return {
             "n_trials": len(self.trials),
             "mapscore": self.mapscore_stats(),
+            "coverage": self.coverage_stats(),
             "loop_closures": self.loop_closures(),
             "ate_rmse": self.ate_stats(),
             "occupied_f1": self.f1_stats(),
@@ -235,6 +252,11 @@ def report_conventions(config: EvalConfig) -> dict:
     c.update(
         {
             "maps_from_disk": "map numbers are computed from the saved map_server maps (PGM+YAML)",
+            "coverage": (
+                "fraction of the truth's known (free / occupied) cells that the estimate knows "
+                "(map_server reads it free or occupied), on the truth grid through the same "
+                "alignment as MapScore; per truth class as for MapScore"
+            ),
             "alignment": (
                 "estimate map (SLAM frame = first pose) -> truth frame: exact from the known "
                 "initial pose when given (method initial_pose), else automatic coarse-to-fine "
@@ -284,6 +306,7 @@ class Report:
     conventions: dict = field(default_factory=dict)
     truth_map: str | None = None
     metadata: dict = field(default_factory=dict)
+    ground_truth: dict = field(default_factory=dict)
 
     def ordered_names(self) -> list[str]:
         """Condition names: ``without_corrector``, ``with_corrector`` first, then the others."""
@@ -301,6 +324,7 @@ class Report:
             "config": self.config,
             "conventions": self.conventions,
             "metadata": self.metadata,
+            "ground_truth": self.ground_truth_info(),
             "conditions": {
                 n: self.conditions[n].to_json(relative_to) for n in self.ordered_names()
             },
@@ -324,6 +348,7 @@ class Report:
             conventions=dict(d.get("conventions", {})),
             truth_map=truth,
             metadata=dict(d.get("metadata", {})),
+            ground_truth=dict(d.get("ground_truth") or {}),
         )
 
     @classmethod
@@ -345,6 +370,11 @@ class Report:
             raise LogFormatError(
                 f"{path}: not a slam-ann report ({type(err).__name__}: {err})"
             ) from None
+
+    def ground_truth_info(self) -> dict:
+        """The ground truth's description with its ``mode`` always present (``"not recorded"``
+        for a report made without one)."""
+        return {"mode": GT_NOT_RECORDED, **self.ground_truth}
 
     def eval_config(self) -> EvalConfig:
         """The ``EvalConfig`` stored in the report (defaults if none was stored)."""
@@ -370,6 +400,15 @@ class Report:
         out = ["# SLAM evaluation report", ""]
         if self.truth_map:
             out += [f"Ground-truth map: `{shown(self.truth_map)}`", ""]
+        gt = self.ground_truth_info()
+        cells = gt.get("cells") or {}
+        line = f"Ground-truth mode: `{gt['mode']}`"
+        if cells:
+            line += (
+                f" ({cells.get('known', 0)} known cells: {cells.get('free', 0)} free, "
+                f"{cells.get('occupied', 0)} occupied)"
+            )
+        out += [line, ""]
         for k, v in self.metadata.items():
             out.append(f"- {k}: {v}")
         if self.metadata:
@@ -378,14 +417,17 @@ class Report:
             "## Summary",
             "",
             "| condition | trials | MapScore overall | MapScore free | MapScore occupied "
+            "| coverage overall | coverage free | coverage occupied "
             "| loop closures | ATE RMSE (m) | occupied F1 |",
-            "|---|---|---|---|---|---|---|---|",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for name in self.ordered_names():
             c = self.conditions[name]
             ms = c.mapscore_stats()
             lc = c.loop_closures()
+            cov = c.coverage_stats()
             cells = [name, str(len(c.trials)), *(_pm(ms[k], dec) for k in MAPSCORE_KEYS)]
+            cells += [_pm(cov[k], dec) for k in MAPSCORE_KEYS]
             cells += [
                 f"{lc['closed']}/{lc['total']}" if lc["total"] else "n/a",
                 _pm(c.ate_stats(), dec),
@@ -397,10 +439,11 @@ class Report:
             out += [
                 f"### {name}",
                 "",
-                "| trial | seed | overall | free | occupied | F1 | ATE RMSE (m) | loop closed "
+                "| trial | seed | overall | free | occupied | coverage | coverage free "
+                "| coverage occupied | F1 | ATE RMSE (m) | loop closed "
                 "| align x (m) | align y (m) | align yaw (deg) | align method | align score "
                 "| map |",
-                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
             ]
             for t in self.conditions[name].trials:
                 a = t.alignment
@@ -414,6 +457,10 @@ class Report:
                     t.name,
                     "" if t.seed is None else str(t.seed),
                     *(_fmt(getattr(t.mapscore, k), dec) for k in MAPSCORE_KEYS),
+                    *(
+                        _fmt(None if t.coverage is None else getattr(t.coverage, k), dec)
+                        for k in MAPSCORE_KEYS
+                    ),
                     _fmt(None if t.occupancy is None else t.occupancy.f1, dec),
                     _fmt(None if t.ate is None else t.ate.rmse, dec),
                     loop,
@@ -521,6 +568,7 @@ def evaluate_trial(
     else:
         alignment = align_maps(est_map, truth, config.align, msc)
     score = map_score(est_map, truth, msc, alignment.pose)
+    cov = coverage(est_map, truth, msc, alignment.pose)
     occ = occupancy_metrics(est_map, truth, config.occupancy, msc, alignment.pose)
     ate_res = rpe_res = lc_res = rel_res = None
     tr = config.trajectory
@@ -559,6 +607,7 @@ def evaluate_trial(
         relations=rel_res,
         loop_closure=lc_res,
         extra=dict(extra or {}),
+        coverage=cov,
     )
 
 
@@ -567,8 +616,13 @@ def make_report(
     config: EvalConfig | None = None,
     truth_map=None,
     metadata: dict | None = None,
+    ground_truth: dict | None = None,
 ) -> Report:
-    """A ``Report`` from trial results per condition, with the config and its conventions."""
+    """A ``Report`` from trial results per condition, with the config and its conventions.
+
+    ``ground_truth``: what the maps were scored against, at least ``{"mode": ...}`` (e.g. also
+    ``source`` and ``cells``: ``{"known", "free", "occupied"}`` counts); report.md and report.json
+    print it."""
     config = config or EvalConfig()
     return Report(
         conditions={n: ConditionResult(n, tuple(ts)) for n, ts in conditions.items()},
@@ -576,6 +630,7 @@ def make_report(
         conventions=report_conventions(config),
         truth_map=None if truth_map is None else str(truth_map),
         metadata=dict(metadata or {}),
+        ground_truth=dict(ground_truth or {}),
     )
 
 
@@ -755,8 +810,9 @@ def parse_summary_table(markdown: str) -> dict[str, dict[str, str]]:
 def verify_report(
     report_dir, truth: OccupancyMap | None = None, load_map: MapLoader | None = None
 ) -> list[str]:
-    """Check a written report: each trial's MapScore recomputed from its saved map (with the stored
-    alignment and config) equals report.json, and report.md prints report.json's values.
+    """Check a written report: each trial's MapScore and coverage recomputed from its saved map
+    (with the stored alignment and config) equal report.json, and report.md prints report.json's
+    values.
 
     Returns the mismatches as readable lines (empty when the report is consistent).
     """
@@ -823,4 +879,18 @@ def verify_report(
                         f"{where}: mapscore.{key} {row.get(key)!r} in report.md, "
                         f"{_fmt(stored, dec)!r} in report.json"
                     )
+            if t.coverage is None:
+                problems.append(f"{where}: no coverage in report.json")
+                continue
+            cov = coverage(est, truth, cfg.map_score, pose)
+            if cov != t.coverage:
+                problems.append(
+                    f"{where}: coverage {t.coverage.to_json()} in report.json, {cov.to_json()} "
+                    "from the map"
+                )
+            if row is not None and row.get("coverage") != _fmt(t.coverage.overall, dec):
+                problems.append(
+                    f"{where}: coverage {row.get('coverage')!r} in report.md, "
+                    f"{_fmt(t.coverage.overall, dec)!r} in report.json"
+                )
     return problems
