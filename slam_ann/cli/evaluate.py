@@ -53,8 +53,12 @@ log = logging.getLogger("slam_ann.evaluate")
 
 WITHOUT, WITH = "without_corrector", "with_corrector"
 GT_MODES = ("auto", "observed", "observed_processed", "raster", "map")
-# What gt_mode=auto picks for a world and a log with true poses (README "Ground truth").
-AUTO_OBSERVED_MODE = "observed"
+# What gt_mode=auto picks for a world and a log with true poses. observed_processed: measured on
+# the pipeline's corridor_loop run (lds01 unit 0, 5004 scans, 411 processed, 3 trials x 30
+# particles), 18 % of `observed`'s known cells are cells no map of the run can hold (seen only
+# along no-return beams or between processed scans): coverage 0.781 vs 0.927, and the unknown
+# penalty was 2/3 of the free-cell MapScore error (README "Ground truth").
+AUTO_OBSERVED_MODE = "observed_processed"
 ALIGNMENTS = ("auto", "poses", "identity", "automatic")
 OBJECTIVES = ("mapscore", "free", "occupied", "f1", "ate")
 GT_MAP = "gt_map.yaml"
@@ -78,9 +82,10 @@ class EvaluateAppConfig:
     """``slam-ann-evaluate``'s configuration (``configs/evaluate.yaml``).
 
     ``input``: the log (ROS 1/2 bag, CARMEN); ``gt``: a map_server YAML or a world (built-in name
-    or map YAML) to score against; ``gt_mode``: ``auto`` (a world name: ``observed`` when the log
-    has ground-truth poses, else ``raster``; a YAML: ``map``), ``observed`` (the world restricted to
-    what a noise-free laser saw along the log's true poses, every scan), ``observed_processed``
+    or map YAML) to score against; ``gt_mode``: ``auto`` (a world name: ``observed_processed``
+    when the log has ground-truth poses, else ``raster``; a YAML: ``map``), ``observed`` (the
+    world restricted to what a noise-free laser saw along the log's true poses, every scan, a
+    no-return beam clearing to ``range_max``), ``observed_processed``
     (the same from only the scans the RBPF processes under ``slam``'s update gate:
     ``slam_ann.rbpf.gate.processed_frames``), ``raster`` (the world's full raster) or ``map``
     (read the YAML as the truth); ``gt_resolution`` / ``gt_margin`` (m): the grid of a

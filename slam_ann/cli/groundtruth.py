@@ -2,6 +2,8 @@
 
     slam-ann-groundtruth method=world world=<name|map.yaml> out=<dir>
     slam-ann-groundtruth method=observed world=<name|map.yaml> input=<bag> out=<dir>
+    slam-ann-groundtruth method=observed_processed world=<name|map.yaml> input=<bag> [slam=lds01] \
+        out=<dir>
     slam-ann-groundtruth method=poses input=<bag|log> [poses=<trajectory.tum>] out=<dir>
     slam-ann-groundtruth method=slam input=<long multi-loop bag|log> slam.particles=100 out=<dir>
 
@@ -12,6 +14,9 @@ a world alone, ``poses`` for a log with true poses (or ``poses=``), else ``slam`
 - ``observed``: the world's raster restricted to the cells a noise-free laser saw from the log's
   true poses (``slam_ann.eval.groundtruth.observed_ground_truth``): what a map of that run could
   know, the default truth of ``slam-ann-evaluate gt=<world>``;
+- ``observed_processed``: the same from only the scans the RBPF processes under ``slam``'s update
+  gate, each beam as its map update uses it (no return: nothing;
+  ``slam_ann.eval.groundtruth.observed_processed_ground_truth``): what the SLAM map can hold;
 - ``poses``: the log's scans integrated at known poses (the log's ground truth or a TUM file)
   with GMapping's map update (``map_from_poses``);
 - ``slam``: as the paper built its reference map: the best particle's map of the RBPF on a long
@@ -44,7 +49,8 @@ from slam_ann.sim.config import MAP_WORLD, WorldConfig
 
 log = logging.getLogger("slam_ann.groundtruth")
 
-METHODS = ("auto", "world", "observed", "poses", "slam")
+METHODS = ("auto", "world", "observed", "observed_processed", "poses", "slam")
+OBSERVED = ("observed", "observed_processed")
 # The world option a map path is loaded over (see normalise_world_overrides).
 CARRIER_WORLD = "turtlebot3_world"
 
@@ -77,8 +83,8 @@ class GroundTruthAppConfig:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ConfigError(f"method must be one of {list(METHODS)}, got {self.method!r}")
-        needs_world = self.method in ("world", "observed")
-        needs_input = self.method in ("observed", "poses", "slam")
+        needs_world = self.method in ("world", *OBSERVED)
+        needs_input = self.method in (*OBSERVED, "poses", "slam")
         if needs_world and self.world is None:
             raise ConfigError(f"method={self.method} needs world=<name|map.yaml>")
         if needs_input and not self.input:
@@ -128,7 +134,11 @@ def build_ground_truth(cfg: GroundTruthAppConfig) -> tuple[OccupancyMap, dict, o
     result for ``method=slam`` (else None)."""
     import torch
 
-    from slam_ann.eval.groundtruth import map_from_poses, observed_ground_truth
+    from slam_ann.eval.groundtruth import (
+        map_from_poses,
+        observed_ground_truth,
+        observed_processed_ground_truth,
+    )
     from slam_ann.io.open import open_log
     from slam_ann.rbpf.result import gmapping_trinary
     from slam_ann.sim.world import load_world
@@ -143,7 +153,7 @@ def build_ground_truth(cfg: GroundTruthAppConfig) -> tuple[OccupancyMap, dict, o
         "input": cfg.input,
     }
     result = None
-    if method in ("world", "observed"):
+    if method in ("world", *OBSERVED):
         world = load_world(cfg.world)  # a WorldConfig: built-in, corridor parameters or map
         info["source"] = f"world {world.name} ({world.source})"
         if method == "world":
@@ -151,10 +161,17 @@ def build_ground_truth(cfg: GroundTruthAppConfig) -> tuple[OccupancyMap, dict, o
         else:
             if scan_log.gt_poses is None:
                 raise DataError(
-                    f"{scan_log.source}: method=observed needs ground-truth poses in the log; "
+                    f"{scan_log.source}: method={method} needs ground-truth poses in the log; "
                     "use method=world"
                 )
-            truth = observed_ground_truth(world, scan_log, cfg.world.resolution, cfg.world.margin)
+            res, margin = cfg.world.resolution, cfg.world.margin
+            if method == "observed":
+                truth = observed_ground_truth(world, scan_log, res, margin)
+            else:
+                truth, frames = observed_processed_ground_truth(
+                    world, scan_log, cfg.slam, res, margin
+                )
+                info["processed_scans"] = int(len(frames))
     elif method == "poses":
         poses, where = _known_poses(cfg, scan_log)
         info["source"] = f"{scan_log.source} integrated at {where}"

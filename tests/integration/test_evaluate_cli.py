@@ -127,6 +127,16 @@ def test_evaluate_writes_the_contract_and_a_consistent_report(bag, corrector, tm
         assert c["ate_rmse"]["n"] == 2
     assert len(list((out / "figures").glob("*.png"))) == 5
     assert list((out / "tensorboard").iterdir())
+    # Every report states its ground-truth mode and the coverage next to each MapScore.
+    md = (out / "report.md").read_text()
+    assert data["ground_truth"]["mode"] == "observed_processed"
+    assert data["ground_truth"]["cells"]["known"] == int(np.isfinite(truth.occupancy).sum())
+    assert "Ground-truth mode: `observed_processed`" in md
+    for cond in CONDITIONS:
+        cov = data["conditions"][cond]["coverage"]["overall"]["mean"]
+        assert 0.5 < cov <= 1.0
+        assert all(t["coverage"]["n_overall"] == data["ground_truth"]["cells"]["known"]
+                   for t in data["conditions"][cond]["trials"])  # fmt: skip
     # The acceptance check: report.md == report.json == recomputation from the saved maps.
     assert verify_report(out) == []
     assert verify_report(out, truth=truth) == []
@@ -169,7 +179,15 @@ def test_ground_truth_modes_and_alignment(bag, tmp_path):
     cfg = _config([f"input={bag}", "gt=turtlebot3_world", *TINY])
     observed, info = resolve_ground_truth(cfg, log)
     raster, info_r = resolve_ground_truth(replace(cfg, gt_mode="raster"), log)
-    assert info["mode"] == "observed" and info_r["mode"] == "raster"
+    assert info["mode"] == "observed_processed" and info_r["mode"] == "raster"
+    assert info["cells"]["known"] == int(np.isfinite(observed.occupancy).sum())
+    every, info_o = resolve_ground_truth(replace(cfg, gt_mode="observed"), log)
+    assert info_o["mode"] == "observed"
+    # The processed scans' returns see a subset of what every scan saw.
+    sub = np.isfinite(observed.occupancy)
+    assert (
+        np.isfinite(every.occupancy)[sub].all() and sub.sum() < np.isfinite(every.occupancy).sum()
+    )
     assert observed.grid == raster.grid
     known = np.isfinite(observed.occupancy)
     # Observed cells keep the raster's value; the raster knows every cell.
@@ -184,7 +202,10 @@ def test_ground_truth_modes_and_alignment(bag, tmp_path):
     # A map YAML is read as it is.
     truth, info_m = resolve_ground_truth(replace(cfg, gt=str(bag.parent / "gt_map.yaml")), log)
     assert info_m["mode"] == "map" and truth.grid == raster.grid
-    # The simulated odometry starts at the true pose: the odometry -> truth transform is identity.
+    # The simulated odometry starts at the true pose: the odometry -> truth transform is identity
+    # (read at the scan stamps: time_offset=auto finds no significant lag in a simulated bag,
+    # -0.012 s raw against a standard error of 0.013 s, and applies 0.0).
+    assert log.meta["time_offset"]["applied"] is False
     np.testing.assert_allclose(odometry_to_truth(log), [0.0, 0.0, 0.0], atol=1e-9)
     shifted = replace(log, odom=log.odom + np.array([1.0, -2.0, 0.0]))
     np.testing.assert_allclose(odometry_to_truth(shifted)[:2], [-1.0, 2.0], atol=1e-9)

@@ -76,6 +76,32 @@ def test_world_raster_and_observed(run_dir, tmp_path):
     assert 500 < known.sum() < np.isfinite(want.occupancy).sum()
 
 
+def test_observed_processed_uses_the_slam_gate(run_dir, tmp_path):
+    from slam_ann.eval.groundtruth import observed_processed_ground_truth
+    from slam_ann.rbpf.presets import slam_config
+
+    out = tmp_path / "op"
+    _groundtruth(
+        [
+            "method=observed_processed",
+            "world=turtlebot3_world",
+            f"input={run_dir / 'bag'}",
+            f"out={out}",
+        ]
+    )
+    doc = _doc(out)
+    log = open_log(run_dir / "bag")
+    assert doc["method"] == "observed_processed"
+    assert 1 < doc["processed_scans"] < log.num_scans
+    world = load_world("turtlebot3_world")
+    exact, frames = observed_processed_ground_truth(world, log, slam_config("lds01"), 0.05, 0.5)
+    assert len(frames) == doc["processed_scans"]
+    got = read_map(out / "gt_map.yaml")
+    np.testing.assert_array_equal(got.occupancy, exact.occupancy)
+    every = observed_ground_truth(world, log, 0.05, 0.5)
+    assert np.isfinite(got.occupancy).sum() < np.isfinite(every.occupancy).sum()
+
+
 def test_poses_from_the_log_and_from_a_tum_file(run_dir, tmp_path):
     log = open_log(run_dir / "bag")
     out = tmp_path / "p"
