@@ -17,7 +17,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from slam_ann.cli.common import cli_entry, register_schema, run_app, to_object
+from slam_ann.cli.common import register_schema, run_app, to_object
 from slam_ann.errors import ConfigError
 from slam_ann.io.config import InputConfig
 from slam_ann.rbpf.config import GMappingConfig
@@ -113,9 +113,12 @@ def run_slam(cfg: SlamAppConfig):
 
 
 def write_tensorboard(result, log_dir: Path) -> None:
-    """Per-scan Neff, best weight, match score and resampling of trial 0, and every trial's map."""
-    import numpy as np
+    """Per-scan Neff, best weight, match score and resampling of trial 0, and every trial's map
+    (as the map preview's uint8 pixels: a float image of a building-sized map held over 100 MiB
+    in TensorBoard's conversion)."""
     from torch.utils.tensorboard import SummaryWriter
+
+    from slam_ann.io.map_server import PREVIEW_MAX_PIXELS, preview_pixels
 
     writer = SummaryWriter(str(log_dir))
     try:
@@ -126,14 +129,12 @@ def write_tensorboard(result, log_dir: Path) -> None:
             writer.add_scalar("slam/resampled", float(rec.resampled[0]), i)
             writer.add_scalar("slam/hill_climb_rounds", rec.rounds, i)
         for k in range(result.trials):
-            occ = result.trinary_map(k).occupancy
-            img = np.where(np.isnan(occ), 0.5, 1.0 - occ)[::-1].astype(np.float32)
-            writer.add_image(f"map/trial_{k}", img[None], 0)
+            img, _ = preview_pixels(result.trinary_map(k).occupancy, PREVIEW_MAX_PIXELS)
+            writer.add_image(f"map/trial_{k}", img[::-1].copy(), 0, dataformats="HW")
     finally:
         writer.close()
 
 
-@cli_entry
 @hydra.main(version_base=None, config_path="pkg://configs", config_name="slam_app")
 @run_app
 def main(cfg: DictConfig) -> None:

@@ -236,7 +236,23 @@ def map_pixels(
     stores them."""
     if mode not in MODES:
         raise DataError(f"map mode must be one of {list(MODES)}, got {mode!r}")
-    p = occ_map.occupancy.astype(np.float64)
+    occ = occ_map.occupancy
+    # A block of rows at a time: float64 temporaries of a whole building-sized map cost more
+    # than the SLAM run that made it.
+    rows = max(1, MAP_PIXEL_BLOCK_CELLS // max(1, occ.shape[1]))
+    out = np.empty(occ.shape, dtype=np.uint8)
+    for r0 in range(0, occ.shape[0], rows):
+        out[r0 : r0 + rows] = _pixels(occ[r0 : r0 + rows], mode, occupied_thresh, free_thresh)
+    return out[::-1]
+
+
+# Cells converted per block by map_pixels (4 Mi cells: 32 MiB of float64 temporaries at most).
+MAP_PIXEL_BLOCK_CELLS = 1 << 22
+
+
+def _pixels(occ: np.ndarray, mode: str, occupied_thresh: float, free_thresh: float):
+    """``map_pixels`` for a block of rows, in the map's row order (row 0 = bottom)."""
+    p = occ.astype(np.float64)
     known = ~np.isnan(p)
     if mode == "trinary":
         pix = np.full(p.shape, PIXEL_UNKNOWN, dtype=np.uint8)
@@ -253,7 +269,7 @@ def map_pixels(
     else:
         pct = np.rint(np.clip(np.nan_to_num(p), 0, 1) * PERCENT)
         pix = np.where(known, pct, RAW_UNKNOWN).astype(np.uint8)
-    return pix[::-1]
+    return pix
 
 
 def write_map(
