@@ -4,10 +4,12 @@
     python benchmarks/lag.py --no-sim             # the CARMEN logs only
     python benchmarks/lag.py --sim-dir runs/lag   # keep the simulated bags there
 
-For each log: the estimate (s, sign of ``input_opts.time_offset``), its diagnostics
-(``ScanLog.meta["time_offset"]``), the estimator's own time and the whole read's time. Simulated
-bags (``slam-ann-simulate``, seed 0) have no lag: the estimate should be within 0.02 s of 0. The
-MIT CSAIL log should give about -0.1 s (datasets/README.md). The Intel log here is GMapping's
+For each log: the raw estimate (s, sign of ``input_opts.time_offset``), its standard error, the
+value applied (the estimate when ``|estimate| > z * standard error``, else 0.0; LagOptions), its
+diagnostics (``ScanLog.meta["time_offset"]``), the estimator's own time and the whole read's
+time; one line per log on stderr, then the JSON on stdout. Simulated bags (``slam-ann-simulate``,
+seed 0) have no lag: the estimate should be within 0.02 s of 0 and 0.0 applied. The MIT CSAIL
+log should give about -0.1 s (datasets/README.md), applied. The Intel log here is GMapping's
 corrected output: its poses are scan-matched, not odometry, so what it shows is GMapping's own
 pose timing, not a sensor lag.
 """
@@ -45,11 +47,29 @@ def measure(path: Path, drop_out_of_order: bool = False) -> dict:
     return {
         "scans": log.num_scans,
         "duration_s": round(log.duration, 1),
-        "estimate_s": meta.pop("value_s"),
+        "estimate_s": meta.pop("best_s"),
+        "standard_error_s": meta.pop("standard_error_s"),
+        "applied_s": meta.pop("value_s"),
+        "applied": meta.pop("applied"),
         "estimator_s": meta.pop("seconds"),
         "read_s": time.perf_counter() - t0,
         **meta,
     }
+
+
+def _line(name: str, row: dict) -> str:
+    """One line: raw estimate, standard error, applied value (s)."""
+    if "skipped" in row:
+        return f"{name:28s} skipped: {row['skipped']}"
+
+    def s(v):
+        return "     n/a" if v is None else f"{v:+.4f}"
+
+    return (
+        f"{name:28s} estimate {s(row['estimate_s'])} s  standard error {s(row['standard_error_s'])}"
+        f" s  applied {s(row['applied_s'])} s  ({row['informative_pairs']} informative pairs, "
+        f"{row['blocks']} blocks){'' if row['fallback'] is None else '; ' + row['fallback']}"
+    )
 
 
 def main() -> None:
@@ -86,6 +106,8 @@ def main() -> None:
                     )
                 sim_s = time.perf_counter() - t0
                 report[f"sim_{world}_{sensor}"] = {**measure(out / "bag"), "simulate_s": sim_s}
+    for name, row in report.items():
+        print(_line(name, row), file=sys.stderr)
     print(json.dumps(report, indent=2))
 
 

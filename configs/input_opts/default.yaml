@@ -12,8 +12,9 @@ topics:
   world_frame: map
 nonfinite: error        # error | invalid (NaN/inf/negative ranges -> 0.0, as the LDS-01 driver)
 # s, odometry lag: scan t gets the odometry at stamps[t] + time_offset; auto estimates it from the
-# log (slam_ann.io.lag; measured by benchmarks/lag.py: simulated bags, which have no lag, within
-# 0.015 s of 0, the MIT CSAIL log -0.128 s); a number turns estimation off
+# log (slam_ann.io.lag) and applies it only when |estimate| > lag.z standard errors (else 0.0;
+# measured by benchmarks/lag.py: simulated bags, which have no lag, raw -0.020..+0.007 s, applied
+# 0.0; the MIT CSAIL log -0.127 s +- 0.013 s, applied); a number turns estimation off
 time_offset: auto
 laser_profile: null     # null: the profile the bag recorded, else "unknown"
 carmen:
@@ -34,3 +35,9 @@ lag:                    # time_offset=auto (slam_ann.io.lag.LagOptions says why 
   min_peak: 0.3         # skip scan pairs whose histograms correlate less
   min_informative_pairs: 20  # fewer pairs showing a rotation-rate change: use 0.0, warn
   window_s: 60.0        # s, per-window estimates (their spread is reported)
+  z: 3.0                # apply the estimate when |estimate| > z * standard error, else 0.0
+  systematic_s: 0.0125  # s, estimator bias floor added to the bootstrap error (no-lag bags' RMS)
+  block_s: 5.0          # s, bootstrap blocks of informative pairs (about one turn)
+  bootstrap_samples: 200
+  bootstrap_seed: 0     # fixed: the same log gives the same record
+  min_blocks: 4         # fewer blocks with informative pairs: 0.0

@@ -18,7 +18,10 @@ right offset. ``estimate_time_offset`` therefore
    peak costs linearly, and the minimum does not move with the loss scale: on CSAIL -0.13 s for
    every scale from 0.25 to 4 deg, where a bounded Geman-McClure loss moved from -0.10 to -0.14 s
    with its scale);
-3. takes the best candidate and refines it by a parabola through it and its two neighbours.
+3. takes the best candidate and refines it by a parabola through it and its two neighbours;
+4. applies it only when it is distinguishable from 0: ``|estimate| > z * standard error``, the
+   standard error a block bootstrap over the informative scan pairs plus the estimator's
+   measured bias floor (``LagOptions``); else 0.0 is applied and the raw estimate is recorded.
 
 The sign is that of ``InputConfig.time_offset``: the pose of scan ``t`` is the odometry at
 ``stamps[t] + time_offset`` (CSAIL: about -0.1 s). Pure numpy; a few tens of milliseconds on the
@@ -66,6 +69,31 @@ class LagOptions:
     ``min_informative_pairs``: below this many pairs whose odometry increment changes with the
     offset, the log cannot show a lag and 0.0 is used (with a warning). ``window_s`` (s): the log
     is also split into windows of this length, each estimated alone; their spread is reported.
+
+    Significance (is the estimate distinguishable from 0?): the standard error of the minimum is
+    a block bootstrap over the informative pairs: the pairs are grouped into blocks of
+    ``block_s`` (s; one turn's start or stop gives several neighbouring pairs whose errors are
+    not independent, so they are resampled together), ``bootstrap_samples`` resamples of the
+    blocks (with replacement, seeded by ``bootstrap_seed``: the same log gives the same record)
+    are minimised like the whole log, and the standard error is half the 15.9..84.1 % spread of
+    their minima. The estimate is applied only when ``|estimate| > z * standard error`` and at
+    least ``min_blocks`` blocks hold informative pairs; otherwise 0.0 is used (INFO). The
+    standard error adds ``systematic_s`` in quadrature to the bootstrap's: the estimator's own bias,
+    which no resampling of one log shows. Measured (benchmarks/lag.py, seed 0): the no-lag
+    simulated bags estimate -0.0196 s (corridor_loop lds01), +0.0074 s (corridor_loop gazebo),
+    -0.0088 s (turtlebot3_world lds01), -0.0114 s (turtlebot3_world gazebo) and -0.0121 s (the
+    60-s turtlebot3_world gazebo bag of tests/integration), with bootstrap errors of only
+    0.002..0.008 s; the same offsets come back when the *true* poses replace the odometry, so they
+    are the histogram rotations' bias, not odometry error, and grow significant on a long enough
+    log. ``systematic_s`` = 0.0125 s is their RMS. ``z`` = 3: every no-lag bag then stays below
+    1.5 standard errors, and CSAIL (-0.127 s, bootstrap 0.004 s, 80 blocks) is 9.6 above; lags
+    injected into the simulated bags' odometry (-0.1, +0.07 s) are applied on every bag with
+    enough blocks; the price is that a lag below about 0.04 s is not applied. ``block_s`` = 5 s:
+    about one turn-in-place of a Turtlebot3 (start, turn, stop). ``min_blocks`` = 4: the
+    corridor_loop routes (four corners in 900 s) give 4-5 blocks and a clearly estimated
+    injected lag (-0.099 / -0.117 s for -0.1 s); fewer blocks leave a bootstrap without a spread
+    (3 blocks have 10 distinct resamples). ``bootstrap_samples`` = 200: a percentile spread to a
+    few per cent, in about 10 ms on CSAIL.
     """
 
     search_s: float = 0.3
@@ -80,6 +108,12 @@ class LagOptions:
     min_peak: float = 0.3
     min_informative_pairs: int = 20
     window_s: float = 60.0
+    z: float = 3.0  # applied when |estimate| > z * standard error (no-lag bags: below 1.5)
+    systematic_s: float = 0.0125  # s, RMS of the no-lag simulated bags' estimates (bias floor)
+    block_s: float = 5.0  # s, bootstrap block: about one turn-in-place (start, turn, stop)
+    bootstrap_samples: int = 200
+    bootstrap_seed: int = 0
+    min_blocks: int = 4  # corridor_loop's four corners give 4-5 blocks
 
     def __post_init__(self) -> None:
         positive = (
@@ -93,6 +127,8 @@ class LagOptions:
             "max_gap_s",
             "huber_deg",
             "window_s",
+            "z",
+            "block_s",
         )
         for name in positive:
             value = getattr(self, name)
@@ -109,25 +145,48 @@ class LagOptions:
                 "input_opts.lag.min_informative_pairs must be >= 3 (a parabola needs three), got "
                 f"{self.min_informative_pairs}"
             )
+        if not (math.isfinite(self.systematic_s) and self.systematic_s >= 0):
+            raise ConfigError(
+                f"input_opts.lag.systematic_s must be a number >= 0, got {self.systematic_s!r}"
+            )
+        for name, least in (("bootstrap_samples", 10), ("min_blocks", 3)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < least:
+                raise ConfigError(
+                    f"input_opts.lag.{name} must be an integer >= {least}, got {value!r}"
+                )
+        if isinstance(self.bootstrap_seed, bool) or not isinstance(self.bootstrap_seed, int):
+            raise ConfigError(
+                f"input_opts.lag.bootstrap_seed must be an integer, got {self.bootstrap_seed!r}"
+            )
 
 
 @dataclass(frozen=True)
 class LagEstimate:
     """What ``estimate_time_offset`` found.
 
-    ``value_s``: the offset to use (s; sign of ``InputConfig.time_offset``). ``best_s``: the
-    refined minimum of the objective (equal to ``value_s``; None with a ``fallback``).
+    ``value_s``: the offset applied (s; sign of ``InputConfig.time_offset``): ``best_s`` when
+    ``applied``, else 0.0. ``best_s``: the raw estimate, the refined minimum of the objective
+    (None when the log could not be scored). ``standard_error_s``: its standard error,
+    ``bootstrap_error_s`` (the block bootstrap's) and ``LagOptions.systematic_s`` added in
+    quadrature (both None with fewer than two blocks or no estimate); ``blocks``: blocks of
+    informative pairs. ``applied``: the estimate is significant
+    (``|best_s| > z * standard_error_s``, at least ``min_blocks`` blocks; ``LagOptions``) and used.
     ``pairs``: scan pairs scored; ``informative_pairs``: those whose odometry increment depends on
     the offset. ``cost_best`` / ``cost_zero``: mean Huber loss (rad) at the estimate and at
-    offset 0 (None with a ``fallback``).
+    offset 0 (None without an estimate).
     ``at_bound``: the minimum lies on the edge of the search range (the lag may be larger).
     ``window_s_values``: per-window estimates; ``window_median_s`` / ``window_mad_s`` their median
     and median absolute deviation (None with fewer than two windows). ``fallback``: why 0.0 was
-    used instead of an estimate (None when the estimate is used). ``seconds``: time taken.
+    used instead of an estimate (None when the estimate is applied). ``seconds``: time taken.
     """
 
     value_s: float
     best_s: float | None
+    standard_error_s: float | None
+    bootstrap_error_s: float | None
+    blocks: int
+    applied: bool
     pairs: int
     informative_pairs: int
     cost_best: float | None
@@ -310,6 +369,10 @@ def estimate_time_offset(
         return LagEstimate(
             value_s=0.0,
             best_s=None,
+            standard_error_s=None,
+            bootstrap_error_s=None,
+            blocks=0,
+            applied=False,
             pairs=pairs,
             informative_pairs=informative_pairs,
             cost_best=None,
@@ -383,9 +446,28 @@ def estimate_time_offset(
             best,
             options.search_s,
         )
+    boot, blocks = _bootstrap_standard_error(cost, when, candidates, options)
+    se = None if boot is None else math.hypot(boot, options.systematic_s)
+    fallback = None
+    if blocks < options.min_blocks or se is None:
+        fallback = (
+            f"the informative scan pairs fall in only {blocks} blocks of {options.block_s:g} s "
+            f"(need {options.min_blocks}, input_opts.lag.min_blocks)"
+        )
+    elif not abs(best) > options.z * se:
+        fallback = (
+            f"the estimate {best:+.4f} s is within {options.z:g} standard errors "
+            f"({se:.4f} s) of 0 (input_opts.lag.z)"
+        )
+    if fallback is not None:
+        log.info("time_offset=auto: %s; using 0.0 s", fallback)
     return LagEstimate(
-        value_s=best,
+        value_s=best if fallback is None else 0.0,
         best_s=best,
+        standard_error_s=se,
+        bootstrap_error_s=boot,
+        blocks=blocks,
+        applied=fallback is None,
         pairs=int(use.sum()),
         informative_pairs=n_inf,
         cost_best=float(np.interp(best, candidates, total)),
@@ -394,9 +476,35 @@ def estimate_time_offset(
         window_s_values=per_window,
         window_median_s=med,
         window_mad_s=mad,
-        fallback=None,
+        fallback=fallback,
         seconds=time.perf_counter() - t_start,
     )
+
+
+def _bootstrap_standard_error(
+    cost: np.ndarray, when: np.ndarray, candidates: np.ndarray, options: LagOptions
+) -> tuple[float | None, int]:
+    """Block-bootstrap standard error (s) of the minimum of ``cost (C, P).mean(axis=1)`` over
+    ``candidates (C,)``, the informative pairs taken at times ``when (P,)`` s (increasing), and the
+    number of blocks of ``block_s`` that hold pairs. None with fewer than two blocks."""
+    index = np.floor((when - when[0]) / options.block_s).astype(np.int64)
+    _, block = np.unique(index, return_inverse=True)
+    nb = int(block.max()) + 1
+    if nb < 2:
+        return None, nb
+    sums = np.zeros((nb, cost.shape[0]))
+    np.add.at(sums, block, cost.T)
+    counts = np.bincount(block, minlength=nb).astype(np.float64)
+    rng = np.random.default_rng(options.bootstrap_seed)
+    draw = rng.multinomial(nb, np.full(nb, 1.0 / nb), size=options.bootstrap_samples)  # (S, nb)
+    totals = (draw @ sums) / (draw @ counts)[:, None]  # (S, C) mean loss of each resample
+    i = np.clip(np.argmin(totals, axis=1), 1, len(candidates) - 2)
+    rows = np.arange(len(i))
+    off = _parabola_vertex(totals[rows, i - 1], totals[rows, i], totals[rows, i + 1])
+    inner = np.argmin(totals, axis=1) == i  # a minimum on the edge is taken as it is
+    minima = candidates[np.argmin(totals, axis=1)] + np.where(inner, off * options.step_s, 0.0)
+    lo, hi = np.percentile(minima, [15.87, 84.13])
+    return float(0.5 * (hi - lo)), nb
 
 
 def resolve_time_offset(
@@ -424,12 +532,16 @@ def resolve_time_offset(
         stamps, ranges, valid, angles, odom_stamps, odom_yaw, beam_times, options
     )
     log.info(
-        "%s: time_offset=auto: %+.4f s (scan t takes the odometry at its stamp %+.4f s; %d "
-        "informative scan pairs, window median %s, MAD %s; %.2f s)%s",
+        "%s: time_offset=auto: %+.4f s applied (scan t takes the odometry at its stamp %+.4f s; "
+        "estimate %s, standard error %s, %d informative scan pairs in %d blocks, window median "
+        "%s, MAD %s; %.2f s)%s",
         source,
         est.value_s,
         est.value_s,
+        "n/a" if est.best_s is None else f"{est.best_s:+.4f} s",
+        "n/a" if est.standard_error_s is None else f"{est.standard_error_s:.4f} s",
         est.informative_pairs,
+        est.blocks,
         "n/a" if est.window_median_s is None else f"{est.window_median_s:+.4f} s",
         "n/a" if est.window_mad_s is None else f"{est.window_mad_s:.4f} s",
         est.seconds,

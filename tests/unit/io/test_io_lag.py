@@ -91,10 +91,47 @@ def test_injected_lag_is_recovered(kind, lag):
     kw = {} if kind == "carmen" else {"beams": 360, "fov": 2 * math.pi, "odom_rate": 30.0}
     stamps, ranges, angles, o_st, odom = synthetic(lag, seed=3, **kw)
     est = estimate_time_offset(stamps, ranges, ranges > 0, angles, o_st, odom[:, 2])
-    assert est.fallback is None and not est.at_bound
-    assert abs(est.value_s - lag) <= SYNTHETIC_TOL_S, est
+    assert not est.at_bound
+    assert abs(est.best_s - lag) <= SYNTHETIC_TOL_S, est
+    # a lag is applied, no lag is not (the significance rule, see test_significance_rule)
+    assert est.applied == (lag != 0.0) and (est.fallback is None) == est.applied
+    assert est.value_s == (est.best_s if est.applied else 0.0)
     assert est.cost_best < est.cost_zero or lag == 0.0
     assert est.informative_pairs > 500 and len(est.window_s_values) == 2
+
+
+@pytest.mark.parametrize("kind", ["carmen", "bag"])
+def test_significance_rule(kind, caplog):
+    # |estimate| > z * standard error applies it; the standard error is the block bootstrap's and
+    # LagOptions.systematic_s in quadrature, so on these noise-free synthetic logs about 0.0125 s
+    kw = {} if kind == "carmen" else {"beams": 360, "fov": 2 * math.pi, "odom_rate": 30.0}
+    opts = LagOptions()
+    for seed in (0, 1):
+        stamps, ranges, angles, o_st, odom = synthetic(0.0, seed=seed, **kw)
+        with caplog.at_level(logging.INFO, logger="slam_ann.io.lag"):
+            flat = estimate_time_offset(stamps, ranges, ranges > 0, angles, o_st, odom[:, 2])
+        assert not flat.applied and flat.value_s == 0.0
+        assert abs(flat.best_s) <= SYNTHETIC_TOL_S and flat.blocks >= opts.min_blocks
+        assert opts.systematic_s <= flat.standard_error_s < 2 * opts.systematic_s
+        assert flat.bootstrap_error_s <= flat.standard_error_s
+        assert "standard errors" in flat.fallback and "using 0.0 s" in caplog.text
+        meta = flat.to_meta()
+        assert meta["applied"] is False and meta["value_s"] == 0.0 and meta["best_s"] is not None
+        json.dumps(meta, allow_nan=False)
+        stamps, ranges, angles, o_st, odom = synthetic(-0.12, seed=seed, **kw)
+        lagged = estimate_time_offset(stamps, ranges, ranges > 0, angles, o_st, odom[:, 2])
+        assert lagged.applied and lagged.fallback is None and lagged.value_s == lagged.best_s
+        assert abs(lagged.value_s + 0.12) <= SYNTHETIC_TOL_S
+        assert abs(lagged.best_s) > opts.z * lagged.standard_error_s
+    # the same log gives the same record (seeded bootstrap), and the knobs act as documented
+    again = estimate_time_offset(stamps, ranges, ranges > 0, angles, o_st, odom[:, 2])
+    assert again.standard_error_s == lagged.standard_error_s
+    strict = LagOptions(z=lagged.best_s / -lagged.standard_error_s + 0.1)
+    no = estimate_time_offset(stamps, ranges, ranges > 0, angles, o_st, odom[:, 2], None, strict)
+    assert not no.applied and no.value_s == 0.0 and no.best_s == lagged.best_s
+    few = LagOptions(min_blocks=lagged.blocks + 1)
+    no = estimate_time_offset(stamps, ranges, ranges > 0, angles, o_st, odom[:, 2], None, few)
+    assert not no.applied and "min_blocks" in no.fallback
 
 
 def test_spinning_head_is_timed_at_its_mid_sweep():
@@ -120,7 +157,7 @@ def test_no_rotation_falls_back_to_zero_with_a_warning(caplog):
     ranges = raycast(poses, angles)
     with caplog.at_level(logging.WARNING, logger="slam_ann.io.lag"):
         est = estimate_time_offset(stamps, ranges, ranges > 0, angles, stamps + 0.1, poses[:, 2])
-    assert est.value_s == 0.0 and est.best_s is None
+    assert est.value_s == 0.0 and est.best_s is None and not est.applied
     assert "rotation rate changes" in est.fallback and "using 0.0 s" in caplog.text
     json.dumps(est.to_meta(), allow_nan=False)  # no NaN in what lands in slam.json
 
@@ -143,6 +180,7 @@ def test_carmen_reader_estimates_applies_and_records_the_lag(tmp_path, caplog):
         log = read_carmen(path, time_offset="auto")
     meta = log.meta["time_offset"]
     assert meta["mode"] == "auto" and abs(meta["value_s"] - lag) <= SYNTHETIC_TOL_S
+    assert meta["applied"] and meta["value_s"] == meta["best_s"]
     assert "time_offset=auto" in caplog.text and str(path) in caplog.text
     # the odometry is the raw stream re-interpolated at the estimate (the FLASER poses as written)
     raw = read_carmen(path, time_offset=0.0)
@@ -157,7 +195,7 @@ def test_csail_slice_lag(data_dir):
     # the first 64 s of the CSAIL log; the full log's seven 60-s windows estimate -0.111..-0.141 s
     log = read_carmen(data_dir / "mit-csail-300.clf.gz", time_offset="auto")
     meta = log.meta["time_offset"]
-    assert meta["fallback"] is None
+    assert meta["fallback"] is None and meta["applied"]  # -0.141 s, standard error 0.015 s
     assert -0.16 <= meta["value_s"] <= -0.10, meta
 
 
@@ -168,6 +206,8 @@ def test_full_csail_log_lag_is_a_tenth_of_a_second():
     meta = log.meta["time_offset"]
     # issue 11: 0.1 s +- 0.03 s, odometry earlier than the scan (negative in our sign)
     assert -0.13 <= meta["value_s"] <= -0.07, meta
+    # significant: -0.127 s against a standard error of 0.013 s (bootstrap 0.004 s)
+    assert meta["applied"] and abs(meta["best_s"]) > 3 * meta["standard_error_s"]
     assert meta["window_mad_s"] < 0.02 and meta["seconds"] < 5.0
 
 
@@ -181,6 +221,9 @@ def test_time_offset_config_values():
             InputConfig(time_offset=bad)
     with pytest.raises(ConfigError, match=r"input_opts\.lag\.step_s"):
         LagOptions(step_s=0.0)
+    for bad in ({"z": 0.0}, {"systematic_s": -0.01}, {"min_blocks": 2}, {"block_s": 0.0}):
+        with pytest.raises(ConfigError, match=rf"input_opts\.lag\.{next(iter(bad))}"):
+            LagOptions(**bad)
 
 
 @pytest.mark.parametrize(("override", "expect"), [("0.0", 0.0), ("-0.1", -0.1), ("auto", "auto")])
