@@ -66,7 +66,8 @@ def _line(name: str, row: dict) -> str:
         return "     n/a" if v is None else f"{v:+.4f}"
 
     return (
-        f"{name:28s} estimate {s(row['estimate_s'])} s  standard error {s(row['standard_error_s'])}"
+        f"{name:28s} estimate {s(row['estimate_s'])} s  standard error "
+        f"{s(row['standard_error_s'])[1:]}"
         f" s  applied {s(row['applied_s'])} s  ({row['informative_pairs']} informative pairs, "
         f"{row['blocks']} blocks){'' if row['fallback'] is None else '; ' + row['fallback']}"
     )
