@@ -274,6 +274,10 @@ def angle_histograms(
     return np.divide(hist, norm, out=np.zeros_like(hist), where=norm > 0), mean_beam
 
 
+# Scans whose histograms are held at once by scan_rotations (results do not depend on it).
+SCANS_PER_BLOCK = 128
+
+
 def scan_rotations(
     ranges: np.ndarray, valid: np.ndarray, angles: np.ndarray, options: LagOptions
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -284,6 +288,24 @@ def scan_rotations(
     ``mean_beam (T,)`` (see ``angle_histograms``). The best shift within ``max_rotation_deg`` is
     refined by a parabola through its neighbours.
     """
+    T = ranges.shape[0]
+    if T > SCANS_PER_BLOCK + 1:
+        # Blocks of scans (overlapping by one, so every consecutive pair is seen once): the
+        # (T, bins) histograms and spectra of a whole log held ~80 MiB on MIT CSAIL, more than
+        # the SLAM run's maps (measured with tracemalloc on open_log).
+        parts = [
+            scan_rotations(
+                ranges[a : a + SCANS_PER_BLOCK + 1], valid[a : a + SCANS_PER_BLOCK + 1], angles,
+                options,
+            )
+            for a in range(0, T - 1, SCANS_PER_BLOCK)
+        ]  # fmt: skip
+        mean_beam = np.concatenate([parts[0][2]] + [p[2][1:] for p in parts[1:]])
+        return (
+            np.concatenate([p[0] for p in parts]),
+            np.concatenate([p[1] for p in parts]),
+            mean_beam,
+        )
     hist, mean_beam = angle_histograms(ranges, valid, angles, options)
     nbins = hist.shape[1]
     spec = np.fft.rfft(hist, axis=1)
