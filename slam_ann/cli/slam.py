@@ -86,6 +86,25 @@ def build_rbpf(cfg, scan_log, name: str):
     return rbpf
 
 
+def release_memory() -> None:
+    """Collect garbage, free the native kernels' per-thread scratch, and hand freed heap pages
+    back to the OS (glibc's ``malloc_trim``), so what the outputs allocate next starts from the
+    live data, not from the filter's high-water mark."""
+    import ctypes
+    import ctypes.util
+
+    from slam_ann.rbpf import native
+
+    gc.collect()
+    native.release_scratch()
+    libc_name = ctypes.util.find_library("c")
+    if libc_name:
+        try:
+            ctypes.CDLL(libc_name).malloc_trim(0)
+        except (OSError, AttributeError):  # not glibc: nothing to trim
+            pass
+
+
 def run_slam(cfg: SlamAppConfig):
     """Load the log, apply the corrector, run the filter, save the results; returns the result."""
     import torch
@@ -104,12 +123,17 @@ def run_slam(cfg: SlamAppConfig):
     # The filter's tile pool and the log are done with: release them before the outputs load
     # matplotlib and render maps, so the process peak is the filter's, not filter + outputs.
     del rbpf, scan_log
-    gc.collect()
+    release_memory()
     out = Path(cfg.out)
     result.save(out)
     if cfg.tensorboard:
         write_tensorboard(result, out / "tensorboard")
     return result
+
+
+# TensorBoard turns an image into float32 RGB before encoding it (12 bytes per pixel), and shows
+# it a few hundred pixels wide: 1024 pixels keep that under 13 MiB for any map.
+TENSORBOARD_MAP_PIXELS = 1024
 
 
 def write_tensorboard(result, log_dir: Path) -> None:
@@ -118,7 +142,7 @@ def write_tensorboard(result, log_dir: Path) -> None:
     in TensorBoard's conversion)."""
     from torch.utils.tensorboard import SummaryWriter
 
-    from slam_ann.io.map_server import PREVIEW_MAX_PIXELS, preview_pixels
+    from slam_ann.io.map_server import preview_pixels
 
     writer = SummaryWriter(str(log_dir))
     try:
@@ -129,7 +153,7 @@ def write_tensorboard(result, log_dir: Path) -> None:
             writer.add_scalar("slam/resampled", float(rec.resampled[0]), i)
             writer.add_scalar("slam/hill_climb_rounds", rec.rounds, i)
         for k in range(result.trials):
-            img, _ = preview_pixels(result.trinary_map(k).occupancy, PREVIEW_MAX_PIXELS)
+            img, _ = preview_pixels(result.trinary_map(k).occupancy, TENSORBOARD_MAP_PIXELS)
             writer.add_image(f"map/trial_{k}", img[::-1].copy(), 0, dataformats="HW")
     finally:
         writer.close()

@@ -202,7 +202,7 @@ class RBPF:
         if self.state is None:
             return
         K, N = self.trials, self.cfg.particles
-        noise = self.rng.normal(N * 3).view(K, N, 3)
+        noise = self.rng.normal(N * 3, stream="motion").view(K, N, 3)
         d = torch.as_tensor(delta, dtype=torch.float64, device=self.device)
         self.state.poses = sample_motion(self.state.poses, d, self.cfg, noise)
 
@@ -236,7 +236,7 @@ class RBPF:
                 resampled = neff < cfg.resample_threshold * N
                 # Drawn for every trial at every matched scan, used or not, so each trial's
                 # stream advances the same way in a batch as alone.
-                offsets = self.rng.uniform(1)[:, 0]
+                offsets = self.rng.uniform(1, stream="resample")[:, 0]
                 if bool(resampled.any()):  # the one host sync of this stage
                     parents = self._resample(log_wn, resampled, offsets)
         else:

@@ -41,9 +41,17 @@ def mix32(x: torch.Tensor) -> torch.Tensor:
     return x ^ (x >> 16)
 
 
+# Calls of one stream and size generated at once: a draw is a pure function of its counter, so
+# generating ahead changes no value, and it turns ~60 small tensor operations per reading into a
+# few per block (the motion draws took 2.2 s of a 21 s MIT CSAIL run one call at a time).
+BLOCK_CALLS = 64
+
+
 class CounterRNG:
-    """Independent streams for ``seeds (K,)``; ``uniform(n)`` and ``normal(n)`` return ``(K, n)``
-    float64 and advance the shared call counter by one."""
+    """Independent streams for ``seeds (K,)``: ``uniform(n, stream)`` and ``normal(n, stream)``
+    return ``(K, n)`` float64 and advance that stream's call counter by one. Streams (named,
+    e.g. ``"motion"``, ``"resample"``) are independent of each other, so how often one is used
+    never shifts another."""
 
     def __init__(self, seeds: list[int], device: torch.device | str = "cpu"):
         self.device = torch.device(device)
@@ -51,25 +59,51 @@ class CounterRNG:
         # 64-bit seeds fold into one 32-bit key per trial.
         lo, hi = s & MASK32, (s >> 32) & MASK32
         self.keys = mix32(lo ^ mix32(hi ^ 0x5BD1E995))
-        self.counter = 0
+        self.counters: dict[str, int] = {}
+        self._blocks: dict[tuple[str, str, int], tuple[int, torch.Tensor]] = {}
 
-    def _bits(self, n: int) -> torch.Tensor:
-        """``(K, n)`` int64 32-bit words for this call."""
-        c = self.counter
-        self.counter += 1
-        base = mix32(self.keys ^ (c & MASK32))
-        base = mix32(base ^ ((c >> 32) & MASK32))
+    @staticmethod
+    def _stream_id(stream: str) -> int:
+        h = 0
+        for ch in stream.encode():  # FNV-1a, 32 bit: a stable id per stream name
+            h = ((h ^ ch) * 0x01000193) & MASK32
+        return h
+
+    def _bits(self, stream: str, first: int, calls: int, n: int) -> torch.Tensor:
+        """``(calls, K, n)`` int64 32-bit words of calls ``first .. first + calls - 1``."""
+        c = torch.arange(first, first + calls, dtype=torch.int64, device=self.device)
+        sid = self._stream_id(stream)
+        base = mix32(self.keys[None, :] ^ sid)
+        base = mix32(base ^ (c[:, None] & MASK32))
+        base = mix32(base ^ ((c[:, None] >> 32) & MASK32))
         j = torch.arange(n, dtype=torch.int64, device=self.device)
-        return mix32((base[:, None] + j[None, :] * GOLDEN) & MASK32)
+        return mix32((base[..., None] + j * GOLDEN) & MASK32)
 
-    def uniform(self, n: int) -> torch.Tensor:
-        """``(K, n)`` float64 uniform in (0, 1): 53 random bits from two words per draw."""
-        w = self._bits(2 * n).view(-1, n, 2)
+    def _draw(self, kind: str, n: int, stream: str) -> torch.Tensor:
+        c = self.counters.get(stream, 0)
+        self.counters[stream] = c + 1
+        key = (stream, kind, n)
+        start, block = self._blocks.get(key, (None, None))
+        if start is None or not start <= c < start + block.shape[0]:
+            start = c
+            block = self._uniform(stream, c, BLOCK_CALLS, n) if kind == "u" else None
+            if kind == "n":
+                u = self._uniform(stream, c, BLOCK_CALLS, 2 * n).view(BLOCK_CALLS, -1, n, 2)
+                r = torch.sqrt(-2.0 * torch.log(u[..., 0]))
+                block = r * torch.cos((2.0 * math.pi) * u[..., 1])
+            self._blocks[key] = (start, block)
+        return block[c - start]
+
+    def _uniform(self, stream: str, first: int, calls: int, n: int) -> torch.Tensor:
+        """``(calls, K, n)`` float64 uniform in (0, 1): 53 random bits from two words each."""
+        w = self._bits(stream, first, calls, 2 * n).view(calls, -1, n, 2)
         hi, lo = w[..., 0] >> 5, w[..., 1] >> 6  # 27 + 26 bits
         return ((hi * (1 << 26) + lo).to(torch.float64) + 0.5) / float(1 << 53)
 
-    def normal(self, n: int) -> torch.Tensor:
+    def uniform(self, n: int, stream: str = "default") -> torch.Tensor:
+        """``(K, n)`` float64 uniform draws in (0, 1) from ``stream``."""
+        return self._draw("u", n, stream)
+
+    def normal(self, n: int, stream: str = "default") -> torch.Tensor:
         """``(K, n)`` float64 standard normal draws (Box-Muller on two uniforms each)."""
-        u = self.uniform(2 * n).view(-1, n, 2)
-        r = torch.sqrt(-2.0 * torch.log(u[..., 0]))
-        return r * torch.cos((2.0 * math.pi) * u[..., 1])
+        return self._draw("n", n, stream)

@@ -4,8 +4,9 @@ The shared library is cached under ``$SLAM_ANN_CACHE`` (default ``$XDG_CACHE_HOM
 ``~/.cache/slam-ann``), keyed by a hash of the source, the compiler's identity (its
 ``--version``, ``-dumpmachine`` target and this machine's architecture) and the flags, and loaded
 with ctypes: no build step at install time, no torch headers, about a second to compile. The
-build is portable (no ``-march=native``, which bought no measurable speed): a cache shared by
-machines of one architecture never hands one of them code for another CPU's instruction set.
+build never uses ``-march=native``: it targets x86-64-v3 only when this CPU has every feature of
+that level (``isa_flags``, part of the key), else the architecture's portable baseline, so a cache
+shared by machines never hands one of them code for an instruction set it lacks.
 When no compiler is found, the cache cannot be written or the build fails, ``load()`` logs why
 at WARNING and returns None, and the filter runs its tensor programs instead (``backend: auto``).
 """
@@ -37,6 +38,14 @@ FLAGS = [
     "-fno-math-errno",
 ]
 OPENMP = ["-fopenmp"]
+# x86-64-v3 (AVX2 generation, 2013 on) when this CPU has every feature of the level: the whole
+# MIT CSAIL run took ~10 % less CPU than the portable baseline build (slam-ann-slam, /usr/bin/time,
+# median of 2 runs each). The level is part of the flags and so of the cache key: a cache shared
+# with an older CPU builds its own portable copy instead of loading this one.
+X86_64_V3 = ["-march=x86-64-v3"]
+X86_64_V3_CPU_FLAGS = frozenset(
+    "avx avx2 bmi1 bmi2 f16c fma abm movbe xsave sse4_1 sse4_2 ssse3 popcnt cx16".split()
+)
 #: Seconds a compiler gets to say who it is / to build the kernels.
 IDENTIFY_TIMEOUT_S, BUILD_TIMEOUT_S = 30, 120
 
@@ -73,6 +82,22 @@ def compiler_identity(cc: str) -> str | None:
         lines = proc.stdout.strip().splitlines()
         parts.append(lines[0].strip() if lines else "")
     return " | ".join([*parts, platform.machine()])
+
+
+def isa_flags() -> list[str]:
+    """``X86_64_V3`` on an x86-64 Linux CPU that reports every feature of that level in
+    ``/proc/cpuinfo``; else nothing (the portable baseline of the architecture)."""
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return []
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    have = set(line.split(":", 1)[1].split())
+                    return list(X86_64_V3) if X86_64_V3_CPU_FLAGS <= have else []
+    except OSError:
+        pass
+    return []
 
 
 def cache_key(source: bytes, identity: str, flags: list[str]) -> str:
@@ -128,7 +153,11 @@ def load() -> ctypes.CDLL | None:
         return None
     source = SOURCE.read_bytes()
     reasons = []
-    for flags in (FLAGS + OPENMP, FLAGS):
+    isa = isa_flags()
+    candidates = [FLAGS + OPENMP, FLAGS]
+    if isa:  # a compiler too old for the level falls back to the portable build
+        candidates.insert(0, isa + FLAGS + OPENMP)
+    for flags in candidates:
         target = cache_dir() / f"slam_ann_kernels_{cache_key(source, identity, flags)}.so"
         if not target.is_file():
             why = _build(cc, flags, target)
@@ -151,6 +180,18 @@ def load() -> ctypes.CDLL | None:
     return None
 
 
+def release_scratch() -> None:
+    """Free the kernels' per-thread scratch (one byte per map cell and thread) after a run; a
+    no-op when the library was never loaded (it is not built for this)."""
+    if load.cache_info().currsize == 0:
+        return
+    lib = load()
+    if lib is not None:
+        import torch
+
+        lib.release_scratch(max(1, torch.get_num_threads()))
+
+
 def _declare(lib: ctypes.CDLL) -> None:
     p, i64, i32, f32, f64 = (
         ctypes.c_void_p,
@@ -169,3 +210,5 @@ def _declare(lib: ctypes.CDLL) -> None:
     # fullness, border, threads
     lib.integrate.argtypes = [*geo, p, p, p, i64, p, p, p, i64, p, i64, p, i32, f32, i32, i32]
     lib.integrate.restype = None
+    lib.release_scratch.argtypes = [i32]
+    lib.release_scratch.restype = None

@@ -63,6 +63,19 @@ static inline float clampf(float x, float lo, float hi) {
     return x < lo ? lo : (x > hi ? hi : x);
 }
 
+/* floorf for |x| < 2^31 without a libm call: x86-64's baseline (SSE2) has no rounding
+ * instruction, so a portable build called floorf for every endpoint of every candidate pose
+ * (measured: the hill climb 30 % slower than with -march=native). Bit-identical to floorf here;
+ * floor_clamped clamps first, so any finite input is in range. */
+static inline float floor_small(float x) {
+    float t = (float)(int32_t)x;
+    return t - (float)(t > x);
+}
+
+static inline float floor_clamped(float x, float lo, float hi) {
+    return clampf(floor_small(clampf(x, lo - 1.0f, hi + 1.0f)), lo, hi);
+}
+
 static inline int64_t flat(const Geometry *g, int64_t ix, int64_t iy) {
     int64_t tile = (iy >> TILE_SHIFT) * g->tiles_x + (ix >> TILE_SHIFT);
     return (tile << (2 * TILE_SHIFT)) | ((iy & TILE_MASK) << TILE_SHIFT) | (ix & TILE_MASK);
@@ -117,9 +130,8 @@ static Scoring make_scoring(float scale, int is_score, float none, int mean_hits
     return sc;
 }
 
-static inline float corner_value(const MapView *map, const Geometry *g, float u, float v, float cx,
-                                 float cy, const Scoring *sc) {
-    int32_t w = read_cell(map, flat(g, (int64_t)cx, (int64_t)cy));
+static inline float corner_value(int32_t w, float u, float v, float cx, float cy,
+                                 const Scoring *sc) {
     if (!w_has(w)) return sc->none;
     if (!sc->mean_hits) {
         int32_t ox = (w_tx(w) + SUBCELL / 2) >> 5, oy = (w_ty(w) + SUBCELL / 2) >> 5;
@@ -129,16 +141,41 @@ static inline float corner_value(const MapView *map, const Geometry *g, float u,
     return sc->is_score ? expf(sc->scale * d2) : sc->scale * d2;
 }
 
+/* Read by a never-written tile: one shared page of empty cells, so a read needs no branch on
+ * the cell itself. */
+static const int32_t ZERO_TILE[TILE_WORDS];
+
+static inline const int32_t *tile_words(const MapView *m, int64_t tile) {
+    int32_t t = m->tab[tile];
+    return t < 0 ? ZERO_TILE : m->tiles + ((int64_t)t << CELL_BITS);
+}
+
 static inline float endpoint_value(const MapView *map, const Geometry *g, float u, float v,
                                    const Scoring *sc) {
     float uu = u - 0.5f, vv = v - 0.5f;
-    float x0 = clampf(floorf(uu), 0.0f, (float)(g->width - 2));
-    float y0 = clampf(floorf(vv), 0.0f, (float)(g->height - 2));
+    float x0 = floor_clamped(uu, 0.0f, (float)(g->width - 2));
+    float y0 = floor_clamped(vv, 0.0f, (float)(g->height - 2));
     float fx = clampf(uu - x0, 0.0f, 1.0f), fy = clampf(vv - y0, 0.0f, 1.0f);
-    float v00 = corner_value(map, g, u, v, x0, y0, sc);
-    float v10 = corner_value(map, g, u, v, x0 + 1.0f, y0, sc);
-    float v01 = corner_value(map, g, u, v, x0, y0 + 1.0f, sc);
-    float v11 = corner_value(map, g, u, v, x0 + 1.0f, y0 + 1.0f, sc);
+    int64_t ix = (int64_t)x0, iy = (int64_t)y0;
+    int32_t w00, w10, w01, w11;
+    if ((ix & TILE_MASK) != TILE_MASK && (iy & TILE_MASK) != TILE_MASK) {
+        /* the 2x2 block lies in one tile (31 of 32 rows and columns): one table look-up */
+        const int32_t *tw = tile_words(map, flat(g, ix, iy) >> CELL_BITS);
+        int64_t in = ((iy & TILE_MASK) << TILE_SHIFT) | (ix & TILE_MASK);
+        w00 = tw[in];
+        w10 = tw[in + 1];
+        w01 = tw[in + (1 << TILE_SHIFT)];
+        w11 = tw[in + (1 << TILE_SHIFT) + 1];
+    } else {
+        w00 = read_cell(map, flat(g, ix, iy));
+        w10 = read_cell(map, flat(g, ix + 1, iy));
+        w01 = read_cell(map, flat(g, ix, iy + 1));
+        w11 = read_cell(map, flat(g, ix + 1, iy + 1));
+    }
+    float v00 = corner_value(w00, u, v, x0, y0, sc);
+    float v10 = corner_value(w10, u, v, x0 + 1.0f, y0, sc);
+    float v01 = corner_value(w01, u, v, x0, y0 + 1.0f, sc);
+    float v11 = corner_value(w11, u, v, x0 + 1.0f, y0 + 1.0f, sc);
     float bottom = v00 + fx * (v10 - v00);
     float top = v01 + fx * (v11 - v01);
     return bottom + fy * (top - bottom);
@@ -262,7 +299,7 @@ static int32_t recompute_target(const MapView *map, const Geometry *g, int64_t i
 }
 
 static inline int32_t quantize(float frac) {
-    int32_t q = (int32_t)floorf((frac - 0.5f) * (float)SUBCELL + 0.5f);
+    int32_t q = (int32_t)floor_small((frac - 0.5f) * (float)SUBCELL + 0.5f); /* |.| <= 17 */
     return q < -SUBCELL / 2 ? -SUBCELL / 2 : (q > SUBCELL / 2 ? SUBCELL / 2 : q);
 }
 
@@ -278,6 +315,16 @@ static uint8_t *scratch(int64_t cells) {
         tl_cap = tl_mark ? cells : 0;
     }
     return tl_mark;
+}
+
+/* Free every thread's scratch (after a run: the buffer is as large as one map's cells). */
+void release_scratch(int nthreads) {
+#pragma omp parallel num_threads(nthreads)
+    {
+        free(tl_mark);
+        tl_mark = NULL;
+        tl_cap = 0;
+    }
 }
 
 typedef struct {
@@ -388,8 +435,8 @@ void integrate(int32_t *tiles, int32_t *table, int64_t tiles_per_map, int64_t wi
                 const float *pt = j < F ? free_pts + 2 * j : hit_pts + 2 * (j - F);
                 float u = pt[0] * r[0] + pt[1] * r[2] + s[0];
                 float v = pt[0] * r[1] + pt[1] * r[3] + s[1];
-                float fx = clampf(floorf(u), (float)border, (float)(width - 1 - border));
-                float fy = clampf(floorf(v), (float)border, (float)(height - 1 - border));
+                float fx = floor_clamped(u, (float)border, (float)(width - 1 - border));
+                float fy = floor_clamped(v, (float)border, (float)(height - 1 - border));
                 int64_t c = flat(&g, (int64_t)fx, (int64_t)fy);
                 if (j >= F) { /* this scan's hits: cell and sub-cell position */
                     Hit *hp = hits + (j - F);

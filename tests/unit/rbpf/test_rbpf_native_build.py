@@ -73,3 +73,33 @@ def test_a_failed_openmp_build_says_so(tmp_path, monkeypatch, caplog):
     assert lib is not None
     msgs = [r.getMessage() for r in caplog.records]
     assert any("without OpenMP" in m and "-fopenmp" in m for m in msgs)
+
+
+def test_isa_level_only_when_the_cpu_has_every_feature(monkeypatch, tmp_path):
+    import builtins
+    import platform
+
+    from slam_ann.rbpf import native as nat
+
+    real_open = builtins.open
+
+    def with_flags(flags: str):
+        cpuinfo = tmp_path / "cpuinfo"
+        cpuinfo.write_text(f"processor : 0\nflags : {flags}\n")
+
+        def fake_open(path, *a, **k):
+            return real_open(cpuinfo if path == "/proc/cpuinfo" else path, *a, **k)
+
+        monkeypatch.setattr(builtins, "open", fake_open)
+        monkeypatch.setattr(platform, "machine", lambda: "x86_64")
+        return nat.isa_flags()
+
+    full = " ".join(sorted(nat.X86_64_V3_CPU_FLAGS)) + " sse sse2"
+    assert with_flags(full) == nat.X86_64_V3
+    assert with_flags(full.replace("avx2", "")) == []
+    monkeypatch.setattr(platform, "machine", lambda: "aarch64")
+    assert nat.isa_flags() == []
+    # The level is part of the flags, hence of the cache key.
+    assert nat.cache_key(b"src", "cc", nat.X86_64_V3 + nat.FLAGS) != nat.cache_key(
+        b"src", "cc", nat.FLAGS
+    )

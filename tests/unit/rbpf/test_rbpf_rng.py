@@ -61,3 +61,25 @@ def test_vectorised_survivor_reordering_equals_the_per_trial_loop():
         )
         idx = torch.sort(torch.randint(0, N, (K, N), generator=g), dim=1).values
         assert torch.equal(keep_survivors_in_place(idx), _reference_keep_survivors(idx))
+
+
+def test_drawing_ahead_in_blocks_changes_no_value(monkeypatch):
+    import slam_ann.rbpf.rng as rng_mod
+
+    def sequence():
+        r = CounterRNG([3, 9])
+        out = []
+        for i in range(150):  # crosses block boundaries; two streams interleaved
+            out.append(r.normal(12, stream="motion"))
+            if i % 7 == 0:
+                out.append(r.uniform(1, stream="resample"))
+        return out
+
+    blocked = sequence()
+    monkeypatch.setattr(rng_mod, "BLOCK_CALLS", 1)
+    single = sequence()
+    assert all(torch.equal(a, b) for a, b in zip(blocked, single, strict=True))
+    # Streams are independent: using one never shifts the other.
+    r = CounterRNG([3, 9])
+    first = r.normal(12, stream="motion")
+    assert torch.equal(first, blocked[0])
