@@ -37,6 +37,9 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 SHARED = HERE.parent.parent / "shared" / "datasets"
 LOGS = {"csail": SHARED / "mit-csail.clf.gz", "intel": SHARED / "intel-corrected.log.gz"}
+# gfs2log wrote the Intel log with a few FLASER stamps out of order: skip those scans, as a user
+# must (the reader says so).
+LOG_OPTIONS = {"intel": ["input_opts.carmen.out_of_order=drop"]}
 ANCHOR_GMAPPING_CSAIL = {"peak_rss_mib": 97.8, "cpu_s_median": 50.96, "wall_s": 53.1}
 IMPORTS = (
     "import torch, hydra, slam_ann.cli.slam, slam_ann.rbpf.filter, slam_ann.io.open, "
@@ -139,6 +142,7 @@ def measure_case(name: str, source: Path, trials: int, repeats: int, tmp: Path) 
     opts = ["slam=gmapping_carmen"]
     if source.suffix in (".gz", ".clf", ".log"):
         opts.append("input_opts=carmen")
+    opts += LOG_OPTIONS.get(name, [])
     runs = []
     for r in range(repeats):
         out = tmp / f"{name}_k{trials}_{r}"

@@ -6,7 +6,9 @@
 The simulated run (lds01 profile, ``slam=lds01``) is generated once and saved as a ROS 2 bag in a
 temporary folder; each measurement is a fresh process reading it, so peak RSS is that run's own.
 ``batching_gain`` = time(K=10) / (10 * time(K=1)): below 1 means batching trials pays (the issue's
-target is < 0.3). ``scans_per_s`` counts processed scans of all trials per wall second.
+target is < 0.3). ``scans_per_s`` counts processed scans of all trials per wall second. On CUDA,
+``host_syncs_per_processed_scan`` counts the operations that made the host wait for the GPU
+(``torch.cuda.set_sync_debug_mode``); it is null on CPU. ``memory`` is the map pool's accounting.
 """
 
 from __future__ import annotations
@@ -45,7 +47,20 @@ def child(args) -> None:
         device=args.device,
         backend=args.backend,
     )
-    result = rbpf.run(log)
+    syncs = None
+    if rbpf.device.type == "cuda":
+        # CUDA's sync debug mode warns at every operation that makes the host wait for the
+        # device: counted over the whole run, per processed scan.
+        import warnings
+
+        torch.cuda.set_sync_debug_mode("warn")
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            result = rbpf.run(log)
+        torch.cuda.set_sync_debug_mode("default")
+        syncs = sum("synchroniz" in str(w.message) for w in caught)
+    else:
+        result = rbpf.run(log)
     print(
         "RESULT "
         + json.dumps(
@@ -59,6 +74,10 @@ def child(args) -> None:
                 "threads": torch.get_num_threads(),
                 "scans_per_s": result.processed * args.trials / max(result.wall_time, 1e-9),
                 "ms_per_processed_scan": result.summary()["ms_per_processed_scan"],
+                "host_syncs_per_processed_scan": (
+                    None if syncs is None else syncs / max(1, result.processed)
+                ),
+                "memory": result.memory,
                 "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                 "peak_cuda_mib": (
                     torch.cuda.max_memory_allocated() / 2**20 if torch.cuda.is_available() else None

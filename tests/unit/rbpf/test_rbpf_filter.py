@@ -188,3 +188,21 @@ def test_map_from_true_poses_is_the_perfect_mapping_reference():
         d = np.minimum(d, dc)
     # A cell holding a noise-free endpoint has its centre within half a diagonal of the surface.
     assert len(d) > 100 and d.max() < 0.05 * math.sqrt(2) / 2 + 1e-6
+
+
+def test_the_gpu_program_run_on_the_cpu_gives_the_cpu_programs_result(tb3_run):
+    # CUDA runs the tensor programs with a masked, fixed-budget hill climb (no host sync); the
+    # CPU tensor path drops converged particles instead. Same numbers either way.
+    log = tb3_run.log.select(slice(0, 60))
+    cfg = small_cfg(max_rounds=12)
+    a = RBPF(cfg, log.laser, log.angles, trials=2, seed=5, backend="torch")
+    b = RBPF(cfg, log.laser, log.angles, trials=2, seed=5, backend="torch")
+    assert a.kernels.compact
+    b.kernels.compact = False
+    ra, rb = a.run(log), b.run(log)
+    for k in range(2):
+        np.testing.assert_array_equal(ra.trajectories[k].poses, rb.trajectories[k].poses)
+        np.testing.assert_array_equal(
+            np.nan_to_num(ra.maps[k].occupancy, nan=-1), np.nan_to_num(rb.maps[k].occupancy, nan=-1)
+        )
+    assert [r.rounds for r in ra.records] == [r.rounds for r in rb.records]
