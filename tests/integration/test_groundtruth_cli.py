@@ -138,11 +138,13 @@ def test_slam_built_reference_map(run_dir, tmp_path):
     assert len(traj) == doc["processed_scans"]
 
 
-def test_missing_inputs_are_config_errors():
+def test_missing_inputs_are_config_errors(tmp_path):
+    never = tmp_path / "never"
     with pytest.raises(ConfigError, match="needs input"):
-        _groundtruth(["method=observed", "world=turtlebot3_world", "out=/tmp/never"])
+        _groundtruth(["method=observed", "world=turtlebot3_world", f"out={never}"])
     with pytest.raises(ConfigError, match="needs world"):
-        _groundtruth(["method=world", "out=/tmp/never"])
+        _groundtruth(["method=world", f"out={never}"])
+    assert not never.exists()
 
 
 def test_cli_reads_a_map_world_by_path(run_dir, tmp_path):

@@ -166,7 +166,7 @@ def test_report_single_trial_std_is_na(tmp_path):
 
 
 def test_report_through_map_server_files(tmp_path):
-    ms = pytest.importorskip("slam_ann.io.map_server")
+    from slam_ann.io import map_server as ms
     (tmp_path / "maps").mkdir()
     config = EvalConfig(report=ReportConfig(figures=False))
     truth_yaml = ms.write_map(_truth(), tmp_path / "truth.yaml")

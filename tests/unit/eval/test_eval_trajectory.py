@@ -25,7 +25,9 @@ from slam_ann.eval.trajectory_metrics import (
 from slam_ann.geometry import compose, inverse
 from slam_ann.trajectory import Trajectory
 
-CSAIL_REFERENCE = Path("/work/shared/datasets/mit-csail-reference.txt")
+# ../shared relative to the repository root (tests/unit/eval/ -> parents[3]), as on every checkout.
+REPO = Path(__file__).resolve().parents[3]
+CSAIL_REFERENCE = REPO.parent / "shared" / "datasets" / "mit-csail-reference.txt"
 
 
 def _loop(n: int = 400) -> Trajectory:
@@ -161,7 +163,7 @@ def test_reference_table(tmp_path):
     assert idx.tolist() == [61, 64] and traj.stamps.tolist() == [10.0, 10.5]
 
 
-@pytest.mark.skipif(not CSAIL_REFERENCE.exists(), reason="shared CSAIL reference not present")
+@pytest.mark.skipif(not CSAIL_REFERENCE.is_file(), reason=f"needs {CSAIL_REFERENCE} (not present)")
 def test_csail_reference_reads():
     traj, idx = read_reference_table(CSAIL_REFERENCE)
     assert len(traj) == 406 and idx[0] == 61

@@ -14,7 +14,9 @@ from slam_ann.errors import ConfigError, LogFormatError
 from slam_ann.geometry import interpolate_poses, wrap_angle
 from slam_ann.io.carmen import carmen_beam_angles, parse_carmen, read_carmen
 
-CSAIL_FULL = Path("/work/shared/datasets/mit-csail.clf.gz")
+# ../shared relative to the repository root (tests/unit/io/ -> parents[3]), as on every checkout.
+REPO = Path(__file__).resolve().parents[3]
+CSAIL_FULL = REPO.parent / "shared" / "datasets" / "mit-csail.clf.gz"
 
 
 @pytest.fixture
@@ -213,7 +215,7 @@ def test_robotlaser1_and_truepos(tmp_path):
     np.testing.assert_allclose(log.odom[:, 0], [0.0, 0.1, 0.2])
 
 
-@pytest.mark.skipif(not CSAIL_FULL.is_file(), reason="needs ../shared/datasets/mit-csail.clf.gz")
+@pytest.mark.skipif(not CSAIL_FULL.is_file(), reason=f"needs {CSAIL_FULL} (not present)")
 def test_full_csail_log_is_fast():
     t0 = time.perf_counter()
     log = read_carmen(CSAIL_FULL)
