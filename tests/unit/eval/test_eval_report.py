@@ -20,6 +20,7 @@ from slam_ann.eval.report import (
     verify_report,
 )
 from slam_ann.grid.spec import GridSpec, OccupancyMap
+from slam_ann.io import map_server
 from slam_ann.trajectory import Trajectory
 
 GRID = GridSpec(-1.0, -1.0, 0.1, 40, 30)
@@ -166,16 +167,15 @@ def test_report_single_trial_std_is_na(tmp_path):
 
 
 def test_report_through_map_server_files(tmp_path):
-    from slam_ann.io import map_server as ms
     (tmp_path / "maps").mkdir()
     config = EvalConfig(report=ReportConfig(figures=False))
-    truth_yaml = ms.write_map(_truth(), tmp_path / "truth.yaml")
-    truth = ms.read_map(truth_yaml)
+    truth_yaml = map_server.write_map(_truth(), tmp_path / "truth.yaml")
+    truth = map_server.read_map(truth_yaml)
 
     def save(occ_map, path):
-        return ms.write_map(occ_map, path.with_suffix(".yaml"))
+        return map_server.write_map(occ_map, path.with_suffix(".yaml"))
 
-    _, conds = _trials(tmp_path, config, save=save, suffix=".yaml", load=ms.read_map)
+    _, conds = _trials(tmp_path, config, save=save, suffix=".yaml", load=map_server.read_map)
     rep = make_report(conds, config, truth_map=truth_yaml)
     rep.write(tmp_path / "report")
     assert verify_report(tmp_path / "report") == []
