@@ -94,11 +94,11 @@ def run_experiment(name: str, out: Path, overrides: list[str]) -> dict:
     """Run (or resume) one pipeline experiment and return its numbers."""
     from hydra import compose, initialize_config_module
 
-    import training.pipeline as pipeline
+    import slam_ann_training.pipeline as pipeline
     from slam_ann.cli.common import to_object
     from slam_ann.cli.evaluate import WITH, WITHOUT
 
-    with initialize_config_module(config_module="configs", version_base=None):
+    with initialize_config_module(config_module="slam_ann_configs", version_base=None):
         cfg = to_object(
             compose(
                 "pipeline",
@@ -134,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--only", choices=EXPERIMENTS, help="run one experiment")
     p.add_argument("overrides", nargs="*", help="pipeline overrides for both experiments")
     args = p.parse_args(argv)
-    from training.train import quiet_lightning
+    from slam_ann_training.train import quiet_lightning
 
     quiet_lightning()
     overrides = (REDUCED if args.reduced else []) + list(args.overrides)

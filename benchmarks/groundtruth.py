@@ -52,7 +52,7 @@ def main() -> None:
         "gt_mode=observed_processed", "progress=false", "previews=false", "tensorboard=false",
         "eval.report.figures=false",
     ]  # fmt: skip
-    with initialize_config_module(config_module="configs", version_base=None):
+    with initialize_config_module(config_module="slam_ann_configs", version_base=None):
         cfg = to_object(compose("evaluate", overrides=overrides))
     out = Path(tempfile.mkdtemp(prefix="gt_bench_"))
     res = run_evaluate(cfg, out, scan_log=log, world=world)

@@ -27,10 +27,10 @@ def compose_pipeline(out: Path, overrides: list[str]):
     """The pipeline's ``PipelineConfig`` for ``overrides`` (Hydra's compose API)."""
     from hydra import compose, initialize_config_module
 
-    import training.pipeline  # noqa: F401 - registers the schema
+    import slam_ann_training.pipeline  # noqa: F401 - registers the schema
     from slam_ann.cli.common import to_object
 
-    with initialize_config_module(config_module="configs", version_base=None):
+    with initialize_config_module(config_module="slam_ann_configs", version_base=None):
         cfg = compose("pipeline", overrides=[f"out={out}", "force=true", *overrides])
     return to_object(cfg)
 
@@ -44,8 +44,8 @@ def main(argv: list[str] | None = None) -> int:
 
     import torch
 
-    from training.pipeline import run_pipeline
-    from training.train import quiet_lightning
+    from slam_ann_training.pipeline import run_pipeline
+    from slam_ann_training.train import quiet_lightning
 
     quiet_lightning()
     with tempfile.TemporaryDirectory(prefix="slam-ann-pipeline-") as tmp:

@@ -29,7 +29,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from export.onnx_export import export_corrector
 from slam_ann.geometry import wrap_angle
 from slam_ann.io.bag_rewrite import correct_bag
 from slam_ann.io.log import LaserInfo, ScanLog
@@ -37,6 +36,7 @@ from slam_ann.io.rosbag import write_bag
 from slam_ann.runtime import RangeCorrector
 from slam_ann.sensor.corrector import CorrectorInfo, load_corrector
 from slam_ann.sensor.corrector import RangeCorrector as TorchCorrector
+from slam_ann_export.onnx_export import export_corrector
 
 BAND = (0.12, 3.5)  # m, LDS-01
 

@@ -27,9 +27,9 @@ from pathlib import Path
 import torch
 
 from slam_ann.io.calibration import write_calibration_table
-from training.config import ModelConfig, OptimConfig, TrainConfig, TrainerConfig
-from training.synthetic import grid, load_sensor_profile, wall_table
-from training.train import run_training
+from slam_ann_training.config import ModelConfig, OptimConfig, TrainConfig, TrainerConfig
+from slam_ann_training.synthetic import grid, load_sensor_profile, wall_table
+from slam_ann_training.train import run_training
 
 QUIET = TrainerConfig(tensorboard=False, figures=False, progress=False)
 

@@ -28,4 +28,4 @@ hydra:
   callbacks:
     sweep_summary:
       # At the end of a multirun: summary.csv/.md/.json, mse_vs_hidden.png, best.ckpt.
-      _target_: training.callbacks.SweepSummaryCallback
+      _target_: slam_ann_training.callbacks.SweepSummaryCallback

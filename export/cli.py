@@ -19,10 +19,10 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from export.config import ExportConfig
 from slam_ann.cli.common import cli_entry, register_schema, run_app, to_object
 from slam_ann.errors import ConfigError, ModelFileError
 from slam_ann.io.atomic import check_output_file
+from slam_ann_export.config import ExportConfig
 
 register_schema("export_schema", ExportConfig)
 
@@ -57,8 +57,8 @@ def export(cfg: DictConfig):
     ckpt = resolve_checkpoint(c.checkpoint)
     check_output_file(c.out, "out")  # before the export's work, not at its last step
 
-    from export.onnx_export import export_corrector
     from slam_ann.sensor.corrector import load_corrector
+    from slam_ann_export.onnx_export import export_corrector
 
     model = load_corrector(ckpt)
     res = export_corrector(
@@ -88,7 +88,7 @@ _task = run_app(export)
 
 
 @cli_entry
-@hydra.main(version_base=None, config_path="pkg://configs", config_name="export")
+@hydra.main(version_base=None, config_path="pkg://slam_ann_configs", config_name="export")
 def main(cfg: DictConfig) -> None:
     """Console entry point (``slam-ann-export``)."""
     _task(cfg)

@@ -36,19 +36,19 @@ import numpy as np
 import torch
 
 import slam_ann
-from export.config import FOLDS, MIN_OPSET
-from export.metadata import corrector_metadata
-from export.parity import ParityResult, check_parity, parity_inputs
 from slam_ann.errors import ConfigError, ModelFileError
 from slam_ann.io.atomic import atomic_path, write_text_atomic
 from slam_ann.runtime.corrector import RangeCorrector as OnnxCorrector
 from slam_ann.runtime.metadata import BATCH_AXIS, INPUT_NAME, OUTPUT_NAME, encode_metadata
 from slam_ann.sensor.corrector import RangeCorrector
+from slam_ann_export.config import FOLDS, MIN_OPSET
+from slam_ann_export.metadata import corrector_metadata
+from slam_ann_export.parity import ParityResult, check_parity, parity_inputs
 
 SUFFIX = ".onnx"
 # MIN_OPSET: the oldest opset written (Gemm and Tanh are unchanged since 13). FOLDS: what the
 # graph folds into the layers' weights: the output de-normalisation only (default), both
-# normalisations or neither (see the module docstring). Both live in export.config.
+# normalisations or neither (see the module docstring). Both live in slam_ann_export.config.
 
 
 @dataclass(frozen=True)

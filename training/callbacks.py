@@ -15,14 +15,14 @@ from typing import Any
 from hydra.experimental.callback import Callback as HydraCallback
 from omegaconf import DictConfig
 
-log = logging.getLogger("training")
+log = logging.getLogger("slam_ann_training")
 
 
 class SweepSummaryCallback(HydraCallback):
     """Hydra callback: summarise the sweep folder when a multirun ends."""
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
-        from training.sweep_summary import summarise
+        from slam_ann_training.sweep_summary import summarise
 
         folder = Path(config.hydra.sweep.dir)
         try:

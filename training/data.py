@@ -21,9 +21,9 @@ import torch
 from slam_ann.errors import DataError, LogFormatError
 from slam_ann.io.calibration import CalibrationTable, read_calibration_table
 from slam_ann.sensor.spec import NoiseConfig, SensorConfig
-from training.config import CleaningConfig, DataConfig, ModelConfig
+from slam_ann_training.config import CleaningConfig, DataConfig, ModelConfig
 
-log = logging.getLogger("training")
+log = logging.getLogger("slam_ann_training")
 
 #: Distances closer than this (m) count as the same calibration stand (the table's rounding).
 DISTANCE_DECIMALS = 6

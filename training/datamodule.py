@@ -10,7 +10,7 @@ import lightning as L
 import torch
 from torch.utils.data import DataLoader, Dataset, IterableDataset
 
-from training.data import PreparedData, prepare_data
+from slam_ann_training.data import PreparedData, prepare_data
 
 __all__ = ["CalibrationDataModule", "prepare_data"]
 

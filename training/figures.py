@@ -16,8 +16,8 @@ import numpy as np
 
 from slam_ann.io.atomic import atomic_path
 from slam_ann.sensor.corrector import RangeCorrector
-from training.data import DISTANCE_DECIMALS, PreparedData
-from training.metrics import corrected
+from slam_ann_training.data import DISTANCE_DECIMALS, PreparedData
+from slam_ann_training.metrics import corrected
 
 #: Distances (m) of the paper's histograms.
 HISTOGRAM_DISTANCES = (1.0, 3.0)

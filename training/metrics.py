@@ -14,7 +14,7 @@ import torch
 
 from slam_ann.sensor.corrector import RangeCorrector
 from slam_ann.sensor.lds01 import RangeErrorModel
-from training.data import DISTANCE_DECIMALS, PreparedData, Split
+from slam_ann_training.data import DISTANCE_DECIMALS, PreparedData, Split
 
 
 @torch.no_grad()

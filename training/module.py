@@ -21,9 +21,9 @@ import torch
 from slam_ann.cli.common import progress
 from slam_ann.errors import ConfigError
 from slam_ann.sensor.corrector import RangeCorrector
-from training.config import OptimConfig
-from training.optim import LevenbergMarquardt
-from training.optim import jacobian as compute_jacobian
+from slam_ann_training.config import OptimConfig
+from slam_ann_training.optim import LevenbergMarquardt
+from slam_ann_training.optim import jacobian as compute_jacobian
 
 #: Nguyen-Widrow scale factor (MATLAB initnw): ``magw = 0.7 * S^(1/R)``.
 NW_FACTOR = 0.7

@@ -54,9 +54,9 @@ from slam_ann.io.atomic import write_text_atomic
 from slam_ann.rbpf.config import GMappingConfig
 from slam_ann.sensor.spec import SensorConfig
 from slam_ann.sim.config import CalibrationConfig, DriveConfig, WorldConfig
-from training.config import TrainConfig, register_schemas
+from slam_ann_training.config import TrainConfig, register_schemas
 
-log = logging.getLogger("training.pipeline")
+log = logging.getLogger("slam_ann_training.pipeline")
 
 STAGES = ("calibrate", "sweep", "export", "simulate", "evaluate")
 #: Bumped when a stage's outputs change meaning, so old markers no longer match.
@@ -353,7 +353,7 @@ def calibrate_stage(cfg: PipelineConfig, out: Path) -> dict:
 
 def train_width(train: TrainConfig, hidden: int, run_dir: str, threads: int | None) -> dict:
     """Train one width into ``run_dir`` (a module-level function, so joblib can ship it)."""
-    from training.train import run_training
+    from slam_ann_training.train import run_training
 
     cfg = dataclasses.replace(
         train, model=dataclasses.replace(train.model, hidden=hidden), out=run_dir
@@ -368,7 +368,7 @@ def train_width(train: TrainConfig, hidden: int, run_dir: str, threads: int | No
 
 def sweep_stage(cfg: PipelineConfig, out: Path, show_progress: bool) -> dict:
     """Train every width of ``cfg.widths`` (resuming finished ones), then summarise the sweep."""
-    from training.sweep_summary import summarise
+    from slam_ann_training.sweep_summary import summarise
 
     folder = out / "sweep"
     folder.mkdir(parents=True, exist_ok=True)
@@ -410,8 +410,8 @@ def sweep_stage(cfg: PipelineConfig, out: Path, show_progress: bool) -> dict:
 
 def export_stage(cfg: PipelineConfig, out: Path) -> dict:
     """Export ``sweep/best.ckpt`` to ``model.onnx``; the exporter checks parity before writing."""
-    from export.onnx_export import export_corrector
     from slam_ann.sensor.corrector import load_corrector
+    from slam_ann_export.onnx_export import export_corrector
 
     ckpt = out / "sweep" / "best.ckpt"
     e = cfg.export
@@ -607,11 +607,11 @@ def run_pipeline(cfg: PipelineConfig, out_dir: str | Path | None = None) -> Pipe
 
 
 @cli_entry
-@hydra.main(version_base=None, config_path="pkg://configs", config_name="pipeline")
+@hydra.main(version_base=None, config_path="pkg://slam_ann_configs", config_name="pipeline")
 @run_app
 def main(cfg: DictConfig) -> float:
     """Console entry point ``slam-ann-pipeline`` (see the module docstring)."""
-    from training.train import quiet_lightning
+    from slam_ann_training.train import quiet_lightning
 
     quiet_lightning()
     app: PipelineConfig = to_object(cfg)

@@ -9,7 +9,7 @@ reports the irreducible noise floor.
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
+from importlib import resources
 
 import numpy as np
 import torch
@@ -18,14 +18,15 @@ from omegaconf import OmegaConf
 from slam_ann.io.calibration import CalibrationTable
 from slam_ann.sensor.lds01 import RangeErrorModel
 from slam_ann.sensor.spec import SensorConfig
-from training.data import sensor_from_meta
+from slam_ann_training.data import sensor_from_meta
 
-SENSOR_CONFIGS = Path(__file__).resolve().parent.parent / "configs" / "sensor"
+SENSOR_CONFIGS = resources.files("slam_ann_configs").joinpath("sensor")
 
 
 def load_sensor_profile(name: str) -> SensorConfig:
     """``configs/sensor/<name>.yaml`` as a ``SensorConfig`` (e.g. ``lds01``, ``gazebo``)."""
-    raw = OmegaConf.to_container(OmegaConf.load(SENSOR_CONFIGS / f"{name}.yaml"), resolve=True)
+    text = SENSOR_CONFIGS.joinpath(f"{name}.yaml").read_text()
+    raw = OmegaConf.to_container(OmegaConf.create(text), resolve=True)
     sensor = sensor_from_meta({"sensor": raw})
     if sensor is None:
         raise ValueError(f"configs/sensor/{name}.yaml is not a valid SensorConfig")

@@ -36,9 +36,9 @@ from slam_ann.errors import ConfigError
 from slam_ann.io.atomic import atomic_path, write_text_atomic
 from slam_ann.io.calibration import CalibrationTable
 from slam_ann.sensor.corrector import CorrectorInfo
-from training.config import TrainConfig, register_schemas
+from slam_ann_training.config import TrainConfig, register_schemas
 
-log = logging.getLogger("training")
+log = logging.getLogger("slam_ann_training")
 
 METRICS = "metrics.json"
 FAILED = "failed.json"
@@ -141,7 +141,7 @@ def run_training(
     ``threads`` overrides ``cfg.trainer.threads``. Raises ``DataError``/``LogFormatError``/
     ``ConfigError`` before training starts when the inputs are unusable.
     """
-    from training.data import prepare_data
+    from slam_ann_training.data import prepare_data
 
     quiet_lightning()
     t_start = time.perf_counter()
@@ -163,10 +163,10 @@ def run_training(
     import lightning as L
     from lightning.pytorch.loggers import TensorBoardLogger
 
-    from training.datamodule import CalibrationDataModule
-    from training.figures import close_figures, make_figures, save_figures
-    from training.metrics import evaluate
-    from training.module import EpochProgress, RangeCorrectorModule
+    from slam_ann_training.datamodule import CalibrationDataModule
+    from slam_ann_training.figures import close_figures, make_figures, save_figures
+    from slam_ann_training.metrics import evaluate
+    from slam_ann_training.module import EpochProgress, RangeCorrectorModule
 
     quiet_lightning()  # again: importing Lightning sets its loggers back to INFO
     lm = cfg.optim.name == "lm"
@@ -367,7 +367,7 @@ quiet_lightning()
 
 
 @cli_entry
-@hydra.main(version_base=None, config_path="pkg://configs", config_name="train")
+@hydra.main(version_base=None, config_path="pkg://slam_ann_configs", config_name="train")
 @run_app
 def main(cfg: DictConfig) -> float | None:
     """Hydra entry point of ``slam-ann-train`` (see the module docstring)."""

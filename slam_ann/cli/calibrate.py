@@ -57,7 +57,7 @@ _task = run_app(calibrate)
 
 
 @cli_entry
-@hydra.main(version_base=None, config_path="pkg://configs", config_name="calibrate")
+@hydra.main(version_base=None, config_path="pkg://slam_ann_configs", config_name="calibrate")
 def main(cfg: DictConfig) -> None:
     """Console entry point (``slam-ann-calibrate``)."""
     _task(cfg)

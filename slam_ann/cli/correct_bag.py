@@ -25,14 +25,14 @@ APP_CONFIG = "correct_bag_app"
 
 
 def _store_primary_config() -> None:
-    # `model` is also training's config group in configs/, so under config_path=pkg://configs
+    # `model` is also training's config group in configs/, so under config_path=pkg://slam_ann_configs
     # Hydra reads `model=<file>` as a group choice and fails. The app composes from the
     # ConfigStore alone, with configs/correct_bag.yaml (the values) stored there as APP_CONFIG.
     from importlib.resources import files
 
     from hydra.core.config_store import ConfigStore
 
-    text = files("configs").joinpath("correct_bag.yaml").read_text()
+    text = files("slam_ann_configs").joinpath("correct_bag.yaml").read_text()
     ConfigStore.instance().store(name=APP_CONFIG, node=OmegaConf.create(text))
 
 

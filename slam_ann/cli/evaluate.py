@@ -537,7 +537,7 @@ def _task(cfg: DictConfig) -> float:
 
 
 @cli_entry
-@hydra.main(version_base=None, config_path="pkg://configs", config_name="evaluate")
+@hydra.main(version_base=None, config_path="pkg://slam_ann_configs", config_name="evaluate")
 @run_app
 def main(cfg: DictConfig) -> float:
     """Console entry point ``slam-ann-evaluate`` (see the module docstring)."""

@@ -246,7 +246,7 @@ def groundtruth(cfg: DictConfig) -> dict[str, Path]:
 _task = run_app(groundtruth)
 
 
-@hydra.main(version_base=None, config_path="pkg://configs", config_name="groundtruth")
+@hydra.main(version_base=None, config_path="pkg://slam_ann_configs", config_name="groundtruth")
 def _hydra_main(cfg: DictConfig) -> None:
     _task(cfg)
 

@@ -145,7 +145,7 @@ def simulate(cfg: DictConfig) -> dict[str, Path]:
 _task = run_app(simulate)
 
 
-@hydra.main(version_base=None, config_path="pkg://configs", config_name="simulate")
+@hydra.main(version_base=None, config_path="pkg://slam_ann_configs", config_name="simulate")
 def _hydra_main(cfg: DictConfig) -> None:
     _task(cfg)
 

@@ -159,7 +159,7 @@ def write_tensorboard(result, log_dir: Path) -> None:
         writer.close()
 
 
-@hydra.main(version_base=None, config_path="pkg://configs", config_name="slam_app")
+@hydra.main(version_base=None, config_path="pkg://slam_ann_configs", config_name="slam_app")
 @run_app
 def main(cfg: DictConfig) -> None:
     """Console entry point ``slam-ann-slam``."""

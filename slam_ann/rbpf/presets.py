@@ -20,7 +20,7 @@ from slam_ann.rbpf.config import GMappingConfig
 def _values(name: str, seen: tuple[str, ...] = ()) -> dict[str, Any]:
     if name in seen:
         raise ConfigError(f"configs/slam/{name}.yaml: defaults form a cycle {list(seen)}")
-    path = resources.files("configs").joinpath("slam", f"{name}.yaml")
+    path = resources.files("slam_ann_configs").joinpath("slam", f"{name}.yaml")
     if not path.is_file():
         raise ConfigError(f"no slam config {name!r} (configs/slam/{name}.yaml)")
     doc = yaml.safe_load(path.read_text()) or {}

@@ -449,7 +449,7 @@ def builtin_config(schema: type, group: str, name: str) -> Any:
     or ``builtin_config(SensorConfig, "sensor", "lds01")``."""
     import yaml
 
-    path = resources.files("configs").joinpath(group, f"{name}.yaml")
+    path = resources.files("slam_ann_configs").joinpath(group, f"{name}.yaml")
     if not path.is_file():
         raise ConfigError(f"no config {group}/{name}.yaml in the package's configs/")
     return config_from_dict(schema, yaml.safe_load(path.read_text()) or {}, f"{group}/{name}.yaml")

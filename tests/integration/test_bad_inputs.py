@@ -28,13 +28,13 @@ import numpy as np
 import pytest
 import torch
 
-from export.onnx_export import export_corrector
 from slam_ann.geometry import wrap_angle
 from slam_ann.grid.spec import GridSpec, OccupancyMap
 from slam_ann.io.log import LaserInfo, ScanLog
 from slam_ann.io.map_server import write_map
 from slam_ann.io.rosbag import BagTopics, write_bag
 from slam_ann.sensor.corrector import CorrectorInfo, RangeCorrector, save_corrector
+from slam_ann_export.onnx_export import export_corrector
 
 B = 90  # beams per scan: small, so every reader and writer is quick
 T = 6  # scans
@@ -168,14 +168,14 @@ def _entry(app: str) -> Callable[[], None]:
         "slam": "slam_ann.cli.slam:main",
         "simulate": "slam_ann.cli.simulate:main",
         "calibrate": "slam_ann.cli.calibrate:main",
-        "train": "training.train:main",
-        "export": "export.cli:main",
+        "train": "slam_ann_training.train:main",
+        "export": "slam_ann_export.cli:main",
         "correct-bag": "slam_ann.cli.correct_bag:main",
         "evaluate": "slam_ann.cli.evaluate:main",
         "groundtruth": "slam_ann.cli.groundtruth:main",
-        "pipeline": "training.pipeline:main",
+        "pipeline": "slam_ann_training.pipeline:main",
         "evaluate-summary": "slam_ann.cli.evaluate_summary:main",
-        "sweep-summary": "training.sweep_summary:main",
+        "sweep-summary": "slam_ann_training.sweep_summary:main",
     }[app].partition(":")
     return getattr(importlib.import_module(module), name)
 

@@ -17,11 +17,11 @@ from slam_ann.cli.common import to_object
 APPS = {
     "simulate": ("slam_ann.cli.simulate", []),
     "calibrate": ("slam_ann.cli.calibrate", []),
-    "train": ("training.train", ["data.path=x.csv"]),
-    "export": ("export.cli", ["checkpoint=x.ckpt"]),
+    "train": ("slam_ann_training.train", ["data.path=x.csv"]),
+    "export": ("slam_ann_export.cli", ["checkpoint=x.ckpt"]),
     "slam_app": ("slam_ann.cli.slam", ["input=x.bag"]),
     "evaluate": ("slam_ann.cli.evaluate", ["input=x.bag", "gt=turtlebot3_world"]),
-    "pipeline": ("training.pipeline", []),
+    "pipeline": ("slam_ann_training.pipeline", []),
     "groundtruth": ("slam_ann.cli.groundtruth", ["input=x.bag"]),
 }
 # Which app an experiment option is written for (the `# slam-ann-<app>` line of its header).
@@ -32,7 +32,7 @@ for _name in (
     "pipeline_full_grid",
     "tune_gmapping",
 ):
-    _head = resources.files("configs").joinpath("experiment", f"{_name}.yaml").read_text()
+    _head = resources.files("slam_ann_configs").joinpath("experiment", f"{_name}.yaml").read_text()
     EXPERIMENT_APPS[_name] = "pipeline" if "slam-ann-pipeline" in _head else "evaluate"
 # Groups whose options need a plugin that may be absent (installed by the `cluster` extra).
 PLUGINS = {
@@ -43,13 +43,13 @@ PLUGINS = {
 
 def group_options(group: str) -> list[str]:
     """The YAML option names of a config group in the package."""
-    folder = resources.files("configs").joinpath(*group.split("/"))
+    folder = resources.files("slam_ann_configs").joinpath(*group.split("/"))
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".yaml"))
 
 
 def groups_of(app: str) -> list[tuple[str, str]]:
     """``(override key, group folder)`` for every group in an app's defaults list."""
-    text = resources.files("configs").joinpath(f"{app}.yaml").read_text()
+    text = resources.files("slam_ann_configs").joinpath(f"{app}.yaml").read_text()
     block = text.split("defaults:", 1)[1].split("\n\n", 1)[0]
     out = []
     for line in block.splitlines():
@@ -77,7 +77,7 @@ def hydra_configs():
     for module, _ in APPS.values():
         importlib.import_module(module)
     GlobalHydra.instance().clear()
-    with initialize_config_module(config_module="configs", version_base=None):
+    with initialize_config_module(config_module="slam_ann_configs", version_base=None):
         yield
     GlobalHydra.instance().clear()
 

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 import torch
 
-from export.onnx_export import export_corrector
 from slam_ann.geometry import wrap_angle
 from slam_ann.io.log import LaserInfo, ScanLog
 from slam_ann.io.rosbag import bag_topics, read_bag, write_bag
 from slam_ann.runtime import RangeCorrector
 from slam_ann.sensor.corrector import CorrectorInfo
 from slam_ann.sensor.corrector import RangeCorrector as TorchCorrector
+from slam_ann_export.onnx_export import export_corrector
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
 BIN = Path(sys.executable).parent

@@ -66,7 +66,7 @@ def bag(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def corrector(tmp_path_factory) -> Path:
     """A near-identity corrector (one tanh neuron in its linear range) exported to ONNX."""
-    from export.onnx_export import export_corrector
+    from slam_ann_export.onnx_export import export_corrector
 
     info = CorrectorInfo(hidden=1, profile="gazebo", range_min=0.12, range_max=3.5)
     model = RangeCorrector(1, info=info)
@@ -83,7 +83,7 @@ def corrector(tmp_path_factory) -> Path:
 
 
 def _config(overrides: list[str]) -> EvaluateAppConfig:
-    with initialize_config_module(config_module="configs", version_base=None):
+    with initialize_config_module(config_module="slam_ann_configs", version_base=None):
         return to_object(compose("evaluate", overrides=overrides))
 
 

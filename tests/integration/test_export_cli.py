@@ -14,10 +14,10 @@ import torch
 
 from slam_ann.runtime import RangeCorrector
 from slam_ann.sensor.corrector import load_corrector
-from training.config import DataConfig, ModelConfig, TrainConfig, TrainerConfig
-from training.sweep_summary import summarise
-from training.synthetic import grid, load_sensor_profile, wall_table
-from training.train import run_training
+from slam_ann_training.config import DataConfig, ModelConfig, TrainConfig, TrainerConfig
+from slam_ann_training.sweep_summary import summarise
+from slam_ann_training.synthetic import grid, load_sensor_profile, wall_table
+from slam_ann_training.train import run_training
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
 BIN = Path(sys.executable).parent
@@ -78,7 +78,7 @@ def test_export_a_run_and_a_sweep(sweep, tmp_path):
     assert info["checkpoint"] == "best.ckpt"
     side = json.loads(out.with_suffix(".json").read_text())
     assert side["parity"]["passed"] and side["nodes"] == ["Gemm", "Gemm", "Gemm", "Tanh", "Gemm"]
-    from export.cli import resolve_checkpoint
+    from slam_ann_export.cli import resolve_checkpoint
 
     assert resolve_checkpoint(folder) == folder / "best.ckpt"  # checkpoint=<sweep dir> works too
 
@@ -98,8 +98,8 @@ def test_refusals_print_one_line_and_write_nothing(tmp_path):
 
 
 def test_folder_without_checkpoint_is_refused(tmp_path):
-    from export.cli import resolve_checkpoint
     from slam_ann.errors import ModelFileError
+    from slam_ann_export.cli import resolve_checkpoint
 
     with pytest.raises(ModelFileError, match=r"holds none of \['best.ckpt', 'model.ckpt'\]"):
         resolve_checkpoint(tmp_path)

@@ -45,7 +45,7 @@ def run_dir(tmp_path_factory) -> Path:
 
 
 def _groundtruth(overrides: list[str]):
-    with initialize_config_module(config_module="configs", version_base=None):
+    with initialize_config_module(config_module="slam_ann_configs", version_base=None):
         cfg = compose("groundtruth", overrides=normalise_world_overrides(overrides))
     return groundtruth(cfg)
 
@@ -108,7 +108,7 @@ def test_poses_from_the_log_and_from_a_tum_file(run_dir, tmp_path):
     _groundtruth([f"input={run_dir / 'bag'}", f"out={out}", "progress=false"])  # auto: poses
     assert _doc(out)["method"] == "poses"
     got = read_map(out / "gt_map.yaml")
-    with initialize_config_module(config_module="configs", version_base=None):
+    with initialize_config_module(config_module="slam_ann_configs", version_base=None):
         slam = to_object(compose("groundtruth", overrides=["input=x"])).slam
     want = map_from_poses(log, log.gt_poses, slam)
     assert got.grid == want.grid

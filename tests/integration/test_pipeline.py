@@ -14,7 +14,7 @@ from hydra import compose, initialize_config_module
 
 from slam_ann.cli.common import to_object
 from slam_ann.eval.report import verify_report
-from training.pipeline import STAGES, run_pipeline
+from slam_ann_training.pipeline import STAGES, run_pipeline
 
 CONDITIONS = ("without_corrector", "with_corrector")
 # Everything tiny: 30 readings per calibration distance, two widths, 50 LM epochs at most,
@@ -35,7 +35,7 @@ TINY = [
 
 
 def _config(out: Path, overrides: list[str]):
-    with initialize_config_module(config_module="configs", version_base=None):
+    with initialize_config_module(config_module="slam_ann_configs", version_base=None):
         return to_object(compose("pipeline", overrides=[f"out={out}", *overrides]))
 
 

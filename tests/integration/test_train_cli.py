@@ -11,7 +11,7 @@ import torch
 
 from slam_ann.io.calibration import write_calibration_table
 from slam_ann.sensor.corrector import load_corrector
-from training.synthetic import grid, load_sensor_profile, wall_table
+from slam_ann_training.synthetic import grid, load_sensor_profile, wall_table
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
 BIN = Path(sys.executable).parent

@@ -1,11 +1,12 @@
-"""The library's layering: slam_ann imports no Lightning, onnxruntime, training or export."""
+"""The library's layering: slam_ann imports no Lightning, onnxruntime, slam_ann_training or
+slam_ann_export (the installed names of training/ and export/)."""
 
 import subprocess
 import sys
 
 CODE = """
 import importlib, pkgutil, sys
-BLOCK = ('lightning', 'pytorch_lightning', 'onnxruntime', 'training', 'export')
+BLOCK = ('lightning', 'pytorch_lightning', 'onnxruntime', 'slam_ann_training', 'slam_ann_export')
 class Block:
     def find_spec(self, name, path=None, target=None):
         if name.split('.')[0] in BLOCK:

@@ -11,16 +11,16 @@ import pytest
 import torch
 
 import slam_ann
-from export import onnx_export
-from export.config import ExportConfig
-from export.metadata import config_hash, corrector_metadata, created_now
-from export.onnx_export import corrector_graph, export_corrector
-from export.parity import parity_inputs
 from slam_ann.errors import ConfigError, ModelFileError
 from slam_ann.runtime import METADATA_KEYS, REQUIRED_KEYS, RangeCorrector
 from slam_ann.runtime.metadata import decode_metadata, encode_metadata
 from slam_ann.sensor.corrector import CorrectorInfo, save_corrector
 from slam_ann.sensor.corrector import RangeCorrector as TorchCorrector
+from slam_ann_export import onnx_export
+from slam_ann_export.config import ExportConfig
+from slam_ann_export.metadata import config_hash, corrector_metadata, created_now
+from slam_ann_export.onnx_export import corrector_graph, export_corrector
+from slam_ann_export.parity import parity_inputs
 
 BAND = (0.12, 3.5)
 TOL = 1e-5  # m: the parity bound
@@ -264,7 +264,7 @@ def test_export_cli_module_does_not_import_heavy_things_at_import_time():
     import sys
 
     code = (
-        "import sys, json; import export.config, export.metadata;"
+        "import sys, json; import slam_ann_export.config, slam_ann_export.metadata;"
         "print(json.dumps([m for m in ('onnx', 'onnxruntime', 'lightning') if m in sys.modules]))"
     )
     r = subprocess.run(

@@ -96,7 +96,7 @@ def test_write_run_cleanup_spares_what_an_earlier_run_left(tmp_path, monkeypatch
 
 
 def test_sweep_summary_never_leaves_a_stale_best_checkpoint(tmp_path):
-    from training.sweep_summary import summarise
+    from slam_ann_training.sweep_summary import summarise
 
     run = tmp_path / "model.hidden=5"
     run.mkdir()

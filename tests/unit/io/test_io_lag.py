@@ -236,7 +236,7 @@ def test_time_offset_command_line_override(override, expect):
 
     GlobalHydra.instance().clear()
     try:
-        with initialize_config_module(config_module="configs", version_base=None):
+        with initialize_config_module(config_module="slam_ann_configs", version_base=None):
             for opts in ("default", "carmen"):
                 cfg = compose(
                     config_name="slam_app",

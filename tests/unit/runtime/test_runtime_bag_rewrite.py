@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 import torch
 
-from export.onnx_export import export_corrector
 from slam_ann.errors import ConfigError, DataError, LogFormatError
 from slam_ann.geometry import wrap_angle
 from slam_ann.io.bag_rewrite import CorrectBagConfig, correct_bag
@@ -24,6 +23,7 @@ from slam_ann.io.rosbag import (
 from slam_ann.runtime import RangeCorrector
 from slam_ann.sensor.corrector import CorrectorInfo
 from slam_ann.sensor.corrector import RangeCorrector as TorchCorrector
+from slam_ann_export.onnx_export import export_corrector
 
 B = 360
 BAND = (0.12, 3.5)

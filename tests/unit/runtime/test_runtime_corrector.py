@@ -10,8 +10,6 @@ import pytest
 import torch
 from onnx import TensorProto, helper, numpy_helper
 
-from export.metadata import corrector_metadata
-from export.onnx_export import corrector_graph, export_corrector
 from slam_ann.errors import ConfigError, MissingDependencyError, ModelFileError, ShapeError
 from slam_ann.runtime import REQUIRED_KEYS, RangeCorrector, resolve_providers, session_options
 from slam_ann.runtime import corrector as runtime_corrector
@@ -20,6 +18,8 @@ from slam_ann.runtime.metadata import encode_metadata
 from slam_ann.sensor import corrector as torch_corrector
 from slam_ann.sensor.apply import correct_ranges
 from slam_ann.sensor.corrector import CorrectorInfo, save_corrector
+from slam_ann_export.metadata import corrector_metadata
+from slam_ann_export.onnx_export import corrector_graph, export_corrector
 
 BAND = (0.12, 3.5)  # m, the LDS-01 valid band
 TOL = 1e-5  # m, the export's parity bound: what the runtime promises against torch

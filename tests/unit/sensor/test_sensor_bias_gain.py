@@ -145,7 +145,7 @@ def test_gain_is_a_compose_time_override(value, ok):
     from slam_ann.cli.common import to_object
 
     GlobalHydra.instance().clear()
-    with initialize_config_module(config_module="configs", version_base=None):
+    with initialize_config_module(config_module="slam_ann_configs", version_base=None):
         cfg = compose("calibrate", overrides=["sensor=lds01", f"sensor.noise.bias_gain={value}"])
     GlobalHydra.instance().clear()
     if ok:

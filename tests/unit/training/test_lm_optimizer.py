@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from slam_ann.errors import ConfigError
-from training.optim import LevenbergMarquardt, lm_solve
+from slam_ann_training.optim import LevenbergMarquardt, lm_solve
 
 
 def _linear_problem(seed=0, m=40, p=5):

@@ -8,14 +8,14 @@ from hydra.errors import ConfigCompositionException
 
 from slam_ann.cli.common import to_object
 from slam_ann.errors import ConfigError
-from training.config import TrainConfig, register_schemas
+from slam_ann_training.config import TrainConfig, register_schemas
 
 
 @pytest.fixture
 def compose_train():
     register_schemas()
     GlobalHydra.instance().clear()
-    with initialize_config_module(config_module="configs", version_base=None):
+    with initialize_config_module(config_module="slam_ann_configs", version_base=None):
         yield lambda *o, **kw: compose(config_name="train", overrides=["data.path=x.csv", *o], **kw)
     GlobalHydra.instance().clear()
 
@@ -65,7 +65,7 @@ def test_width_sweep_is_5_to_60_under_joblib(compose_train):
     assert values == list(range(5, 61, 5)) and len(values) == 12
     assert "joblib" in cfg.hydra.launcher._target_.lower()
     assert str(cfg.hydra.mode) == "RunMode.MULTIRUN"
-    assert "training.callbacks.SweepSummaryCallback" in str(cfg.hydra.callbacks)
+    assert "slam_ann_training.callbacks.SweepSummaryCallback" in str(cfg.hydra.callbacks)
 
 
 @pytest.mark.parametrize(

@@ -6,10 +6,10 @@ import torch
 
 from slam_ann.errors import DataError, LogFormatError
 from slam_ann.io.calibration import CalibrationTable, write_calibration_table
-from training.config import CleaningConfig, DataConfig, ModelConfig
-from training.data import clean_mask, prepare_data, split_rows
-from training.datamodule import CalibrationDataModule
-from training.synthetic import grid, load_sensor_profile, wall_table
+from slam_ann_training.config import CleaningConfig, DataConfig, ModelConfig
+from slam_ann_training.data import clean_mask, prepare_data, split_rows
+from slam_ann_training.datamodule import CalibrationDataModule
+from slam_ann_training.synthetic import grid, load_sensor_profile, wall_table
 
 
 def _table(d, r, source="<memory>", meta=None):

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from slam_ann.sensor.corrector import RangeCorrector
-from training.optim import jacobian, jacobian_autograd, jacobian_closed_form
+from slam_ann_training.optim import jacobian, jacobian_autograd, jacobian_closed_form
 
 
 @pytest.mark.parametrize(
