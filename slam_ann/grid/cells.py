@@ -1,7 +1,9 @@
 """The map cell and the map layout: GMapping's counts and a mean-hit match field, in tiles.
 
-A particle's map is ``int32`` words in 32x32-cell tiles; all particles of all trials are one
-tensor ``words (P, TH*TW*1024)`` (``P = K * N``). Each word holds, from the top bit down::
+A particle's map is ``int32`` words in 32x32-cell tiles, addressed per map by ``flat_index``
+(tile-major: ``(tile row * TW + tile column) * 1024 + row in tile * 32 + column in tile``); the
+tiles themselves live copy-on-write in one pool shared by every particle of every trial
+(``slam_ann.grid.pool``). Each word holds, from the top bit down::
 
     bits 31..24  visits  (0..255)  beams that crossed or ended in the cell this far
     bits 23..20  hits    (0..15)   beams that ended in the cell
@@ -17,9 +19,10 @@ occupied cell in its ``(2k+1)^2`` window nearest to its centre, or no target. A 
 ``p`` then scores ``exp(-|p - target|^2 / sigma)`` with one lookup, and the mean hit points give
 the sub-cell precision GMapping gets from them.
 
-Tiles (32x32 cells, 4 KiB: one memory page): an empty cell is the all-zero word and maps are
-allocated as zeroed memory, so on CPU a tile nobody wrote costs no RAM, and resampling copies only
-tiles a particle touched. Memory follows the area mapped, not the map's bounding box.
+Tiles (32x32 cells, 4 KiB: one memory page): an empty cell is the all-zero word, so a tile a map
+never wrote needs no storage at all (it reads as empty), and the pool is lazily zeroed memory on
+CPU. Memory follows the area mapped and what particles changed since they diverged, not the map's
+bounding box times the particle count.
 """
 
 from __future__ import annotations

@@ -35,7 +35,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from slam_ann.errors import ConfigError, DataError, LogFormatError, ShapeError, SlamAnnError
-from slam_ann.io.atomic import atomic_path, check_output_file
+from slam_ann.io.atomic import OutputError, atomic_path, check_output_file, check_output_folder
 from slam_ann.io.rosbag import CUSTOM_DATA_PREFIX, SCAN_TYPE, bag_format, open_reader
 
 NONFINITE_POLICIES = ("keep", "invalid")
@@ -160,7 +160,12 @@ def _check_paths(
     if keep_raw and raw == scan:
         raise ConfigError(f"raw_topic must differ from scan_topic ({scan})")
     # Before the input is even opened: an unwritable place is the output's fault, said so.
-    check_output_file(output, "output")
+    if fmt == "ros2":  # a bag folder: replaced whole when it exists (overwrite checked above)
+        if output.exists() and not output.is_dir():
+            raise OutputError(f"output: is a file, not a bag folder ({output})")
+        check_output_folder(output.absolute().parent, "output")
+    else:
+        check_output_file(output, "output")
 
 
 class _Ros1Index:
