@@ -206,3 +206,19 @@ def test_the_gpu_program_run_on_the_cpu_gives_the_cpu_programs_result(tb3_run):
             np.nan_to_num(ra.maps[k].occupancy, nan=-1), np.nan_to_num(rb.maps[k].occupancy, nan=-1)
         )
     assert [r.rounds for r in ra.records] == [r.rounds for r in rb.records]
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_odometry_is_refused_before_any_kernel(tb3_run, bad):
+    log = tb3_run.log
+    f = RBPF(small_cfg(), log.laser, log.angles)
+    f.step(log.ranges[0], log.odom[0], float(log.stamps[0]))
+    odom = log.odom[1].copy()
+    odom[1] = bad
+    with pytest.raises(LogFormatError, match=r"reading 1 .*odometry must be 3 finite numbers") as e:
+        f.step(log.ranges[1], odom, float(log.stamps[1]))
+    assert "\n" not in str(e.value)
+    # The filter is untouched: the bad reading is not counted and the next good one goes on.
+    assert f.readings == 1
+    f.step(log.ranges[2], log.odom[2], float(log.stamps[2]))
+    assert f.readings == 2 and np.isfinite(f.state.poses.numpy()).all()
