@@ -17,7 +17,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from slam_ann.cli.common import register_schema, run_app, to_object
+from slam_ann.cli.common import cli_entry, register_schema, run_app, to_object
 from slam_ann.errors import ConfigError
 from slam_ann.io.config import InputConfig
 from slam_ann.rbpf.config import GMappingConfig
@@ -159,6 +159,7 @@ def write_tensorboard(result, log_dir: Path) -> None:
         writer.close()
 
 
+@cli_entry
 @hydra.main(version_base=None, config_path="pkg://slam_ann_configs", config_name="slam_app")
 @run_app
 def main(cfg: DictConfig) -> None:

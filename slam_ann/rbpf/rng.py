@@ -45,6 +45,7 @@ def mix32(x: torch.Tensor) -> torch.Tensor:
 # generating ahead changes no value, and it turns ~60 small tensor operations per reading into a
 # few per block (the motion draws took 2.2 s of a 21 s MIT CSAIL run one call at a time).
 BLOCK_CALLS = 64
+BLOCK_DRAWS = 1 << 16  # at most this many draws (all trials) generated ahead: large calls go alone
 
 
 class CounterRNG:
@@ -86,9 +87,10 @@ class CounterRNG:
         start, block = self._blocks.get(key, (None, None))
         if start is None or not start <= c < start + block.shape[0]:
             start = c
-            block = self._uniform(stream, c, BLOCK_CALLS, n) if kind == "u" else None
+            calls = max(1, min(BLOCK_CALLS, BLOCK_DRAWS // max(1, n * self.keys.numel())))
+            block = self._uniform(stream, c, calls, n) if kind == "u" else None
             if kind == "n":
-                u = self._uniform(stream, c, BLOCK_CALLS, 2 * n).view(BLOCK_CALLS, -1, n, 2)
+                u = self._uniform(stream, c, calls, 2 * n).view(calls, -1, n, 2)
                 r = torch.sqrt(-2.0 * torch.log(u[..., 0]))
                 block = r * torch.cos((2.0 * math.pi) * u[..., 1])
             self._blocks[key] = (start, block)
