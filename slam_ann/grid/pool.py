@@ -42,6 +42,12 @@ FREE_COUNT, NEXT_FRESH, CAPACITY, ERROR = range(4)
 CELL_BITS = 2 * TILE_SHIFT  # logical index -> (table entry, word in tile)
 # On CUDA the pool is real memory: start small and double (a CPU pool is address space only).
 CUDA_INITIAL_TILES = 4096
+# Released rows stay resident until reused. When more than this share of the rows ever used (and
+# at least TRIM_MIN_ROWS) sit on the free stack, their pages go back to the OS (madvise): a
+# resampling that drops many particles frees their private tiles, and K = 10 trials on MIT CSAIL
+# kept ~30 % of the pool's pages as free rows at the end of the run.
+TRIM_FREE_SHARE = 0.2
+TRIM_MIN_ROWS = 1024
 
 
 def zero_words(shape: tuple[int, ...], device: torch.device) -> torch.Tensor:
@@ -52,8 +58,17 @@ def zero_words(shape: tuple[int, ...], device: torch.device) -> torch.Tensor:
         count = int(np.prod(shape))
         flags = mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | getattr(mmap, "MAP_NORESERVE", 0)
         buf = mmap.mmap(-1, max(1, count) * 4, flags=flags)
-        return torch.from_numpy(np.frombuffer(buf, dtype=np.int32, count=count).reshape(shape))
+        words = torch.from_numpy(np.frombuffer(buf, dtype=np.int32, count=count).reshape(shape))
+        words._slam_ann_mapping = buf  # for TileMaps.trim (the tensor keeps the buffer alive)
+        return words
     return torch.zeros(shape, dtype=torch.int32, device=device)
+
+
+def _mapping(words: torch.Tensor) -> mmap.mmap | None:
+    """The anonymous mapping behind a CPU ``zero_words`` tensor (None on CUDA or without
+    ``madvise``), for giving pages back."""
+    base = getattr(words, "_slam_ann_mapping", None)
+    return base if base is not None and hasattr(base, "madvise") else None
 
 
 class TileMaps:
@@ -74,6 +89,7 @@ class TileMaps:
             capacity = maps * tw * th if self.device.type == "cpu" else CUDA_INITIAL_TILES
         capacity = max(int(capacity), 64)
         self.tiles = zero_words((capacity, TILE_CELLS), self.device)
+        self._tiles_buffer = _mapping(self.tiles)
         self.refcount = zero_words((capacity,), self.device)
         self.free = zero_words((capacity,), self.device)
         self.header = torch.zeros(4, dtype=torch.int64)
@@ -223,6 +239,7 @@ class TileMaps:
         refcount[:nf] = self.refcount[:nf]
         free[:fc] = self.free[:fc]
         self.tiles, self.refcount, self.free = tiles, refcount, free
+        self._tiles_buffer = _mapping(self.tiles)
         self.header[CAPACITY] = capacity
 
     def check(self) -> None:
@@ -254,6 +271,22 @@ class TileMaps:
         self.header[FREE_COUNT] = 0
         self._release(unused)
         self._note_peak()
+        if self.free_count > max(TRIM_MIN_ROWS, TRIM_FREE_SHARE * nf):
+            self.trim()
+
+    def trim(self) -> int:
+        """Give the pages of the rows on the free stack back to the OS (CPU pool only; they read
+        as zeros afterwards and every reuse overwrites a row whole). Returns the rows trimmed."""
+        buf = self._tiles_buffer
+        fc = self.free_count
+        if buf is None or fc == 0:
+            return 0
+        rows = np.sort(self.free[:fc].numpy().astype(np.int64))
+        # contiguous runs of rows: one madvise call each
+        breaks = np.nonzero(np.diff(rows) != 1)[0] + 1
+        for run in np.split(rows, breaks):
+            buf.madvise(mmap.MADV_DONTNEED, int(run[0]) * TILE_BYTES, len(run) * TILE_BYTES)
+        return fc
 
     def regrid(self, grid: GridSpec, left: int, bottom: int) -> None:
         """Move to a larger ``grid`` that adds ``left`` / ``bottom`` tiles before the old ones

@@ -424,6 +424,8 @@ class RBPF:
                 bar.set_postfix(processed=self._count, neff=f"{float(rec.neff.mean()):.1f}")
         if bar is not None:
             bar.close()
+        if self.state is not None:
+            self.state.maps.trim()  # free rows' pages back to the OS before the maps are read
         return self.result(time.perf_counter() - t0, log.num_scans)
 
     def result(self, wall_time: float = 0.0, readings: int | None = None) -> SlamResult:

@@ -227,3 +227,30 @@ def test_pool_grows_when_reserved_rows_run_out():
     for p in range(2):
         assert torch.equal(grid_of(maps, p), before[p])
     assert maps.tiles.shape == (maps.capacity, TILE_CELLS)
+
+
+@pytest.mark.parametrize("kern", BACKENDS, ids=IDS)
+def test_trimming_free_rows_keeps_every_map_and_their_reuse(kern):
+    P = 4
+    maps = TileMaps(P, GRID, CPU)
+    integrate(kern, maps, poses_at(P, jitter=0.05), scan(8))
+    maps.gather(torch.tensor([[1, 1, 1, 1]]))  # three particles' tiles go free
+    before = [grid_of(maps, p).clone() for p in range(P)]
+    trimmed = maps.trim()
+    assert trimmed == maps.free_count > 0
+    # Trimmed rows read as zeros; live rows are untouched.
+    assert int(maps.tiles[maps.free[: maps.free_count].long()].abs().sum()) == 0
+    for p in range(P):
+        assert torch.equal(grid_of(maps, p), before[p])
+    # Reusing trimmed rows (copy on write and fresh tiles) still gives the reference maps.
+    ref = TileMaps(P, GRID, CPU)
+    integrate(BACKENDS[0], ref, poses_at(P, jitter=0.05), scan(8))
+    ref.gather(torch.tensor([[1, 1, 1, 1]]))
+    for step in range(3):
+        poses = poses_at(P, x=3.3 + 0.1 * step, jitter=0.04, seed=step)
+        integrate(kern, maps, poses, scan(20 + step))
+        integrate(BACKENDS[0], ref, poses, scan(20 + step))
+    for p in range(P):
+        assert torch.equal(maps.map_tiles(p), ref.map_tiles(p))
+    maps.recount()
+    assert_invariants(maps)
