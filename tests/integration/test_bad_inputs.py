@@ -20,6 +20,7 @@ import os
 import pickle
 import subprocess
 import sys
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -345,20 +346,50 @@ def _evil_pickle(i: Inputs, name: str) -> Path:
     return i.write(name, pickle.dumps({"range_corrector": _Evil(i.pickle_marker)}, protocol=2))
 
 
+# Folders made unwritable for root, who writes anywhere whatever the mode bits say: every
+# write into them fails as the kernel fails it for anyone else (EACCES), see ``_deny_writes``.
+DENIED: set[Path] = set()
+
+
 def _unwritable(i: Inputs) -> Path:
-    """A folder this process cannot write into (for root, who may write anywhere, /sys)."""
+    """A folder this process cannot write into: a ``chmod 500`` folder, or for root one whose
+    writes ``_deny_writes`` refuses (no absolute system path, so any checkout runs it)."""
+    d = i.path("readonly")
+    d.mkdir(exist_ok=True)
     if os.geteuid() != 0:
-        d = i.path("readonly")
-        d.mkdir(exist_ok=True)
         d.chmod(0o500)
-        return d
-    probe = Path("/sys/slam-ann-probe")
-    try:
-        probe.mkdir()
-    except OSError:
-        return Path("/sys")
-    probe.rmdir()
-    pytest.skip("no unwritable folder on this machine")
+    else:
+        DENIED.add(d.resolve())
+    return d
+
+
+@pytest.fixture(autouse=True)
+def _deny_writes(monkeypatch):
+    """For root: creating a file or folder inside a ``DENIED`` folder raises EACCES, as a
+    ``chmod 500`` folder does for any other user (the apps probe with ``tempfile.mkstemp`` and
+    create with ``os.mkdir``/``os.makedirs``)."""
+    if os.geteuid() != 0:
+        yield
+        return
+    real_mkstemp, real_mkdir = tempfile.mkstemp, os.mkdir
+
+    def denied(path) -> bool:
+        p = Path(path).absolute()
+        return any(p == d or d in p.parents for d in DENIED)
+
+    def mkstemp(*args, dir=None, **kwargs):  # noqa: A002 - tempfile's own name
+        if dir is not None and denied(Path(dir) / "x"):
+            raise PermissionError(13, "Permission denied", str(dir))
+        return real_mkstemp(*args, dir=dir, **kwargs)
+
+    def mkdir(path, *args, **kwargs):
+        if denied(path):
+            raise PermissionError(13, "Permission denied", str(path))
+        return real_mkdir(path, *args, **kwargs)
+
+    monkeypatch.setattr(tempfile, "mkstemp", mkstemp)
+    monkeypatch.setattr(os, "mkdir", mkdir)
+    yield
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1013,7 +1044,10 @@ def _script(i: Inputs, w: Path, which: str) -> tuple[list[str], tuple[str, ...]]
     if which == "simulate-sensor":
         return ["slam-ann-simulate", "sensor=nosuch", f"out={out}"], ("sensor", "gazebo, lds01")
     if which == "export-unwritable":
-        target = _unwritable(i) / "m.onnx"
+        # A subprocess does not see _deny_writes: for root, a folder under a file is the place
+        # the kernel itself refuses.
+        place = _unwritable(i) if os.geteuid() != 0 else _a_file(i, w) / "sub"
+        target = place / "m.onnx"
         return ["slam-ann-export", f"checkpoint={i.ckpt}", f"out={target}"], ("out",)
     bag = _edit_scans(i, "sub_junk", lambda k, m: b"\x00\x01")
     return (
