@@ -43,6 +43,7 @@ OPENMP = ["-fopenmp"]
 # median of 2 runs each). The level is part of the flags and so of the cache key: a cache shared
 # with an older CPU builds its own portable copy instead of loading this one.
 X86_64_V3 = ["-march=x86-64-v3"]
+CPUINFO = "/proc/cpuinfo"  # where Linux lists the CPU's feature flags
 X86_64_V3_CPU_FLAGS = frozenset(
     "avx avx2 bmi1 bmi2 f16c fma abm movbe xsave sse4_1 sse4_2 ssse3 popcnt cx16".split()
 )
@@ -90,7 +91,7 @@ def isa_flags() -> list[str]:
     if platform.machine().lower() not in ("x86_64", "amd64"):
         return []
     try:
-        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
+        with open(CPUINFO, encoding="ascii", errors="replace") as f:
             for line in f:
                 if line.startswith("flags"):
                     have = set(line.split(":", 1)[1].split())

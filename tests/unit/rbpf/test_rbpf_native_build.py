@@ -88,7 +88,7 @@ def test_isa_level_only_when_the_cpu_has_every_feature(monkeypatch, tmp_path):
         cpuinfo.write_text(f"processor : 0\nflags : {flags}\n")
 
         def fake_open(path, *a, **k):
-            return real_open(cpuinfo if path == "/proc/cpuinfo" else path, *a, **k)
+            return real_open(cpuinfo if path == nat.CPUINFO else path, *a, **k)
 
         monkeypatch.setattr(builtins, "open", fake_open)
         monkeypatch.setattr(platform, "machine", lambda: "x86_64")
