@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass, field
 
 from slam_ann.errors import ConfigError
 from slam_ann.grid.spec import FREE_THRESH, OCCUPIED_THRESH
+from slam_ann.typed_config import config_from_dict, require_positive
 
 MAPSCORE_MODES = ("trinary", "probability")
 TRAJECTORY_ALIGNMENTS = ("se2", "first", "none")
@@ -75,9 +76,10 @@ class AlignConfig:
     min_occupied_cells: int = 10
 
     def __post_init__(self) -> None:
-        for name in ("coarse_step_deg", "fine_step_deg", "yaw_range_deg", "blur_sigma_cells"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"eval.align.{name} must be > 0, got {getattr(self, name)}")
+        require_positive(
+            "eval.align", self, "coarse_step_deg", "fine_step_deg", "yaw_range_deg",
+            "blur_sigma_cells",
+        )  # fmt: skip
         if self.fine_step_deg > self.coarse_step_deg:
             raise ConfigError(
                 f"eval.align.fine_step_deg ({self.fine_step_deg}) must be <= coarse_step_deg "
@@ -163,11 +165,10 @@ class LoopClosureConfig:
     max_dt: float = 0.05
 
     def __post_init__(self) -> None:
-        for name in ("revisit_radius", "min_travel", "max_trans_err", "max_rot_err_deg"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(
-                    f"eval.loop_closure.{name} must be > 0, got {getattr(self, name)}"
-                )
+        require_positive(
+            "eval.loop_closure", self, "revisit_radius", "min_travel", "max_trans_err",
+            "max_rot_err_deg",
+        )  # fmt: skip
         if not self.max_dt >= 0:
             raise ConfigError(f"eval.loop_closure.max_dt must be >= 0, got {self.max_dt}")
 
@@ -205,24 +206,6 @@ class EvalConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> EvalConfig:
-        """Inverse of ``to_dict``; an unknown key or group raises ``ConfigError``."""
-        groups = {
-            "map_score": MapScoreConfig,
-            "align": AlignConfig,
-            "occupancy": OccupancyConfig,
-            "trajectory": TrajectoryConfig,
-            "loop_closure": LoopClosureConfig,
-            "report": ReportConfig,
-        }
-        unknown = set(d) - set(groups)
-        if unknown:
-            raise ConfigError(
-                f"eval: unknown group(s) {sorted(unknown)}, expected {sorted(groups)}"
-            )
-        parts = {}
-        for name, kind in groups.items():
-            try:
-                parts[name] = kind(**d.get(name, {}))
-            except TypeError as err:
-                raise ConfigError(f"eval.{name}: {err}") from None
-        return cls(**parts)
+        """Inverse of ``to_dict`` (``slam_ann.typed_config.config_from_dict``): an unknown key or
+        group raises ``ConfigError`` naming it; a group left out takes its defaults."""
+        return config_from_dict(cls, d, "eval")

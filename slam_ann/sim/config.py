@@ -7,9 +7,7 @@ YAML holds the values (``configs/world/*.yaml``, ``configs/drive/*.yaml``, ``con
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import typing
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -19,16 +17,10 @@ import numpy as np
 
 from slam_ann.errors import ConfigError, WorldError
 from slam_ann.sensor.spec import SensorConfig
+from slam_ann.typed_config import config_from_dict, require_positive
 
 BUILTIN_WORLDS = ("turtlebot3_world", "turtlebot3_house", "corridor_loop")
 MAP_WORLD = "map"  # WorldConfig.name of a world loaded from a map_server PGM + YAML
-
-
-def _positive(prefix: str, obj: Any, *names: str) -> None:
-    for name in names:
-        value = getattr(obj, name)
-        if not value > 0:
-            raise ConfigError(f"{prefix}.{name} must be > 0, got {value}")
 
 
 def _tuple(obj: Any, name: str, length: int, prefix: str) -> None:
@@ -69,8 +61,10 @@ class CorridorLoopConfig:
 
     def __post_init__(self) -> None:
         p = "world.corridor"
-        _positive(p, self, "length", "width", "corridor_width", "wall_thickness", "doorway_width")
-        _positive(p, self, "pilaster_spacing", "rooms_per_side", "start_offset")
+        require_positive(
+            p, self, "length", "width", "corridor_width", "wall_thickness", "doorway_width"
+        )
+        require_positive(p, self, "pilaster_spacing", "rooms_per_side", "start_offset")
         _tuple(self, "pilaster_size", 2, p)
         _tuple(self, "desk_size", 2, p)
         object.__setattr__(self, "closed_rooms", tuple(int(i) for i in self.closed_rooms))
@@ -116,7 +110,7 @@ class WorldConfig:
     corridor: CorridorLoopConfig = field(default_factory=CorridorLoopConfig)
 
     def __post_init__(self) -> None:
-        _positive("world", self, "resolution")
+        require_positive("world", self, "resolution")
         if self.margin < 0:
             raise ConfigError(f"world.margin must be >= 0, got {self.margin}")
         if self.name == MAP_WORLD:
@@ -263,7 +257,7 @@ class DriveConfig:
     odometry: OdometryNoise = field(default_factory=OdometryNoise)
 
     def __post_init__(self) -> None:
-        _positive(
+        require_positive(
             "drive",
             self,
             "wheel_radius",
@@ -334,8 +328,8 @@ class CalibrationConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "extra_distances", tuple(float(d) for d in self.extra_distances))
-        _positive("calibration", self, "start", "stop", "step", "readings_per_distance")
-        _positive("calibration", self, "heldout_start", "heldout_stop")
+        require_positive("calibration", self, "start", "stop", "step", "readings_per_distance")
+        require_positive("calibration", self, "heldout_start", "heldout_stop")
         if self.distances not in ("grid", "heldout", "both"):
             raise ConfigError(
                 f"calibration.distances must be grid, heldout or both, got {self.distances!r}"
@@ -421,26 +415,6 @@ class CalibrateAppConfig:
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
     seed: int = 0
     out: str = "outputs/calibrate/${now:%Y-%m-%d_%H-%M-%S}"
-
-
-def config_from_dict(schema: type, data: dict[str, Any], where: str = "<config>") -> Any:
-    """Build the frozen dataclass ``schema`` from plain YAML data (nested dataclasses recurse,
-    lists become tuples where the field is a tuple). Unknown keys raise ``ConfigError`` naming
-    ``where`` and the key; the schema's ``__post_init__`` validates the values."""
-    hints = typing.get_type_hints(schema)
-    names = {f.name for f in dataclasses.fields(schema)}
-    unknown = sorted(set(data) - names)
-    if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {unknown} for {schema.__name__}")
-    kwargs = {}
-    for name, value in data.items():
-        hint = hints[name]
-        if dataclasses.is_dataclass(hint) and isinstance(value, dict):
-            value = config_from_dict(hint, value, f"{where}: {name}")
-        elif isinstance(value, list) and typing.get_origin(hint) is tuple:
-            value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
-        kwargs[name] = value
-    return schema(**kwargs)
 
 
 def builtin_config(schema: type, group: str, name: str) -> Any:

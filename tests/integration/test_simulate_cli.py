@@ -214,7 +214,8 @@ def test_config_typos_fail_at_compose_time(tmp_path):
     from hydra.errors import ConfigCompositionException
 
     from slam_ann.errors import ConfigError
-    from slam_ann.sim.config import DriveConfig, config_from_dict
+    from slam_ann.sim.config import DriveConfig
+    from slam_ann.typed_config import config_from_dict
 
     with pytest.raises(ConfigCompositionException):
         _compose("simulate", ["drive.cruise_sped=0.1", "out=x"])
