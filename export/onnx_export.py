@@ -17,7 +17,7 @@ scan) but a trained first layer has large weights (|W1| ~ 15..40 on [-1, 1] inpu
 1e-5 m parity bound. ``fold="none"`` folds nothing (10 nodes).
 
 Before anything is written: ``onnx.checker`` (full check, with shape inference), the runtime's
-own contract check (``slam_ann.runtime.RangeCorrector.from_bytes``), then parity against the
+own contract check (``slam_ann.runtime.OnnxRangeCorrector.from_bytes``), then parity against the
 torch model on ``parity_readings`` readings spanning and exceeding the valid band. A failure
 raises ``ModelFileError`` saying why, and writes nothing (an older file at ``path`` stays).
 """
@@ -38,7 +38,7 @@ import torch
 import slam_ann
 from slam_ann.errors import ConfigError, ModelFileError
 from slam_ann.io.atomic import atomic_path, write_text_atomic
-from slam_ann.runtime.corrector import RangeCorrector as OnnxCorrector
+from slam_ann.runtime.corrector import OnnxRangeCorrector
 from slam_ann.runtime.metadata import BATCH_AXIS, INPUT_NAME, OUTPUT_NAME, encode_metadata
 from slam_ann.sensor.corrector import RangeCorrector
 from slam_ann_export.config import FOLDS, MIN_OPSET
@@ -293,7 +293,7 @@ def export_corrector(
             "nothing written"
         ) from None
     data = proto.SerializeToString()
-    runtime = OnnxCorrector.from_bytes(data, source=f"{path} (before writing)")
+    runtime = OnnxRangeCorrector.from_bytes(data, source=f"{path} (before writing)")
     inputs = parity_inputs(model, parity_readings, parity_margin, seed)
     parity = check_parity(model, runtime, inputs, tolerance)
     if not parity.passed:

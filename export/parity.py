@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from slam_ann.runtime.corrector import RangeCorrector as OnnxCorrector
+from slam_ann.runtime.corrector import OnnxRangeCorrector
 from slam_ann.sensor.corrector import RangeCorrector
 
 
@@ -67,7 +67,7 @@ def parity_inputs(
 
 def check_parity(
     model: RangeCorrector,
-    exported: OnnxCorrector,
+    exported: OnnxRangeCorrector,
     inputs: np.ndarray,
     tolerance: float = 1e-5,
 ) -> ParityResult:

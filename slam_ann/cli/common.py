@@ -22,7 +22,8 @@ from typing import Any, TypeVar
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from slam_ann.errors import ConfigError, SlamAnnError
+from slam_ann.device import resolve_device  # noqa: F401 - re-exported: the apps import it here
+from slam_ann.errors import SlamAnnError
 from slam_ann.io.atomic import check_output_folder
 
 T = TypeVar("T")
@@ -309,30 +310,8 @@ def report_errors(body: Callable[[], int]) -> int:
 
 
 # ---------------------------------------------------------------------------------------------
-# Checks before any work starts (output folders: slam_ann.io.atomic.check_output_folder)
-
-
-def resolve_device(value: str, key: str = "device") -> str:
-    """A ``device`` value (``auto`` | ``cpu`` | ``cuda[:i]``) as a torch device name: ``auto`` is
-    CUDA when torch sees one, else CPU. Raises ``ConfigError`` (naming ``key``) for anything
-    else, or for CUDA without a GPU, before any work starts."""
-    name = str(value).strip().lower()
-    if name not in ("auto", "cpu") and not re.fullmatch(r"cuda(:\d+)?", name):
-        raise ConfigError(f"{key}: must be auto, cpu or cuda[:i] ({value})")
-    if name == "cpu":
-        return name
-    import torch
-
-    if not torch.cuda.is_available():
-        if name == "auto":
-            return "cpu"
-        raise ConfigError(f"{key}: torch sees no CUDA device on this machine ({value})")
-    if name == "auto":
-        return "cuda"
-    index = int(name.partition(":")[2] or 0)
-    if index >= torch.cuda.device_count():
-        raise ConfigError(f"{key}: no such GPU; torch sees {torch.cuda.device_count()} ({value})")
-    return name
+# Checks before any work starts (output folders: slam_ann.io.atomic.check_output_folder; the
+# device: slam_ann.device.resolve_device, re-exported here for the apps)
 
 
 try:  # Hydra is a dependency; the callback base is only needed inside a Hydra app

@@ -9,12 +9,17 @@ does not keep it with a ``ModelFileError`` naming the file and what is wrong.
 Speed: one session with one intra-op and one inter-op thread, sequential execution, every graph
 optimisation; ``correct`` runs through an I/O binding onto buffers preallocated per reading
 count (one scan size is the common case), so a call costs one copy in, one run and the masking.
-A ``RangeCorrector`` reuses those buffers: use one per thread.
+An ``OnnxRangeCorrector`` reuses those buffers: use one per thread.
+
+``OnnxRangeCorrector`` was called ``RangeCorrector`` (the torch network's name,
+``slam_ann.sensor.corrector.RangeCorrector``); the old name still imports from here and from
+``slam_ann.runtime``, with a ``DeprecationWarning``.
 """
 
 from __future__ import annotations
 
 import os
+import warnings
 from collections import OrderedDict
 from collections.abc import Sequence
 from pathlib import Path
@@ -22,17 +27,21 @@ from typing import Any
 
 import numpy as np
 
+from slam_ann.device import CPU_PROVIDER, check_device
+from slam_ann.device import resolve_providers as device_providers
 from slam_ann.errors import ConfigError, MissingDependencyError, ModelFileError, ShapeError
 from slam_ann.runtime.metadata import BATCH_AXIS, INPUT_NAME, OUTPUT_NAME, decode_metadata
 
 #: Execution-provider choices: names -> onnxruntime provider lists ("auto": CUDA when present).
 PROVIDER_CHOICES = ("cpu", "cuda", "auto")
-CPU_PROVIDER = "CPUExecutionProvider"
-CUDA_PROVIDER = "CUDAExecutionProvider"
 #: I/O buffers kept for this many distinct reading counts (a scan size, a log size); the least
 #: recently used is dropped beyond it, so memory stays bounded when sizes vary.
 BUFFER_CACHE_SIZE = 4
 FLOAT_TENSOR = "tensor(float)"
+DEPRECATED_NAME = (
+    "slam_ann.runtime.RangeCorrector is now OnnxRangeCorrector (RangeCorrector is the torch "
+    "network, slam_ann.sensor.corrector.RangeCorrector)"
+)
 
 
 def _onnxruntime():
@@ -46,29 +55,24 @@ def _onnxruntime():
     return onnxruntime
 
 
-def resolve_providers(providers: str | Sequence[str] | None = None) -> list[str]:
+def resolve_providers(providers: str | Sequence[str] | None = None) -> list[Any]:
     """onnxruntime execution providers for ``providers``: ``None``/``"cpu"`` -> CPU;
-    ``"cuda"`` -> CUDA then CPU (raises ``MissingDependencyError`` when onnxruntime has no CUDA
-    provider); ``"auto"`` -> CUDA when available, else CPU; a list of provider names as given."""
+    ``"cuda[:i]"`` -> CUDA then CPU (raises ``MissingDependencyError`` when onnxruntime has no CUDA
+    provider); ``"auto"`` -> CUDA when available, else CPU (the apps' ``device`` values, through
+    ``slam_ann.device.resolve_providers``); a list of provider names as given."""
     ort = _onnxruntime()
     available = ort.get_available_providers()
-    if providers is None or providers == "cpu":
+    if providers is None:
         return [CPU_PROVIDER]
-    if providers == "auto":
-        return [CUDA_PROVIDER, CPU_PROVIDER] if CUDA_PROVIDER in available else [CPU_PROVIDER]
-    if providers == "cuda":
-        if CUDA_PROVIDER not in available:
-            raise MissingDependencyError(
-                f"providers=cuda but this onnxruntime offers {available}; install the GPU build "
-                '(pip uninstall onnxruntime && pip install "onnxruntime-gpu>=1.17") or use '
-                "providers=cpu"
-            )
-        return [CUDA_PROVIDER, CPU_PROVIDER]
     if isinstance(providers, str):
-        raise ConfigError(
-            f"providers must be one of {list(PROVIDER_CHOICES)} or a list of onnxruntime "
-            f"provider names, got {providers!r}"
-        )
+        try:
+            check_device(providers, "providers")
+        except ConfigError:
+            raise ConfigError(
+                f"providers must be one of {list(PROVIDER_CHOICES)} or a list of onnxruntime "
+                f"provider names, got {providers!r}"
+            ) from None
+        return device_providers(providers, "providers", available)
     names = [str(p) for p in providers]
     unknown = [p for p in names if p not in available]
     if not names or unknown:
@@ -93,7 +97,7 @@ def session_options(threads: int = 1) -> Any:
     return so
 
 
-class RangeCorrector:
+class OnnxRangeCorrector:
     """A trained range corrector loaded from an exported ONNX file (numpy in, numpy out).
 
     Build with ``from_onnx(path)`` (or ``from_bytes``). ``info`` holds the decoded metadata
@@ -127,7 +131,7 @@ class RangeCorrector:
         path: str | os.PathLike,
         providers: str | Sequence[str] | None = None,
         threads: int = 1,
-    ) -> RangeCorrector:
+    ) -> OnnxRangeCorrector:
         """Load ``path`` (an ``.onnx`` file written by ``slam-ann-export``).
 
         ``providers``: ``None``/``"cpu"`` (default), ``"cuda"``, ``"auto"`` or a list of
@@ -147,12 +151,12 @@ class RangeCorrector:
         source: str = "<bytes>",
         providers: str | Sequence[str] | None = None,
         threads: int = 1,
-    ) -> RangeCorrector:
+    ) -> OnnxRangeCorrector:
         """As ``from_onnx``, from a serialised model (``source`` names it in errors)."""
         return cls._load(bytes(data), source, providers, threads)
 
     @classmethod
-    def _load(cls, model: str | bytes, source: str, providers, threads: int) -> RangeCorrector:
+    def _load(cls, model: str | bytes, source: str, providers, threads: int) -> OnnxRangeCorrector:
         ort = _onnxruntime()
         chosen = resolve_providers(providers)
         so = session_options(threads)
@@ -216,7 +220,7 @@ class RangeCorrector:
 
     def __repr__(self) -> str:
         return (
-            f"RangeCorrector({self.source!r}, H={self.hidden}, features={list(self.features)}, "
+            f"OnnxRangeCorrector({self.source!r}, H={self.hidden}, features={list(self.features)}, "
             f"band=[{self.range_min:g}, {self.range_max:g}] m, providers={self.providers})"
         )
 
@@ -321,3 +325,11 @@ class RangeCorrector:
         if res.dtype != r.dtype:
             res = res.astype(r.dtype)
         return res if r.ndim == 1 else res.reshape(r.shape)
+
+
+def __getattr__(name: str) -> Any:
+    # The old name of OnnxRangeCorrector, kept importable (PEP 562) with a warning on use.
+    if name == "RangeCorrector":
+        warnings.warn(DEPRECATED_NAME, DeprecationWarning, stacklevel=2)
+        return OnnxRangeCorrector
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -26,9 +26,9 @@ def correct_ranges(
     if not path.is_file():
         raise ModelFileError(f"{path}: corrector model not found")
     if path.suffix == ".onnx":
-        from slam_ann.runtime import RangeCorrector
+        from slam_ann.runtime import OnnxRangeCorrector
 
-        return RangeCorrector.from_onnx(path).correct(
+        return OnnxRangeCorrector.from_onnx(path).correct(
             ranges, angles=angles, intensities=intensities
         )
     import torch

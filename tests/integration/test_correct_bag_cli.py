@@ -12,7 +12,7 @@ import torch
 from slam_ann.geometry import wrap_angle
 from slam_ann.io.log import LaserInfo, ScanLog
 from slam_ann.io.rosbag import bag_topics, read_bag, write_bag
-from slam_ann.runtime import RangeCorrector
+from slam_ann.runtime import OnnxRangeCorrector
 from slam_ann.sensor.corrector import CorrectorInfo
 from slam_ann.sensor.corrector import RangeCorrector as TorchCorrector
 from slam_ann_export.onnx_export import export_corrector
@@ -73,7 +73,7 @@ def test_ros2_bag_is_corrected_and_an_existing_output_refused(model, tmp_path):
     line = r.stdout.strip().splitlines()[-1]
     assert line.startswith(f"wrote {tmp_path / 'out'} (ros2/sqlite3): 25 scans on /scan corrected")
     assert "scans/s" in line and list(work.iterdir()) == []  # no run folder, no log
-    expect = RangeCorrector.from_onnx(model).correct(log.ranges)
+    expect = OnnxRangeCorrector.from_onnx(model).correct(log.ranges)
     assert np.array_equal(read_bag(tmp_path / "out").ranges, expect)
 
     r = _run(*args, cwd=work)
@@ -91,7 +91,9 @@ def test_ros1_bag_with_raw_scans_kept(model, tmp_path):
     topics = bag_topics(out)
     assert topics["/scan_raw"] == topics["/scan"] == "sensor_msgs/msg/LaserScan"
     assert set(topics) == set(bag_topics(src)) | {"/scan_raw"}
-    assert np.array_equal(read_bag(out).ranges, RangeCorrector.from_onnx(model).correct(log.ranges))
+    assert np.array_equal(
+        read_bag(out).ranges, OnnxRangeCorrector.from_onnx(model).correct(log.ranges)
+    )
 
 
 def test_bad_input_is_one_error_line(model, tmp_path):

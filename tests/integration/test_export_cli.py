@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from slam_ann.runtime import RangeCorrector
+from slam_ann.runtime import OnnxRangeCorrector
 from slam_ann.sensor.corrector import load_corrector
 from slam_ann_training.config import DataConfig, ModelConfig, TrainConfig, TrainerConfig
 from slam_ann_training.sweep_summary import summarise
@@ -59,7 +59,7 @@ def test_export_a_run_and_a_sweep(sweep, tmp_path):
     assert "parity max |onnxruntime - torch|" in r.stdout
     assert sorted(p.name for p in tmp_path.iterdir()) == ["model.json", "model.onnx"]  # no .hydra
 
-    rc = RangeCorrector.from_onnx(tmp_path / "model.onnx")
+    rc = OnnxRangeCorrector.from_onnx(tmp_path / "model.onnx")
     sha = hashlib.sha256((run / "config.yaml").read_bytes()).hexdigest()
     assert (rc.info["config_hash"], rc.info["config_source"]) == (sha, "config.yaml")
     assert rc.hidden == 8 and rc.info["profile"] == "lds01"
@@ -73,7 +73,7 @@ def test_export_a_run_and_a_sweep(sweep, tmp_path):
     out = tmp_path / "best.onnx"
     r = _export(f"checkpoint={folder / 'best.ckpt'}", f"out={out}", cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
-    info = RangeCorrector.from_onnx(out).info
+    info = OnnxRangeCorrector.from_onnx(out).info
     assert (info["config_hash"], info["config_source"]) == (sha, f"{run.name}/config.yaml")
     assert info["checkpoint"] == "best.ckpt"
     side = json.loads(out.with_suffix(".json").read_text())

@@ -12,7 +12,7 @@ import torch
 
 import slam_ann
 from slam_ann.errors import ConfigError, ModelFileError
-from slam_ann.runtime import METADATA_KEYS, REQUIRED_KEYS, RangeCorrector
+from slam_ann.runtime import METADATA_KEYS, REQUIRED_KEYS, OnnxRangeCorrector
 from slam_ann.runtime.metadata import decode_metadata, encode_metadata
 from slam_ann.sensor.corrector import CorrectorInfo, save_corrector
 from slam_ann.sensor.corrector import RangeCorrector as TorchCorrector
@@ -113,7 +113,7 @@ def test_every_fold_and_width_keeps_parity(tmp_path, fold, nodes, hidden, featur
     assert len(res.nodes) == nodes and res.parity.max_abs_diff <= TOL
     x = parity_inputs(model, 20_000, seed=1)
     assert independent_parity(model, res.path, x) <= TOL
-    rc = RangeCorrector.from_onnx(res.path)
+    rc = OnnxRangeCorrector.from_onnx(res.path)
     assert rc.features == tuple(features) and rc.hidden == hidden
 
 
@@ -292,7 +292,7 @@ def test_open_band_exports_and_masks_only_zeros_and_nonfinite(tmp_path):
     assert res.metadata["range_max"] == "inf" and res.metadata["range_min"] == "0.0"
     x = parity_inputs(model, 10_000)
     assert x[:, 0].max() >= 1.25 * 3.45  # the training maximum stands in for an open band
-    rc = RangeCorrector.from_onnx(res.path)
+    rc = OnnxRangeCorrector.from_onnx(res.path)
     r = np.array([0.0, 1.0, 10.0, np.inf, np.nan], np.float32)
     out = rc.correct(r)
     ref = model.correct(torch.from_numpy(r[:3])).numpy()

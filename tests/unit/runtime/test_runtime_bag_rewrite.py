@@ -20,7 +20,7 @@ from slam_ann.io.rosbag import (
     typestore_for,
     write_bag,
 )
-from slam_ann.runtime import RangeCorrector
+from slam_ann.runtime import OnnxRangeCorrector
 from slam_ann.sensor.corrector import CorrectorInfo
 from slam_ann.sensor.corrector import RangeCorrector as TorchCorrector
 from slam_ann_export.onnx_export import export_corrector
@@ -76,7 +76,7 @@ def corrector(tmp_path_factory):
         m.hidden.weight[0, 0], m.output.weight[0, 0] = 0.1, 10.0
         m.set_normalisation(torch.tensor([[0.2], [3.4]]), torch.tensor([0.2, 3.4]))
     path = export_corrector(m, tmp_path_factory.mktemp("m") / "m.onnx", parity_readings=1000).path
-    return RangeCorrector.from_onnx(path)
+    return OnnxRangeCorrector.from_onnx(path)
 
 
 def raw_messages(path):

@@ -1,4 +1,4 @@
-"""slam_ann.runtime.RangeCorrector: torch-free import, masking, dtype/shape, and bad model files."""
+"""slam_ann.runtime.OnnxRangeCorrector: torch-free import, masking, dtype/shape, bad model files."""
 
 import json
 import subprocess
@@ -11,7 +11,7 @@ import torch
 from onnx import TensorProto, helper, numpy_helper
 
 from slam_ann.errors import ConfigError, MissingDependencyError, ModelFileError, ShapeError
-from slam_ann.runtime import REQUIRED_KEYS, RangeCorrector, resolve_providers, session_options
+from slam_ann.runtime import REQUIRED_KEYS, OnnxRangeCorrector, resolve_providers, session_options
 from slam_ann.runtime import corrector as runtime_corrector
 from slam_ann.runtime import metadata as runtime_metadata
 from slam_ann.runtime.metadata import encode_metadata
@@ -77,7 +77,8 @@ def scan_with_specials(rng, T=None):
 
 def test_import_leaves_torch_and_onnxruntime_out_and_runs_without_torch(models):
     code = (
-        "import sys, json; import slam_ann.runtime; from slam_ann.runtime import RangeCorrector;"
+        "import sys, json; import slam_ann.runtime;"
+        "from slam_ann.runtime import OnnxRangeCorrector;"
         "print(json.dumps(sorted(m for m in ('torch', 'onnxruntime', 'onnx', 'lightning') "
         "if m in sys.modules)))"
     )
@@ -88,14 +89,14 @@ def test_import_leaves_torch_and_onnxruntime_out_and_runs_without_torch(models):
     path = models["plain"][1]
     code = (
         "import sys, json; sys.modules['torch'] = None; import numpy as np;"
-        "from slam_ann.runtime import RangeCorrector;"
-        f"rc = RangeCorrector.from_onnx({str(path)!r});"
+        "from slam_ann.runtime import OnnxRangeCorrector;"
+        f"rc = OnnxRangeCorrector.from_onnx({str(path)!r});"
         "r = np.linspace(0, 4, 41, dtype=np.float32);"
         "print(json.dumps([float(v) for v in rc.correct(r)]))"
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
-    here = RangeCorrector.from_onnx(path).correct(np.linspace(0, 4, 41, dtype=np.float32))
+    here = OnnxRangeCorrector.from_onnx(path).correct(np.linspace(0, 4, 41, dtype=np.float32))
     assert np.array_equal(np.asarray(json.loads(r.stdout), np.float32), here)
 
 
@@ -108,7 +109,7 @@ def test_library_constants_match_the_torch_side():
 @pytest.mark.parametrize("T", [None, 7])
 def test_correct_matches_torch_masks_invalid_and_keeps_dtype_shape(models, dtype, T):
     model, path = models["plain"]
-    rc = RangeCorrector.from_onnx(path)
+    rc = OnnxRangeCorrector.from_onnx(path)
     r = scan_with_specials(np.random.default_rng(3), T).astype(dtype)
     out = rc.correct(r)
     assert out.shape == r.shape and out.dtype == r.dtype
@@ -125,7 +126,7 @@ def test_correct_matches_torch_masks_invalid_and_keeps_dtype_shape(models, dtype
 
 
 def test_one_reading_empty_scan_and_repeated_sizes(models):
-    rc = RangeCorrector.from_onnx(models["plain"][1])
+    rc = OnnxRangeCorrector.from_onnx(models["plain"][1])
     one = np.array([1.0], np.float32)
     assert rc.correct(one).shape == (1,) and rc.correct(one)[0] != 1.0
     assert rc.correct(np.zeros(0, np.float32)).shape == (0,)
@@ -139,7 +140,7 @@ def test_one_reading_empty_scan_and_repeated_sizes(models):
 
 
 def test_bad_ranges_are_refused(models):
-    rc = RangeCorrector.from_onnx(models["plain"][1])
+    rc = OnnxRangeCorrector.from_onnx(models["plain"][1])
     with pytest.raises(ShapeError, match="float array"):
         rc.correct(np.ones(B, dtype=np.int32))
     with pytest.raises(ShapeError, match="float array"):
@@ -150,7 +151,7 @@ def test_bad_ranges_are_refused(models):
 
 def test_extra_features_follow_the_column_order(models):
     model, path = models["features"]
-    rc = RangeCorrector.from_onnx(path)
+    rc = OnnxRangeCorrector.from_onnx(path)
     assert rc.features == ("reading", "beam_angle", "intensity") and rc.num_inputs == 3
     rng = np.random.default_rng(1)
     r = rng.uniform(0.2, 3.4, (4, B)).astype(np.float32)
@@ -170,7 +171,7 @@ def test_extra_features_follow_the_column_order(models):
 
 
 def test_info_and_session_settings(models):
-    rc = RangeCorrector.from_onnx(models["plain"][1])
+    rc = OnnxRangeCorrector.from_onnx(models["plain"][1])
     assert rc.hidden == 20 and rc.features == ("reading",)
     assert (rc.range_min, rc.range_max) == BAND
     assert rc.info["profile"] == "lds01" and rc.info["train_mse"] == 9e-5
@@ -200,6 +201,25 @@ def test_providers():
         resolve_providers(["NoSuchExecutionProvider"])
     with pytest.raises(ConfigError, match="threads"):
         session_options(0)
+    # the apps' device values, one resolver (slam_ann.device) for both spellings
+    from slam_ann.device import resolve_providers as device_providers
+
+    assert resolve_providers("AUTO") == device_providers("auto")
+    assert device_providers("cuda:1", available=["CUDAExecutionProvider"]) == [
+        ("CUDAExecutionProvider", {"device_id": 1}),
+        "CPUExecutionProvider",
+    ]
+
+
+def test_old_runtime_name_still_imports_with_a_deprecation_warning():
+    for module in ("slam_ann.runtime", "slam_ann.runtime.corrector"):
+        with pytest.warns(DeprecationWarning, match="now OnnxRangeCorrector") as seen:
+            exec(f"from {module} import RangeCorrector as old", globals(), scope := {})
+        # (a package's `from` import looks the name up twice; the default filter shows it once)
+        assert {w.category for w in seen} == {DeprecationWarning}
+        assert scope["old"] is OnnxRangeCorrector
+    with pytest.raises(ImportError):
+        exec("from slam_ann.runtime import NoSuchName", {}, {})
 
 
 @pytest.mark.gpu
@@ -211,8 +231,8 @@ def test_cuda_provider_gives_the_cpu_numbers(models):
         pytest.skip("onnxruntime has no CUDA provider (pip install onnxruntime-gpu)")
     path = models["plain"][1]
     r = scan_with_specials(np.random.default_rng(5), 10)
-    cpu = RangeCorrector.from_onnx(path).correct(r)
-    gpu = RangeCorrector.from_onnx(path, providers="cuda")
+    cpu = OnnxRangeCorrector.from_onnx(path).correct(r)
+    gpu = OnnxRangeCorrector.from_onnx(path, providers="cuda")
     assert gpu.providers[0] == "CUDAExecutionProvider"
     assert np.abs(gpu.correct(r) - cpu).max() <= TOL
 
@@ -281,7 +301,7 @@ def _tiny(
 
 
 def test_a_valid_tiny_graph_loads(tmp_path):
-    rc = RangeCorrector.from_onnx(_tiny(tmp_path, "ok"))
+    rc = OnnxRangeCorrector.from_onnx(_tiny(tmp_path, "ok"))
     assert rc.correct(np.array([1.0, 0.0], np.float32)).tolist() == [1.0, 0.0]
 
 
@@ -300,7 +320,7 @@ def test_a_valid_tiny_graph_loads(tmp_path):
 def test_wrong_io_is_refused_naming_file_and_problem(tmp_path, case, kwargs, match):
     path = _tiny(tmp_path, case, **kwargs)
     with pytest.raises(ModelFileError, match=match) as err:
-        RangeCorrector.from_onnx(path)
+        OnnxRangeCorrector.from_onnx(path)
     assert str(path) in str(err.value) and "\n" not in str(err.value)
 
 
@@ -319,17 +339,17 @@ def test_wrong_io_is_refused_naming_file_and_problem(tmp_path, case, kwargs, mat
 def test_missing_or_bad_metadata_is_refused(tmp_path, props, match):
     path = _tiny(tmp_path, "meta", props=props)
     with pytest.raises(ModelFileError, match=match):
-        RangeCorrector.from_onnx(path)
+        OnnxRangeCorrector.from_onnx(path)
 
 
 def test_missing_and_non_onnx_files(tmp_path):
     with pytest.raises(ModelFileError, match="not found"):
-        RangeCorrector.from_onnx(tmp_path / "nope.onnx")
+        OnnxRangeCorrector.from_onnx(tmp_path / "nope.onnx")
     junk = tmp_path / "junk.onnx"
     junk.write_bytes(b"\x00not a protobuf" * 10)
     with pytest.raises(ModelFileError, match="cannot load as an ONNX model"):
-        RangeCorrector.from_onnx(junk)
+        OnnxRangeCorrector.from_onnx(junk)
     # a real corrector graph whose metadata was stripped
     proto = corrector_graph(make_corrector())
     with pytest.raises(ModelFileError, match="lacks"):
-        RangeCorrector.from_bytes(proto.SerializeToString(), source="stripped")
+        OnnxRangeCorrector.from_bytes(proto.SerializeToString(), source="stripped")
