@@ -10,15 +10,9 @@ import numpy as np
 
 from slam_ann.eval.config import EvalConfig, MapScoreConfig, ReportConfig
 from slam_ann.eval.coverage import Coverage, coverage
-from slam_ann.eval.report import (
-    GT_NOT_RECORDED,
-    Report,
-    evaluate_trial,
-    make_report,
-    parse_summary_table,
-    parse_trial_tables,
-    verify_report,
-)
+from slam_ann.eval.results import GT_NOT_RECORDED, Report, make_report
+from slam_ann.eval.trial import evaluate_trial
+from slam_ann.eval.verify import parse_summary_table, parse_trial_tables, verify_report
 from slam_ann.grid.spec import GridSpec, OccupancyMap
 from slam_ann.io.map_server import write_map
 

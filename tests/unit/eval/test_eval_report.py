@@ -11,14 +11,9 @@ import numpy as np
 import pytest
 
 from slam_ann.eval.config import EvalConfig, ReportConfig
-from slam_ann.eval.report import (
-    Report,
-    evaluate_trial,
-    make_report,
-    parse_summary_table,
-    parse_trial_tables,
-    verify_report,
-)
+from slam_ann.eval.results import Report, make_report
+from slam_ann.eval.trial import evaluate_trial
+from slam_ann.eval.verify import parse_summary_table, parse_trial_tables, verify_report
 from slam_ann.grid.spec import GridSpec, OccupancyMap
 from slam_ann.io import map_server
 from slam_ann.trajectory import Trajectory
@@ -185,7 +180,7 @@ def test_report_through_map_server_files(tmp_path):
 def test_condition_counts_loop_closures():
     from slam_ann.eval.loop_closure import LoopClosureResult
     from slam_ann.eval.map_score import MapScore
-    from slam_ann.eval.report import ConditionResult, TrialResult
+    from slam_ann.eval.results import ConditionResult, TrialResult
 
     def trial(k, closed, applicable=True):
         lc = LoopClosureResult(closed, applicable, int(applicable), int(closed), 0.1, 1.0)
