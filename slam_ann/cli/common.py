@@ -16,6 +16,7 @@ import os
 import re
 import sys
 import traceback
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
@@ -71,6 +72,17 @@ def register_schema(name: str, schema: type, group: str | None = None) -> None:
 def to_object(cfg: DictConfig) -> Any:
     """The composed config as its schema's dataclass instance (validation runs here)."""
     return OmegaConf.to_object(cfg)
+
+
+def deprecated_key(old: str, new: str, app: str) -> None:
+    """Say on one stderr line that ``old=`` on ``app``'s command line is now ``new=``.
+
+    A ``FutureWarning`` (the category for deprecations aimed at users), so ``-W`` and
+    ``PYTHONWARNINGS`` filter it as any warning; it names the command line, not a source line.
+    """
+    warnings.warn_explicit(
+        f"{old}= is deprecated, use {new}= (same value)", FutureWarning, filename=app, lineno=0
+    )
 
 
 # ---------------------------------------------------------------------------------------------

@@ -59,7 +59,8 @@ def resolve_providers(providers: str | Sequence[str] | None = None) -> list[Any]
     """onnxruntime execution providers for ``providers``: ``None``/``"cpu"`` -> CPU;
     ``"cuda[:i]"`` -> CUDA then CPU (raises ``MissingDependencyError`` when onnxruntime has no CUDA
     provider); ``"auto"`` -> CUDA when available, else CPU (the apps' ``device`` values, through
-    ``slam_ann.device.resolve_providers``); a list of provider names as given."""
+    ``slam_ann.device.resolve_providers``); a list of provider names (or onnxruntime's
+    ``(name, options)`` pairs) as given."""
     ort = _onnxruntime()
     available = ort.get_available_providers()
     if providers is None:
@@ -73,11 +74,12 @@ def resolve_providers(providers: str | Sequence[str] | None = None) -> list[Any]
                 f"provider names, got {providers!r}"
             ) from None
         return device_providers(providers, "providers", available)
-    names = [str(p) for p in providers]
+    chosen = [p if isinstance(p, tuple) else str(p) for p in providers]
+    names = [p[0] if isinstance(p, tuple) else p for p in chosen]
     unknown = [p for p in names if p not in available]
     if not names or unknown:
         raise ConfigError(f"execution providers {unknown or names} not available; have {available}")
-    return names
+    return chosen
 
 
 def session_options(threads: int = 1) -> Any:

@@ -51,12 +51,12 @@ def model(tmp_path_factory):
     return export_corrector(m, tmp_path_factory.mktemp("m") / "model.onnx").path
 
 
-def _run(*args, cwd):
+def _run(*args, cwd, env=ENV):
     return subprocess.run(
         [str(BIN / "slam-ann-correct-bag"), *args],
         capture_output=True,
         text=True,
-        env=ENV,
+        env=env,
         timeout=120,
         cwd=cwd,
     )
@@ -67,7 +67,7 @@ def test_ros2_bag_is_corrected_and_an_existing_output_refused(model, tmp_path):
     src = write_bag(tmp_path / "in", log)
     work = tmp_path / "work"
     work.mkdir()
-    args = [f"input={src}", f"output={tmp_path / 'out'}", f"model={model}"]
+    args = [f"input={src}", f"output={tmp_path / 'out'}", f"corrector={model}"]
     r = _run(*args, cwd=work)
     assert r.returncode == 0, r.stderr[-2000:]
     line = r.stdout.strip().splitlines()[-1]
@@ -85,7 +85,7 @@ def test_ros1_bag_with_raw_scans_kept(model, tmp_path):
     log = _log(seed=1)
     src = write_bag(tmp_path / "in.bag", log, fmt="ros1")
     out = tmp_path / "out.bag"
-    r = _run(f"input={src}", f"output={out}", f"model={model}", "keep_raw=true", cwd=tmp_path)
+    r = _run(f"input={src}", f"output={out}", f"corrector={model}", "keep_raw=true", cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "originals kept on /scan_raw" in r.stdout
     topics = bag_topics(out)
@@ -100,11 +100,11 @@ def test_bad_input_is_one_error_line(model, tmp_path):
     src = write_bag(tmp_path / "in", _log(T=3))
     cases = [
         (
-            [f"input={src}", f"output={tmp_path / 'o'}", f"model={tmp_path / 'none.onnx'}"],
+            [f"input={src}", f"output={tmp_path / 'o'}", f"corrector={tmp_path / 'none.onnx'}"],
             "ONNX model file not found",
         ),
         (
-            [f"input={src}", f"output={tmp_path / 'o'}", f"model={model}", "scan_topic=/laser"],
+            [f"input={src}", f"output={tmp_path / 'o'}", f"corrector={model}", "scan_topic=/laser"],
             "scan topic /laser",
         ),
     ]
@@ -114,3 +114,33 @@ def test_bad_input_is_one_error_line(model, tmp_path):
         last = r.stderr.strip().splitlines()[-1]
         assert last.startswith("error: ") and match in last and "Traceback" not in r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in"]
+
+
+def test_device_and_the_deprecated_names(model, tmp_path):
+    src = write_bag(tmp_path / "in", _log(T=3))
+    expect = OnnxRangeCorrector.from_onnx(model).correct(read_bag(src).ranges)
+    # the old names: the same run, one warning line each on stderr
+    env = {k: v for k, v in ENV.items() if k != "PYTHONWARNINGS"}
+    r = _run(
+        f"input={src}", f"output={tmp_path / 'old'}", f"model={model}", "providers=cpu",
+        "progress=false", cwd=tmp_path, env=env,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stderr.splitlines() == [
+        "slam-ann-correct-bag:0: FutureWarning: model= is deprecated, use corrector= (same value)",
+        "slam-ann-correct-bag:0: FutureWarning: providers= is deprecated, use device= (same value)",
+    ]
+    assert np.array_equal(read_bag(tmp_path / "old").ranges, expect)
+    # device=auto: CUDA when this onnxruntime has it, else CPU; same readings to float32 rounding
+    r = _run(f"input={src}", f"output={tmp_path / 'auto'}", f"corrector={model}", "device=auto",
+             cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert np.allclose(read_bag(tmp_path / "auto").ranges, expect, atol=1e-5)
+    for args, match in (
+        (["device=gpu"], "error: device: must be auto, cpu or cuda[:i] (gpu)"),
+        ([f"model={tmp_path / 'other.onnx'}"], "error: model: the deprecated name of corrector"),
+    ):
+        r = _run(f"input={src}", f"output={tmp_path / 'o'}", f"corrector={model}", *args,
+                 cwd=tmp_path)  # fmt: skip
+        assert r.returncode == 1 and r.stderr.strip().splitlines()[-1].startswith(match), r.stderr
+    assert not (tmp_path / "o").exists()
