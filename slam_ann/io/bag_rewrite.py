@@ -36,7 +36,14 @@ import numpy as np
 
 from slam_ann.errors import ConfigError, DataError, LogFormatError, ShapeError, SlamAnnError
 from slam_ann.io.atomic import OutputError, atomic_path, check_output_file, check_output_folder
-from slam_ann.io.rosbag import CUSTOM_DATA_PREFIX, SCAN_TYPE, bag_format, open_reader
+from slam_ann.io.bag_common import (
+    CUSTOM_DATA_PREFIX,
+    bag_format,
+    check_scan_topic,
+    open_reader,
+    rename_storage_files,
+)
+from slam_ann.io.rosbags_compat import Ros1IndexCompactor, reader_custom_data
 
 NONFINITE_POLICIES = ("keep", "invalid")
 #: Messages between two progress callbacks.
@@ -168,52 +175,6 @@ def _check_paths(
         check_output_file(output, "output")
 
 
-class _Ros1Index:
-    """Compacts the per-message index of a ``rosbags`` ROS 1 writer once a chunk is flushed.
-
-    The writer keeps ``(time, offset)`` of every message of every chunk until ``close``, which
-    only needs their count; a ``range`` of the same length is a few bytes. Guarded: a writer
-    without these internals is left alone."""
-
-    def __init__(self, writer: Any) -> None:
-        self.writer = writer
-        self.done = 0
-        self.ok = isinstance(getattr(writer, "chunks", None), list)
-
-    def compact(self) -> None:
-        if not self.ok or len(self.writer.chunks) - 1 <= self.done:
-            return
-        chunks = self.writer.chunks
-        for chunk in chunks[self.done : len(chunks) - 1]:
-            conns = getattr(chunk, "connections", None)
-            if getattr(chunk, "pos", -1) != -1 and isinstance(conns, dict):
-                chunk.connections = {cid: range(len(items)) for cid, items in conns.items()}
-        self.done = max(self.done, len(chunks) - 1)
-
-
-def _rename_storage(folder: Path, name: str) -> None:
-    # rosbags names the storage file after the (temporary) folder; name it <name>_0.<ext> as
-    # ros2 bag record does, and point metadata.yaml at it (a .db3.zstd keeps both suffixes).
-    meta = folder / "metadata.yaml"
-    text = meta.read_text()
-    for f in sorted(folder.iterdir()):
-        if f.name == "metadata.yaml" or not f.name.startswith(folder.name):
-            continue
-        new = f"{name}_0{f.name[len(folder.name) :]}"
-        f.rename(folder / new)
-        text = text.replace(f.name, new)
-    meta.write_text(text)
-
-
-def _ros2_custom(reader: Any) -> dict[str, str]:
-    out: dict[str, str] = {}
-    for r in getattr(reader, "readers", []):
-        custom = getattr(getattr(getattr(r, "storage", None), "metadata", None), "custom", None)
-        if custom:
-            out.update({str(k): str(v) for k, v in custom.items()})
-    return out
-
-
 def correct_bag(
     input: str | os.PathLike,
     output: str | os.PathLike,
@@ -246,13 +207,7 @@ def correct_bag(
     t0 = time.perf_counter()
     with open_reader(input) as reader:
         available = {c.topic: c.msgtype for c in reader.connections}
-        listing = ", ".join(f"{k} ({v})" for k, v in sorted(available.items())) or "none"
-        if available.get(scan_topic) != SCAN_TYPE:
-            what = "missing" if scan_topic not in available else f"of type {available[scan_topic]}"
-            raise LogFormatError(
-                f"{input}: scan topic {scan_topic} ({SCAN_TYPE}) is {what}; topics in the bag: "
-                f"{listing}"
-            )
+        check_scan_topic(input, available, scan_topic)
         if keep_raw and raw_topic in available:
             raise ConfigError(
                 f"{input}: raw_topic {raw_topic} is already in the bag; choose another raw_topic"
@@ -267,7 +222,7 @@ def correct_bag(
             if fmt == "ros1":
                 counts = _rewrite_ros1(reader, tmp, job, corrector)
             else:
-                custom = _ros2_custom(reader)
+                custom = reader_custom_data(reader)
                 custom[f"{CUSTOM_DATA_PREFIX}corrected"] = json.dumps(
                     {
                         "scan_topic": scan_topic,
@@ -278,7 +233,7 @@ def correct_bag(
                     default=str,
                 )
                 counts = _rewrite_ros2(reader, tmp, job, corrector, layout, custom)
-                _rename_storage(tmp, output.name)
+                rename_storage_files(tmp, output.name)
     if on_progress is not None:
         on_progress(counts["messages"], total)
     return BagRewriteResult(
@@ -448,7 +403,7 @@ def _rewrite_ros1(reader, tmp: Path, job: _Job, corrector) -> dict[str, int]:
                 fix.topics.add(conn.id)
                 if job.keep_raw:
                     raws[conn.id] = add(job.raw_topic)
-        index = _Ros1Index(writer)
+        index = Ros1IndexCompactor(writer)
         return _copy_messages(reader, writer, outs, raws, fix, job, index.compact)
 
 

@@ -174,14 +174,6 @@ def import_calibration_recording(
 
 
 def _read_scans(bag_path: Path, topics: BagTopics):
-    # A robot standing at a wall needs no odometry: read the scans alone.
-    from slam_ann.io.rosbag import SCAN_TYPE, bag_topics
-
-    available = bag_topics(bag_path)
-    if available.get(topics.scan) != SCAN_TYPE:
-        listing = ", ".join(f"{k} ({v})" for k, v in sorted(available.items())) or "none"
-        raise LogFormatError(
-            f"{bag_path}: scan topic {topics.scan} ({SCAN_TYPE}) is missing; topics in the bag: "
-            f"{listing}"
-        )
+    # A robot standing at a wall needs no odometry: read the scans alone (read_bag checks the
+    # scan topic, naming the bag, the topic and the topics the bag holds).
     return read_bag(bag_path, topics, nonfinite="invalid", require_odom=False)

@@ -10,7 +10,7 @@ import pytest
 
 from slam_ann.errors import DataError, LogFormatError
 from slam_ann.geometry import interpolate_poses, wrap_angle
-from slam_ann.io import rosbag
+from slam_ann.io import rosbag_write
 from slam_ann.io.log import LaserInfo, ScanLog
 from slam_ann.io.rosbag import (
     TF_MSG_MD5,
@@ -193,7 +193,7 @@ def test_time_offset_reads_odometry_later_and_drops_outside(tmp_path):
 
 def test_atomic_write_leaves_nothing_on_failure(tmp_path, monkeypatch):
     log = synthetic_log(T=10)
-    real = rosbag._serialize
+    real = rosbag_write._serialize
     calls = {"n": 0}
 
     def failing(*args):
@@ -202,7 +202,7 @@ def test_atomic_write_leaves_nothing_on_failure(tmp_path, monkeypatch):
             raise RuntimeError("disk full")
         return real(*args)
 
-    monkeypatch.setattr(rosbag, "_serialize", failing)
+    monkeypatch.setattr(rosbag_write, "_serialize", failing)
     for fmt in ("ros2", "ros1"):
         calls["n"] = 0
         with pytest.raises(RuntimeError):
