@@ -9,7 +9,6 @@ permutation, 70/15/15 by default). ``training.datamodule`` hands the splits to L
 
 from __future__ import annotations
 
-import csv
 import logging
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -19,7 +18,12 @@ import numpy as np
 import torch
 
 from slam_ann.errors import DataError, LogFormatError
-from slam_ann.io.calibration import CalibrationTable, read_calibration_table
+from slam_ann.io.calibration import (
+    CalibrationTable,
+    read_calibration_table,
+    read_csv_column,
+    read_csv_header,
+)
 from slam_ann.sensor.spec import NoiseConfig, SensorConfig
 from slam_ann_training.config import CleaningConfig, DataConfig, ModelConfig
 
@@ -74,37 +78,6 @@ class PreparedData:
     notes: list[str] = field(default_factory=list)
 
 
-def _csv_header(path: Path) -> list[str] | None:
-    if path.suffix == ".parquet" or not path.is_file():
-        return None
-    with open(path, newline="") as f:
-        try:
-            return [h.strip() for h in next(csv.reader(f))]
-        except StopIteration:
-            return []
-
-
-def _read_column(path: Path, name: str) -> np.ndarray:
-    with open(path, newline="") as f:
-        reader = csv.reader(f)
-        header = [h.strip() for h in next(reader)]
-        j = header.index(name)
-        values = []
-        for line, row in enumerate(reader, start=2):
-            try:
-                values.append(float(row[j]))
-            except (ValueError, IndexError):
-                raise DataError(
-                    f"{path}: row {line} column {name!r} is not a number: "
-                    f"{row[j] if j < len(row) else ''!r}"
-                ) from None
-    out = np.asarray(values, dtype=np.float64)
-    if not np.isfinite(out).all():
-        bad = int(np.argmax(~np.isfinite(out)))
-        raise DataError(f"{path}: row {bad + 2} column {name!r} is not finite ({out[bad]})")
-    return out
-
-
 def feature_matrix(table: CalibrationTable, features: tuple[str, ...]) -> np.ndarray:
     """``(M, F)`` float64 inputs of ``table`` in ``features`` order.
 
@@ -112,7 +85,7 @@ def feature_matrix(table: CalibrationTable, features: tuple[str, ...]) -> np.nda
     a missing ``beam_angle`` with zeros, which would silently train on a constant).
     """
     path = Path(table.source)
-    header = _csv_header(path)
+    header = read_csv_header(path)
     cols = []
     for name in features:
         if name == "reading":
@@ -130,7 +103,7 @@ def feature_matrix(table: CalibrationTable, features: tuple[str, ...]) -> np.nda
                 f"{table.source}: feature {name!r} needs a CSV table with an {name!r} column"
             )
         else:
-            cols.append(_read_column(path, name))
+            cols.append(read_csv_column(path, name))
     x = np.stack(cols, axis=1)
     if x.shape[0] != len(table):
         raise DataError(

@@ -120,18 +120,7 @@ def read_calibration_table(path: str | Path) -> CalibrationTable:
         header = list(cols)
         rows = None
     else:
-        try:
-            with open(path, newline="", encoding="utf-8") as f:
-                reader = csv.reader(f)
-                try:
-                    header = [h.strip() for h in next(reader)]
-                except StopIteration:
-                    raise LogFormatError(f"{path}: empty calibration table (no header)") from None
-                rows = list(reader)
-        except (UnicodeDecodeError, csv.Error) as err:
-            raise LogFormatError(
-                f"{path}: not a CSV calibration table ({_one_line(err)})"
-            ) from None
+        header, rows = _read_csv(path)
     missing = [c for c in ("true_distance", "reading") if c not in header]
     if missing:
         raise LogFormatError(
@@ -139,28 +128,13 @@ def read_calibration_table(path: str | Path) -> CalibrationTable:
             f"expected {list(COLUMNS)}"
         )
     if rows is not None:
-        cols = {}
-        for j, name in enumerate(header):
-            cols[name] = [r[j] if j < len(r) else "" for r in rows]
+        cols = {name: _column(rows, j) for j, name in enumerate(header)}
     numeric = {}
     for name in ("true_distance", "reading", "beam_angle"):
         if name not in cols:
             numeric[name] = np.zeros(len(cols["true_distance"]))
             continue
-        try:
-            numeric[name] = np.array([float(v) for v in cols[name]], dtype=np.float64)
-        except ValueError:
-            bad = next(i for i, v in enumerate(cols[name]) if not _is_float(v))
-            raise DataError(
-                f"{path}: row {bad + 2} column {name!r} is not a number: {cols[name][bad]!r}"
-            ) from None
-        nonfinite = ~np.isfinite(numeric[name])
-        if nonfinite.any():
-            bad = int(np.argmax(nonfinite))
-            raise DataError(
-                f"{path}: {int(nonfinite.sum())} row(s) have non-finite {name!r}, first at row "
-                f"{bad + 2} (value {numeric[name][bad]!r}); drop or fix them"
-            )
+        numeric[name] = _float_column(path, name, cols[name])
     profile = str(cols["profile"][0]) if "profile" in cols and len(cols["profile"]) else "unknown"
     try:
         unit = int(float(cols["unit"][0])) if "unit" in cols and len(cols["unit"]) else 0
@@ -190,6 +164,66 @@ def read_calibration_table(path: str | Path) -> CalibrationTable:
         meta,
         str(path),
     )
+
+
+def read_csv_header(path: str | Path) -> list[str] | None:
+    """The stripped header of a CSV table; ``[]`` for an empty file, ``None`` for a Parquet
+    table or a missing file (callers then rely on the columns ``read_calibration_table`` gave)."""
+    path = Path(path)
+    if path.suffix == ".parquet" or not path.is_file():
+        return None
+    with open(path, newline="") as f:
+        try:
+            return [h.strip() for h in next(csv.reader(f))]
+        except StopIteration:
+            return []
+
+
+def read_csv_column(path: str | Path, name: str) -> np.ndarray:
+    """Column ``name`` of a CSV calibration table as ``(M,)`` float64 (any extra feature column,
+    e.g. an intensity). Raises ``LogFormatError`` for a missing column and ``DataError`` for a
+    value that is not a finite number, naming the file, the row and the column."""
+    path = Path(path)
+    header, rows = _read_csv(path)
+    if name not in header:
+        raise LogFormatError(f"{path}: calibration table lacks column {name!r}; found {header}")
+    return _float_column(path, name, _column(rows, header.index(name)))
+
+
+def _read_csv(path: Path) -> tuple[list[str], list[list[str]]]:
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            reader = csv.reader(f)
+            try:
+                header = [h.strip() for h in next(reader)]
+            except StopIteration:
+                raise LogFormatError(f"{path}: empty calibration table (no header)") from None
+            return header, list(reader)
+    except (UnicodeDecodeError, csv.Error) as err:
+        raise LogFormatError(f"{path}: not a CSV calibration table ({_one_line(err)})") from None
+
+
+def _column(rows: list[list[str]], j: int) -> list[str]:
+    return [r[j] if j < len(r) else "" for r in rows]  # a short row reads as an empty field
+
+
+def _float_column(path: Path, name: str, values: list) -> np.ndarray:
+    # Data rows start on file row 2 (after the header): the messages count as a spreadsheet does.
+    try:
+        out = np.array([float(v) for v in values], dtype=np.float64)
+    except ValueError:
+        bad = next(i for i, v in enumerate(values) if not _is_float(v))
+        raise DataError(
+            f"{path}: row {bad + 2} column {name!r} is not a number: {values[bad]!r}"
+        ) from None
+    nonfinite = ~np.isfinite(out)
+    if nonfinite.any():
+        bad = int(np.argmax(nonfinite))
+        raise DataError(
+            f"{path}: {int(nonfinite.sum())} row(s) have non-finite {name!r}, first at row "
+            f"{bad + 2} (value {out[bad]!r}); drop or fix them"
+        )
+    return out
 
 
 def _one_line(err: BaseException) -> str:
