@@ -9,7 +9,8 @@ defaults:
   - override hydra/job_logging: stdout
   - _self_
 
-checkpoint: ???
+checkpoint: ???          # a Lightning checkpoint (.ckpt) or its run/sweep folder, not the .onnx
+                         # file the other apps call corrector=
 out: model.onnx          # the .onnx file (its folder is created)
 opset: 17                # >= 17
 fold: output             # output (5 nodes, torch-exact input scaling) | all (3 nodes) | none
@@ -18,6 +19,7 @@ parity_readings: 100000  # readings compared, from 0 to (1 + parity_margin) * ra
 parity_margin: 0.25
 seed: 0                  # draws the other features' parity values (beam angle, intensity)
 sidecar: true            # <out stem>.json: metadata, parity figures, sha256
+device: cpu              # auto | cpu | cuda[:i]: where the parity check runs (torch + onnxruntime)
 
 # One output file, no run folder: nothing else is written (no .hydra, no job log).
 hydra:

@@ -4,6 +4,7 @@
     slam-ann-export checkpoint=runs/width/best.ckpt out=model.onnx     (the best of a sweep)
     slam-ann-export checkpoint=runs/width out=model.onnx               (a folder: its best.ckpt)
     slam-ann-export checkpoint="'runs/width/model.hidden=20/model.ckpt'" out=h20.onnx
+    slam-ann-export checkpoint=runs/h20/model.ckpt out=model.onnx device=auto  (parity on a GPU)
 
 (Hydra reads ``=`` in a value as an override: quote a path holding one, as in the last line.)
 
@@ -72,6 +73,7 @@ def export(cfg: DictConfig):
         seed=c.seed,
         fold=c.fold,
         sidecar=c.sidecar,
+        device=c.device,
     )
     m = res.metadata
     side = f" + {res.sidecar.name}" if res.sidecar else ""
@@ -79,7 +81,8 @@ def export(cfg: DictConfig):
         f"wrote {res.path}{side} from {ckpt}: H={m['hidden']}, features {m['features']}, "
         f"band [{m['range_min']}, {m['range_max']}] m, {len(res.nodes)} nodes, opset "
         f"{res.opset}; parity max |onnxruntime - torch| = {res.parity.max_abs_diff:.2e} m over "
-        f"{res.parity.n} readings (tolerance {res.parity.tolerance:g} m)"
+        f"{res.parity.n} readings (tolerance {res.parity.tolerance:g} m) on {res.parity.device} / "
+        f"{res.parity.provider}"
     )
     return res
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from slam_ann.device import check_device
 from slam_ann.errors import ConfigError
 
 #: Kept in sync with ``export.onnx_export`` (which imports torch and onnx; this module does not).
@@ -15,7 +16,8 @@ MIN_OPSET = 17
 class ExportConfig:
     """``slam-ann-export checkpoint=<model.ckpt | best.ckpt | run or sweep dir> out=<model.onnx>``.
 
-    - ``checkpoint``: a training checkpoint (``<run>/model.ckpt``, a sweep's ``best.ckpt``, a file
+    - ``checkpoint``: a Lightning training checkpoint (not an ONNX file: the apps that take the
+      exported file call it ``corrector``) (``<run>/model.ckpt``, a sweep's ``best.ckpt``, a file
       from ``save_corrector``) or a folder holding ``best.ckpt`` or ``model.ckpt``.
     - ``out``: the ``.onnx`` file to write (atomically; ``<out stem>.json`` beside it with
       ``sidecar``: metadata, parity figures, the file's sha256).
@@ -23,7 +25,8 @@ class ExportConfig:
       ``export.onnx_export``).
     - ``tolerance``: largest |onnxruntime - torch| accepted, m. ``parity_readings``: readings
       compared, evenly spread over ``[0, (1 + parity_margin) * range_max]``; other features drawn
-      with ``seed``.
+      with ``seed``. ``device``: ``auto`` | ``cpu`` | ``cuda[:i]``, where the parity check runs
+      (torch and onnxruntime, ``slam_ann.device``).
     """
 
     checkpoint: str = "???"
@@ -35,8 +38,10 @@ class ExportConfig:
     parity_margin: float = 0.25
     seed: int = 0
     sidecar: bool = True
+    device: str = "cpu"
 
     def __post_init__(self) -> None:
+        check_device(self.device)
         if self.opset < MIN_OPSET:
             raise ConfigError(f"opset must be >= {MIN_OPSET}, got {self.opset}")
         if self.fold not in FOLDS:

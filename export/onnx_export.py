@@ -36,6 +36,7 @@ import numpy as np
 import torch
 
 import slam_ann
+from slam_ann.device import resolve_device, resolve_providers
 from slam_ann.errors import ConfigError, ModelFileError
 from slam_ann.io.atomic import atomic_path, write_text_atomic
 from slam_ann.runtime.corrector import OnnxRangeCorrector
@@ -262,13 +263,16 @@ def export_corrector(
     seed: int = 0,
     fold: str = "output",
     sidecar: bool = True,
+    device: str = "cpu",
 ) -> ExportResult:
     """Export ``model`` to ``path`` (``.onnx``) after the checker, contract and parity checks.
 
     ``metadata``: typed values (default: ``export.metadata.corrector_metadata(model,
     checkpoint)``); ``tolerance`` (m): the largest |onnxruntime - torch| accepted over
     ``parity_readings`` readings (``export.parity.parity_inputs`` with ``parity_margin`` and
-    ``seed``). With ``sidecar``, ``<path stem>.json`` records metadata, parity and the file's hash.
+    ``seed``), run on ``device`` (``auto`` | ``cpu`` | ``cuda[:i]``: torch on
+    ``slam_ann.device.resolve_device``, onnxruntime on its ``resolve_providers``). With
+    ``sidecar``, ``<path stem>.json`` records metadata, parity and the file's hash.
     Raises ``ModelFileError`` (nothing written) when a check fails, ``ConfigError`` on bad options.
     """
     import onnx
@@ -278,6 +282,8 @@ def export_corrector(
         raise ConfigError(f"out must be an {SUFFIX} file, got {path}")
     if not tolerance >= 0:
         raise ConfigError(f"tolerance must be >= 0 m, got {tolerance}")
+    torch_device = resolve_device(device)
+    providers = resolve_providers(device)
     model = model.eval()
     values = dict(
         metadata if metadata is not None else corrector_metadata(model, checkpoint=checkpoint)
@@ -293,9 +299,11 @@ def export_corrector(
             "nothing written"
         ) from None
     data = proto.SerializeToString()
-    runtime = OnnxRangeCorrector.from_bytes(data, source=f"{path} (before writing)")
+    runtime = OnnxRangeCorrector.from_bytes(
+        data, source=f"{path} (before writing)", providers=providers
+    )
     inputs = parity_inputs(model, parity_readings, parity_margin, seed)
-    parity = check_parity(model, runtime, inputs, tolerance)
+    parity = check_parity(model, runtime, inputs, tolerance, device=torch_device)
     if not parity.passed:
         hint = {"all": " (try fold=output)", "output": " (try fold=none)"}.get(fold, "")
         worst = ", ".join(f"{n}={v:.6g}" for n, v in zip(model.features, parity.worst, strict=True))

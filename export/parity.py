@@ -3,11 +3,13 @@
 The check runs both on the same readings, spanning the valid band and beyond it on both sides
 (from 0.0 to ``(1 + margin)`` times the band's top, or the training data's top when the band is
 open), and compares the bare network outputs: every reading, in band or not, so a graph that is
-right only inside the band still fails.
+right only inside the band still fails. ``device`` (``slam_ann.device``) is where both sides run:
+the torch model on ``resolve_device(device)``, onnxruntime on ``resolve_providers(device)``.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import asdict, dataclass
 
@@ -23,7 +25,8 @@ class ParityResult:
     """How an exported graph compares with its torch model (m).
 
     ``max_abs_diff`` over ``n`` readings, the input row ``worst`` (raw features) where it
-    occurs, the ``tolerance`` and ``passed``.
+    occurs, the ``tolerance`` and ``passed``; ``device``: the torch device of the reference,
+    ``provider``: the onnxruntime execution provider the graph ran on.
     """
 
     n: int
@@ -32,6 +35,8 @@ class ParityResult:
     worst: tuple[float, ...]
     tolerance: float
     passed: bool
+    device: str = "cpu"
+    provider: str = "CPUExecutionProvider"
 
     def to_dict(self) -> dict:
         """Plain types (JSON friendly)."""
@@ -70,15 +75,19 @@ def check_parity(
     exported: OnnxRangeCorrector,
     inputs: np.ndarray,
     tolerance: float = 1e-5,
+    device: str = "cpu",
 ) -> ParityResult:
-    """Compare ``model(inputs)`` (torch, in the model's dtype) with ``exported.predict(inputs)``.
+    """Compare ``model(inputs)`` (torch, in the model's dtype, on the torch ``device``; ``model``
+    itself is not moved) with ``exported.predict(inputs)`` (on the providers ``exported`` was
+    loaded with).
 
     ``inputs (M, F)`` float32 raw features. A non-finite output on either side counts as an
     infinite difference.
     """
+    ref_model = model if device == "cpu" else copy.deepcopy(model).to(device)
     with torch.no_grad():
-        x = torch.from_numpy(np.ascontiguousarray(inputs)).to(model.in_min.dtype)
-        ref = model.eval()(x).double().numpy()
+        x = torch.from_numpy(np.ascontiguousarray(inputs)).to(device, model.in_min.dtype)
+        ref = ref_model.eval()(x).double().cpu().numpy()
     got = exported.predict(inputs).astype(np.float64)
     diff = np.abs(got - ref)
     diff[~(np.isfinite(got) & np.isfinite(ref))] = np.inf
@@ -91,4 +100,6 @@ def check_parity(
         worst=tuple(float(v) for v in inputs[i]),
         tolerance=float(tolerance),
         passed=bool(worst <= tolerance),
+        device=str(device),
+        provider=exported.providers[0],
     )

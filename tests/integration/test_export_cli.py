@@ -15,9 +15,9 @@ import torch
 from slam_ann.runtime import OnnxRangeCorrector
 from slam_ann.sensor.corrector import load_corrector
 from slam_ann_training.config import DataConfig, ModelConfig, TrainConfig, TrainerConfig
+from slam_ann_training.run import run_training
 from slam_ann_training.sweep_summary import summarise
 from slam_ann_training.synthetic import grid, load_sensor_profile, wall_table
-from slam_ann_training.train import run_training
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
 BIN = Path(sys.executable).parent
@@ -54,9 +54,10 @@ def _export(*args, cwd):
 def test_export_a_run_and_a_sweep(sweep, tmp_path):
     folder, run, metrics = sweep
     # a run folder of a sweep has '=' in its name: Hydra needs the value quoted
-    r = _export(f"checkpoint='{run / 'model.ckpt'}'", "out=model.onnx", cwd=tmp_path)
+    r = _export(f"checkpoint='{run / 'model.ckpt'}'", "out=model.onnx", "device=cpu", cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "parity max |onnxruntime - torch|" in r.stdout
+    assert r.stdout.rstrip().endswith("on cpu / CPUExecutionProvider")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["model.json", "model.onnx"]  # no .hydra
 
     rc = OnnxRangeCorrector.from_onnx(tmp_path / "model.onnx")

@@ -186,10 +186,43 @@ def test_bad_options(tmp_path):
         corrector_graph(model, fold="some")
     with pytest.raises(ConfigError, match="tolerance"):
         export_corrector(model, tmp_path / "m.onnx", tolerance=-1.0)
-    for bad in ({"opset": 13}, {"fold": "x"}, {"parity_margin": 0.0}, {"out": "m.pt"}):
+    with pytest.raises(ConfigError, match=r"device: must be auto, cpu or cuda\[:i\] \(gpu\)"):
+        export_corrector(model, tmp_path / "m.onnx", device="gpu")
+    bads = ({"opset": 13}, {"fold": "x"}, {"parity_margin": 0.0}, {"out": "m.pt"}, {"device": "x"})
+    for bad in bads:
         with pytest.raises(ConfigError):
             ExportConfig(checkpoint="c.ckpt", **bad)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_parity_runs_on_the_device_asked_for(tmp_path):
+    model = make_corrector(hidden=5)
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    cpu = export_corrector(model, tmp_path / "cpu.onnx", parity_readings=1000)
+    assert (cpu.parity.device, cpu.parity.provider) == ("cpu", "CPUExecutionProvider")
+    auto = export_corrector(model, tmp_path / "auto.onnx", parity_readings=1000, device="auto")
+    assert auto.parity.passed and auto.parity.device == (
+        "cuda" if torch.cuda.is_available() else "cpu"
+    )
+    has_cuda_ep = "CUDAExecutionProvider" in ort.get_available_providers()
+    assert auto.parity.provider == (
+        "CUDAExecutionProvider" if has_cuda_ep else "CPUExecutionProvider"
+    )
+    assert json.loads(auto.sidecar.read_text())["parity"]["device"] == auto.parity.device
+    # the model handed in stays where it was, with the same weights
+    assert all(
+        v.device.type == "cpu" and torch.equal(v, before[k]) for k, v in model.state_dict().items()
+    )
+    if not torch.cuda.is_available():
+        with pytest.raises(ConfigError, match="device: torch sees no CUDA device"):
+            export_corrector(model, tmp_path / "cuda.onnx", device="cuda")
+
+
+@pytest.mark.gpu
+def test_parity_on_cuda_keeps_the_tolerance(tmp_path):
+    model = make_corrector()
+    res = export_corrector(model, tmp_path / "m.onnx", device="cuda")
+    assert res.parity.device == "cuda" and res.parity.max_abs_diff <= TOL
 
 
 def test_reproducible_with_source_date_epoch(tmp_path, monkeypatch):
