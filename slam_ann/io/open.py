@@ -68,24 +68,12 @@ def open_log(path: str | os.PathLike, options: InputConfig | None = None) -> Sca
     kind = log_kind(path) if options.format == "auto" else options.format
     if not path.exists():
         raise LogFormatError(f"{path}: input log not found")
+    # Both readers take the odometry lag alike: a number, or "auto" estimated as options.lag says.
+    lag = {"time_offset": options.time_offset, "lag": options.lag}
     if kind == "carmen":
         c = options.carmen
-        return read_carmen(
-            path,
-            max_range=c.max_range,
-            odometry=c.odometry,
-            time_offset=options.time_offset,
-            laser_profile=c.laser_profile,
-            out_of_order=c.out_of_order,
-            lag=options.lag,
-        )
+        rest = {"laser_profile": c.laser_profile, "out_of_order": c.out_of_order}
+        return read_carmen(path, c.max_range, c.odometry, **rest, **lag)
     if path.is_dir() and not (path / "metadata.yaml").is_file():
         path = _single_storage_file(path) or path
-    return read_bag(
-        path,
-        topics=options.topics,
-        nonfinite=options.nonfinite,
-        time_offset=options.time_offset,
-        profile=options.laser_profile,
-        lag=options.lag,
-    )
+    return read_bag(path, options.topics, options.nonfinite, profile=options.laser_profile, **lag)
