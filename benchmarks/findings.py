@@ -96,7 +96,7 @@ def run_experiment(name: str, out: Path, overrides: list[str]) -> dict:
 
     import slam_ann_training.pipeline as pipeline
     from slam_ann.cli.common import to_object
-    from slam_ann.cli.evaluate import WITH, WITHOUT
+    from slam_ann.eval.comparison import WITH, WITHOUT
 
     with initialize_config_module(config_module="slam_ann_configs", version_base=None):
         cfg = to_object(
@@ -107,7 +107,7 @@ def run_experiment(name: str, out: Path, overrides: list[str]) -> dict:
         )
     t0 = time.perf_counter()
     res = pipeline.run_pipeline(cfg, out)
-    from slam_ann.eval.report import Report
+    from slam_ann.eval.results import Report
 
     report = Report.read(out)
     without, with_ = _cond(report, WITHOUT), _cond(report, WITH)
@@ -134,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--only", choices=EXPERIMENTS, help="run one experiment")
     p.add_argument("overrides", nargs="*", help="pipeline overrides for both experiments")
     args = p.parse_args(argv)
-    from slam_ann_training.train import quiet_lightning
+    from slam_ann_training.run import quiet_lightning
 
     quiet_lightning()
     overrides = (REDUCED if args.reduced else []) + list(args.overrides)

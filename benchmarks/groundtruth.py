@@ -25,9 +25,11 @@ def main() -> None:
     """Parse the arguments, run, print JSON."""
     from hydra import compose, initialize_config_module
 
+    import slam_ann.cli.evaluate  # noqa: F401 - registers evaluate_schema for compose
     from slam_ann.cli.common import to_object
-    from slam_ann.cli.evaluate import resolve_ground_truth, run_evaluate, write_truth
-    from slam_ann.eval.report import evaluate_trial
+    from slam_ann.eval.comparison import run_evaluate
+    from slam_ann.eval.groundtruth import resolve_ground_truth, write_truth
+    from slam_ann.eval.trial import evaluate_trial
     from slam_ann.sensor.spec import SensorConfig
     from slam_ann.sim.config import DriveConfig, builtin_config
     from slam_ann.sim.record import simulate_run

@@ -67,3 +67,10 @@ def require_positive(prefix: str, obj: Any, *names: str) -> None:
         value = getattr(obj, name)
         if not value > 0:
             raise ConfigError(f"{prefix}.{name} must be > 0, got {value}")
+
+
+def require_choice(key: str, value: Any, choices: tuple) -> None:
+    """Raise ``ConfigError`` ``"<key> must be one of [...], got <value>"`` unless ``value`` is
+    one of ``choices``. For ``__post_init__`` checks."""
+    if value not in choices:
+        raise ConfigError(f"{key} must be one of {list(choices)}, got {value!r}")

@@ -16,7 +16,7 @@ import hydra
 from omegaconf import DictConfig
 
 from slam_ann.cli.common import cli_entry, register_schema, run_app, to_object
-from slam_ann.cli.simulate import remove_failed_run
+from slam_ann.cli.runs import remove_failed_run
 from slam_ann.sim.config import CalibrateAppConfig
 
 register_schema("calibrate_schema", CalibrateAppConfig)

@@ -40,7 +40,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 from slam_ann.cli.common import cli_entry, register_schema, run_app, to_object
-from slam_ann.cli.simulate import normalise_overrides
+from slam_ann.cli.runs import normalise_overrides
 from slam_ann.errors import ConfigError, DataError
 from slam_ann.grid.spec import OccupancyMap
 from slam_ann.io.config import InputConfig
@@ -207,6 +207,7 @@ def build_ground_truth(cfg: GroundTruthAppConfig) -> tuple[OccupancyMap, dict, o
 def write_ground_truth(truth: OccupancyMap, info: dict, out: Path, result=None) -> dict[str, Path]:
     """Write ``gt_map.pgm/.yaml``, ``gt_map.png``, ``groundtruth.json`` (and ``trajectory.tum``
     for a SLAM-built truth) into ``out``; returns the paths by kind."""
+    from slam_ann.eval.groundtruth import truth_cells
     from slam_ann.io.atomic import write_text_atomic
     from slam_ann.io.map_server import save_map_png, write_map
     from slam_ann.io.tum import write_tum
@@ -217,13 +218,7 @@ def write_ground_truth(truth: OccupancyMap, info: dict, out: Path, result=None) 
     paths["preview"] = save_map_png(truth, out / "gt_map.png", traj, title=info["method"])
     if traj is not None:
         paths["trajectory"] = write_tum(out / "trajectory.tum", traj)
-    occ = truth.occupancy
-    counts = {
-        "known": int(np.isfinite(occ).sum()),
-        "occupied": int((occ == 1.0).sum()),
-        "free": int((occ == 0.0).sum()),
-    }
-    doc = {**info, "cells": counts, "grid": truth.grid.to_dict()}
+    doc = {**info, "cells": truth_cells(truth), "grid": truth.grid.to_dict()}
     paths["json"] = write_text_atomic(out / "groundtruth.json", json.dumps(doc, indent=2) + "\n")
     return paths
 

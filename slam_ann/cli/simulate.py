@@ -6,12 +6,12 @@
 Writes ``<out>/bag/`` (ROS 2; ``bag_format=ros1``: ``<out>/run.bag``), ``<out>/gt_map.pgm`` +
 ``gt_map.yaml`` (map_server, world frame) and ``<out>/gt_trajectory.tum``. ``world`` is a config
 group (``configs/world/``); a value that is a path to a map_server YAML is rewritten to
-``world.name=map world.map=<absolute path>`` before Hydra sees it (``normalise_overrides``).
+``world.name=map world.map=<absolute path>`` before Hydra sees it
+(``slam_ann.cli.runs.normalise_overrides``).
 """
 
 from __future__ import annotations
 
-import shutil
 import sys
 from pathlib import Path
 
@@ -26,57 +26,10 @@ from slam_ann.cli.common import (
     run_app,
     to_object,
 )
-from slam_ann.sim.config import MAP_WORLD, SimulateAppConfig
+from slam_ann.cli.runs import normalise_overrides, remove_failed_run
+from slam_ann.sim.config import SimulateAppConfig
 
 register_schema("simulate_schema", SimulateAppConfig)
-
-# What Hydra itself writes into a run folder before the task starts.
-HYDRA_LEFTOVERS = (".hydra", "simulate.log", "calibrate.log")
-
-
-def _is_map_path(value: str) -> bool:
-    return value.endswith((".yaml", ".yml")) or "/" in value
-
-
-def normalise_overrides(overrides: list[str]) -> list[str]:
-    """Rewrite ``world=<path/to/map.yaml>`` into ``world.name=map world.map=<absolute path>``.
-
-    Hydra reads ``world=<x>`` as "option x of the config group world" and would fail on a path;
-    every other override passes through unchanged. Use it with the Compose API too.
-    """
-    out = []
-    for item in overrides:
-        key, sep, value = item.partition("=")
-        if sep and key == "world" and _is_map_path(value):
-            if len(value) > 1 and value[0] == value[-1] and value[0] in "'\"":
-                value = value[1:-1]
-            path = str(Path(value).expanduser().resolve())
-            # Quoted, so that spaces or Hydra's special characters in the path survive parsing.
-            quoted = "'" + path.replace("\\", "\\\\").replace("'", "\\'") + "'"
-            out += [f"world.name={MAP_WORLD}", f"world.map={quoted}"]
-        else:
-            out.append(item)
-    return out
-
-
-def remove_failed_run(out: Path) -> None:
-    """After a failed run, remove what Hydra left in ``out`` (its ``.hydra`` folder and job log),
-    and ``out`` itself if that empties it; anything else stays untouched."""
-    if not out.is_dir():
-        return
-    entries = {p.name for p in out.iterdir()}
-    if not entries <= set(HYDRA_LEFTOVERS):
-        return
-    for name in entries:
-        p = out / name
-        if p.is_dir():
-            shutil.rmtree(p, ignore_errors=True)
-        else:
-            p.unlink(missing_ok=True)
-    try:
-        out.rmdir()
-    except OSError:
-        pass
 
 
 class _Bars:

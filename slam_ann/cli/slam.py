@@ -59,33 +59,6 @@ class SlamAppConfig:
 register_schema("slam_app_schema", SlamAppConfig)
 
 
-def build_rbpf(cfg, scan_log, name: str):
-    """The RBPF an app config asks for (``slam``, ``trials``, ``seed``, ``device``, ``backend``)
-    for ``scan_log``, with one log line saying what will run where."""
-    from slam_ann.rbpf.filter import RBPF
-
-    rbpf = RBPF(
-        cfg.slam,
-        scan_log.laser,
-        scan_log.angles,
-        trials=cfg.trials,
-        seed=cfg.seed,
-        device=cfg.device,
-        backend=cfg.backend,
-    )
-    log.info(
-        "%s: %d scans of %d beams; %d trial(s) x %d particles on %s (%s kernels)",
-        name,
-        scan_log.num_scans,
-        scan_log.num_beams,
-        cfg.trials,
-        cfg.slam.particles,
-        rbpf.device,
-        rbpf.backend,
-    )
-    return rbpf
-
-
 def release_memory() -> None:
     """Collect garbage, free the native kernels' per-thread scratch, and hand freed heap pages
     back to the OS (glibc's ``malloc_trim``), so what the outputs allocate next starts from the
@@ -110,6 +83,8 @@ def run_slam(cfg: SlamAppConfig):
     import torch
 
     from slam_ann.io.open import open_log
+    from slam_ann.rbpf.build import build_rbpf
+    from slam_ann.rbpf.output import save_trials
     from slam_ann.sensor.apply import correct_log
 
     if cfg.threads is not None:
@@ -125,7 +100,7 @@ def run_slam(cfg: SlamAppConfig):
     del rbpf, scan_log
     release_memory()
     out = Path(cfg.out)
-    result.save(out)
+    save_trials(result, out)
     if cfg.tensorboard:
         write_tensorboard(result, out / "tensorboard")
     return result

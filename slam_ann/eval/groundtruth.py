@@ -15,20 +15,36 @@
   seen only between processed scans and along beams that returned nothing.
 * ``map_from_poses``: a GMapping-rule map of any log integrated at given poses (e.g. the
   ground-truth poses of a long multi-loop run), for real data without a world.
+* ``resolve_ground_truth``: which of these an evaluation scores against (``gt_mode``), and
+  ``write_truth``: the truth written as the trinary map it is scored as.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import torch
 
-from slam_ann.errors import DataError
+from slam_ann.errors import ConfigError, DataError
 from slam_ann.geometry import compose, interpolate_poses
 from slam_ann.grid.spec import GridSpec, OccupancyMap
 from slam_ann.io.log import ScanLog
 
 # Scans cast and rasterised per batch (bounds the (scans x beams x samples) temporaries).
 SCANS_PER_BATCH = 64
+# What gt_mode=auto picks for a world and a log with true poses. observed_processed: measured on
+# the pipeline's corridor_loop run (lds01 unit 0, 5004 scans, 411 processed, 3 trials x 30
+# particles), 18 % of `observed`'s known cells are cells no map of the run can hold (seen only
+# along no-return beams or between processed scans): coverage 0.781 vs 0.927, and the unknown
+# penalty was 2/3 of the free-cell MapScore error (README "Ground truth").
+AUTO_OBSERVED_MODE = "observed_processed"
+GT_NOTE = (
+    "a simulator world's raw raster marks solid interiors and unseen rooms occupied/free, which "
+    "no map can observe; 'observed' keeps only cells a noise-free laser saw along the true "
+    "trajectory (every scan), 'observed_processed' only those seen from the scans the filter "
+    "processes under this run's slam gate"
+)
 
 
 def beam_poses(
@@ -172,3 +188,83 @@ def map_from_poses(
     rbpf = RBPF(fixed, log.laser, log.angles, grid=grid, backend=backend)
     result = rbpf.run(truth_log)
     return gmapping_trinary(result.maps[0], cfg.occ_thresh)
+
+
+# ---------------------------------------------------------------------------------------------
+# The truth an evaluation scores against
+
+
+def _is_map_yaml(text: str) -> bool:
+    return text.endswith((".yaml", ".yml"))
+
+
+def resolve_ground_truth(cfg, scan_log, world=None) -> tuple[OccupancyMap, dict]:
+    """The truth map ``(H, W)`` (0 free, 1 occupied, NaN unknown) and a description of it
+    (``mode``, ``source``, ``cells``: known / free / occupied counts, and for
+    ``observed_processed`` the ``scans`` cast).
+
+    ``cfg``: a config with ``gt`` (a map YAML or a world), ``gt_mode`` (``auto``, ``observed``,
+    ``observed_processed``, ``raster``, ``map``), ``gt_resolution`` / ``gt_margin`` (m) and ``slam``
+    (the RBPF's update gate, for ``observed_processed``), such as ``EvaluateAppConfig``.
+    ``world`` (a ``slam_ann.sim.world.World``) replaces loading ``cfg.gt`` as a world."""
+    truth, info = _resolve_ground_truth(cfg, scan_log, world)
+    info["cells"] = truth_cells(truth)
+    return truth, info
+
+
+def truth_cells(truth: OccupancyMap) -> dict[str, int]:
+    """``{"known", "free", "occupied"}`` cell counts of a 0 / 1 / NaN truth map."""
+    occ = truth.occupancy
+    return {
+        "known": int(np.isfinite(occ).sum()),
+        "free": int((occ == 0.0).sum()),
+        "occupied": int((occ == 1.0).sum()),
+    }
+
+
+def _resolve_ground_truth(cfg, scan_log, world) -> tuple[OccupancyMap, dict]:
+    from slam_ann.io.map_server import read_map
+    from slam_ann.sim.world import load_world
+
+    mode = cfg.gt_mode
+    is_yaml = world is None and _is_map_yaml(cfg.gt)
+    if mode == "auto":
+        if is_yaml:
+            mode = "map"
+        else:
+            mode = AUTO_OBSERVED_MODE if scan_log.gt_poses is not None else "raster"
+    if mode == "map":
+        if world is not None or not is_yaml:
+            raise ConfigError(f"gt_mode=map needs gt=<map.yaml>, got gt={cfg.gt!r}")
+        truth = read_map(cfg.gt)
+        return truth, {"mode": "map", "source": str(cfg.gt)}
+    w = world if world is not None else load_world(cfg.gt)
+    info = {"mode": mode, "source": f"world {w.name} ({w.source})", "note": GT_NOTE}
+    if mode in ("observed", "observed_processed") and scan_log.gt_poses is None:
+        raise DataError(
+            f"{scan_log.source}: gt_mode={mode} needs ground-truth poses in the log "
+            f"(topic input_opts.topics.ground_truth), found none; use gt_mode=raster"
+        )
+    if mode == "observed":
+        truth = observed_ground_truth(w, scan_log, cfg.gt_resolution, cfg.gt_margin)
+        info["scans"] = f"all {scan_log.num_scans}"
+    elif mode == "observed_processed":
+        truth, frames = observed_processed_ground_truth(
+            w, scan_log, cfg.slam, cfg.gt_resolution, cfg.gt_margin
+        )
+        info["scans"] = f"{len(frames)} processed of {scan_log.num_scans}"
+    else:
+        truth = w.rasterise(cfg.gt_resolution, cfg.gt_margin)
+    return truth, info
+
+
+def write_truth(truth: OccupancyMap, path: Path, cfg) -> OccupancyMap:
+    """Write the truth as a trinary map_server map under the eval thresholds of ``cfg`` (an
+    ``EvalConfig``; which is how the truth is read for scoring, so nothing changes) and return it
+    as read back from disk."""
+    from slam_ann.io.map_server import read_map, write_map
+
+    msc = cfg.map_score
+    tri = OccupancyMap(truth.trinary(msc.occupied_thresh, msc.free_thresh), truth.grid)
+    write_map(tri, path, "trinary", msc.occupied_thresh, msc.free_thresh)
+    return read_map(path)

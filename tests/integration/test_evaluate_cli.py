@@ -21,17 +21,18 @@ import torch
 from hydra import compose, initialize_config_module
 
 from slam_ann.cli.common import to_object
-from slam_ann.cli.evaluate import (
-    EvaluateAppConfig,
-    job_name,
-    objective_value,
-    odometry_to_truth,
-    resolve_ground_truth,
-    run_evaluate,
-)
+from slam_ann.cli.evaluate import job_name
 from slam_ann.cli.evaluate_summary import main as summary_main
 from slam_ann.errors import DataError
-from slam_ann.eval.report import Report, verify_report
+from slam_ann.eval.comparison import (
+    EvaluateAppConfig,
+    objective_value,
+    odometry_to_truth,
+    run_evaluate,
+)
+from slam_ann.eval.groundtruth import resolve_ground_truth
+from slam_ann.eval.results import Report
+from slam_ann.eval.verify import verify_report
 from slam_ann.io.map_server import read_map
 from slam_ann.io.open import open_log
 from slam_ann.sensor.corrector import CorrectorInfo, RangeCorrector

@@ -21,7 +21,7 @@ from slam_ann.sim.world import World, box
 
 
 def _compose(app: str, overrides: list[str]):
-    from slam_ann.cli.simulate import normalise_overrides
+    from slam_ann.cli.runs import normalise_overrides
 
     with initialize_config_module(config_module="slam_ann_configs", version_base=None):
         return compose(app, overrides=normalise_overrides(overrides))
