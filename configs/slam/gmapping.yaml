@@ -17,6 +17,9 @@ srr: 0.1               # odometry error: translation from translation
 srt: 0.1               # odometry error: rotation from translation (ROS slam_gmapping: 0.2)
 str: 0.1               # odometry error: translation from rotation
 stt: 0.1               # odometry error: rotation from rotation (ROS slam_gmapping: 0.2)
+# A scan is processed once the motion since the last one *exceeds* a threshold (OpenSLAM's
+# gridslamprocessor.cpp compares with '>'; ROS slam_gmapping's copy does too for the motion and adds
+# the temporal gate): with both at 0, every scan with any motion is processed, stationary ones not.
 linear_update: 1.0     # m travelled before a scan is processed
 angular_update: 0.5    # rad turned before a scan is processed
 temporal_update: -1.0  # s between processed scans regardless of motion; < 0: off
@@ -34,6 +37,7 @@ fullness_threshold: 0.1   # GMapping's hard-coded occupied test for matching (hi
 occ_thresh: 0.25          # slam_gmapping's occ_thresh for the published (saved) map
 max_rounds: 40            # cap on hill-climb rounds (GMapping: none)
 match_target: centres     # centres | mean_hits (GMapping): what an endpoint's distance is to
+count: scan               # beam (GMapping: a visit per beam crossing, a hit per beam end) | scan (each cell once per scan)
 deskew: true              # undo a spinning head's motion skew from per-beam times
 map_margin: 20.0          # m around the computed extent (lazily allocated on CPU)
 on_outside: grow          # grow | error when a scan leaves the map

@@ -11,6 +11,10 @@ tiles themselves live copy-on-write in one pool shared by every particle of ever
     bits 15..8   tx      (int8)    target point - cell centre, x, in 1/32 cell
     bits  7..0   ty      (int8)    ... y
 
+The layout constants below are the only place these numbers live: the C kernels are compiled
+with them (``slam_ann.rbpf.native.layout_defines``) and report back what they were built with,
+which a test compares.
+
 Occupancy is GMapping's ``hits / visits`` (unknown while ``visits == 0``); counts saturate by
 halving both, which keeps the ratio. The target is what GMapping's scan matcher searches for at
 every beam endpoint (``ScanMatcher::score``): an *occupied* cell (``hits/visits >
@@ -37,11 +41,36 @@ TILE = 1 << TILE_SHIFT  # cells per tile side
 TILE_CELLS = TILE * TILE
 VISITS_SHIFT = 24
 HITS_SHIFT = 20
-TARGET_BIT = 1 << 16
+TARGET_SHIFT = 16
+TARGET_BIT = 1 << TARGET_SHIFT
+TX_SHIFT = 8  # tx byte; ty is the low byte
+BYTE = 0xFF
+SIGN_BIT = 0x80  # of a target byte: (b ^ 0x80) - 0x80 sign-extends it
 MAX_VISITS = 255
 MAX_HITS = 15
-SUBCELL = 32  # target units per cell
+SUBCELL_SHIFT = 5
+SUBCELL = 1 << SUBCELL_SHIFT  # target units per cell
+# A point inside a cell quantises to [-SUBCELL/2, SUBCELL/2 - 1] units from its centre (the top
+# half unit folds down), so ``target_cell`` maps every target of a cell to that cell: +SUBCELL/2
+# would read as the next cell over (1/64 of a cell per axis, a +x/+y bias).
+Q_MIN, Q_MAX = -(SUBCELL // 2), SUBCELL // 2 - 1
 EMPTY_WORD = 0
+
+
+def signed_byte(b: torch.Tensor) -> torch.Tensor:
+    """Sign-extend the low byte of ``b`` (int tensor) to a value in [-128, 127]."""
+    return ((b & BYTE) ^ SIGN_BIT) - SIGN_BIT
+
+
+def target_units(words: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(tx, ty)``: a word's target offset in 1/SUBCELL cell (int tensors of the words' shape)."""
+    return signed_byte(words >> TX_SHIFT), signed_byte(words)
+
+
+def target_cell(t: torch.Tensor) -> torch.Tensor:
+    """Which cell (offset from the word's own, per axis) a target offset ``t`` in 1/SUBCELL units
+    lies in: round to nearest, with a cell's range ``[Q_MIN, Q_MAX]`` exactly its own."""
+    return (t + SUBCELL // 2) >> SUBCELL_SHIFT
 
 
 def tiles_for(width: int, height: int) -> tuple[int, int]:
@@ -58,12 +87,11 @@ def flat_index(ix: torch.Tensor, iy: torch.Tensor, tiles_x: int) -> torch.Tensor
 def unpack(words: torch.Tensor):
     """``(visits, hits, has_target, tx, ty)`` int32 tensors of the words' shape."""
     w = words.to(torch.int32)
-    visits = (w >> VISITS_SHIFT) & 0xFF
+    visits = (w >> VISITS_SHIFT) & BYTE
     hits = (w >> HITS_SHIFT) & MAX_HITS
     has = (w & TARGET_BIT) != 0
-    tx = ((w >> 8) & 0xFF) ^ 0x80
-    ty = (w & 0xFF) ^ 0x80
-    return visits, hits, has, tx - 0x80, ty - 0x80
+    tx, ty = target_units(w)
+    return visits, hits, has, tx, ty
 
 
 def pack(visits, hits, has, tx, ty) -> torch.Tensor:
@@ -72,7 +100,7 @@ def pack(visits, hits, has, tx, ty) -> torch.Tensor:
     v = visits.to(torch.int64)
     flag = has.to(torch.int64) * TARGET_BIT
     word = (v << VISITS_SHIFT) | (hits.to(torch.int64) << HITS_SHIFT) | flag
-    word = word | ((tx.to(torch.int64) & 0xFF) << 8) | (ty.to(torch.int64) & 0xFF)
+    word = word | ((tx.to(torch.int64) & BYTE) << TX_SHIFT) | (ty.to(torch.int64) & BYTE)
     return word.to(torch.int32)
 
 
@@ -118,9 +146,10 @@ def occupancy(
     """
     if sys.byteorder == "little":
         b = words.view(torch.uint8).view(-1, 4)
-        v_bytes, h_bytes = b[:, 3].contiguous(), (b[:, 2] >> 4).contiguous()
+        v_bytes = b[:, VISITS_SHIFT // 8].contiguous()  # visits fill the top byte
+        h_bytes = (b[:, HITS_SHIFT // 8] >> (HITS_SHIFT % 8)).contiguous()
     else:
-        v_bytes = ((words >> VISITS_SHIFT) & 0xFF).to(torch.uint8)
+        v_bytes = ((words >> VISITS_SHIFT) & BYTE).to(torch.uint8)
         h_bytes = ((words >> HITS_SHIFT) & MAX_HITS).to(torch.uint8)
     visits = dense(v_bytes, width, height, tiles).to(torch.float32)
     hits = dense(h_bytes, width, height, tiles).to(torch.float32)
@@ -167,5 +196,7 @@ def window_radius(table: FieldTable) -> int:
 
 def quantize(frac: torch.Tensor) -> torch.Tensor:
     """Sub-cell position ``frac`` in [0, 1) (cell units from the cell's low corner) -> the target
-    offset from the centre in 1/32 cell, as int32 in [-16, 16]; rounds half up."""
-    return torch.floor((frac - 0.5) * SUBCELL + 0.5).to(torch.int32)
+    offset from the centre in 1/SUBCELL cell, as int32 in ``[Q_MIN, Q_MAX]``; rounds half up (the
+    top half unit, which would round to +SUBCELL/2 and read as the next cell, folds to Q_MAX)."""
+    q = torch.floor((frac - 0.5) * SUBCELL + 0.5).to(torch.int32)
+    return q.clamp(Q_MIN, Q_MAX)

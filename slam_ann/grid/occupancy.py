@@ -7,11 +7,19 @@ All particles of all trials share one pool of copy-on-write tiles (``slam_ann.gr
 ``slam_ann.grid.cells``). A scan is given as pose-independent robot-frame
 sample points (``slam_ann.rbpf.scan.PreparedScan``); each particle's pose maps them to cells.
 
-Counting rule (STYLE: a cell changes at most once per scan per particle): every cell crossed by
-any beam of the scan, or holding an endpoint, gains one visit; every endpoint cell of a beam shorter
-than ``max_urange`` gains one hit, and an occupied cell moves its mean hit point toward the mean of
-this scan's hits in it (weight 1 / hits). Reads happen before writes and duplicate indices write
-identical values, so the result is deterministic on any device.
+Two counting rules (``slam.count``):
+
+- ``beam`` (GMapping's ``ScanMatcher::registerScan``): every beam adds a visit to each cell its
+  line crosses and a visit and a hit to its endpoint cell, so a cell hit once and crossed by ten
+  beams reads 1/11. Counts saturate by halving both, rounding up, until they fit
+  (``saturate``).
+- ``scan``: a cell changes at most once per scan per particle: every cell crossed by any beam, or
+  holding an endpoint, gains one visit; every endpoint cell gains one hit.
+
+Either way only beams shorter than ``max_urange`` have an endpoint, and an occupied cell moves its
+mean hit point toward the mean of this scan's hits in it with weight ``min(hits this scan,
+hits) / hits``. Reads happen before writes and duplicate indices write identical values, so the
+result is deterministic on any device.
 """
 
 from __future__ import annotations
@@ -102,6 +110,23 @@ def index_to_cell(idx: torch.Tensor, geom: MapGeometry):
     return m, ix, iy
 
 
+def saturate(visits: torch.Tensor, hits: torch.Tensor, rounds: int = 16):
+    """``(visits, hits)`` halved together (rounding up) the fewest times that brings them within
+    ``MAX_VISITS`` / ``MAX_HITS``: the ratio survives, as GMapping's unbounded counts keep it.
+    ``rounds`` bounds the halvings (16 covers any count an int32 scan sum reaches)."""
+    for _ in range(rounds):
+        over = (visits > MAX_VISITS) | (hits > MAX_HITS)
+        visits = torch.where(over, (visits + 1) >> 1, visits)
+        hits = torch.where(over, (hits + 1) >> 1, hits)
+    return visits, hits
+
+
+def moved_mean(t: torch.Tensor, mean: torch.Tensor, weight: torch.Tensor, hits: torch.Tensor):
+    """A cell's mean hit offset ``t`` moved toward this scan's ``mean`` by ``weight / hits``
+    (``weight <= hits``; integer units, truncating as the C kernels do)."""
+    return t + torch.div((mean - t) * weight, hits, rounding_mode="trunc")
+
+
 def integrate_scan(
     maps: TileMaps,
     poses: torch.Tensor,
@@ -113,18 +138,35 @@ def integrate_scan(
     fullness: float,
     border: int,
     first_map: int = 0,
+    free_beams: torch.Tensor | None = None,
+    by_centres: bool = True,
 ) -> None:
     """Integrate one scan into maps ``first_map .. first_map + P - 1`` of ``maps`` (in place).
 
     ``poses: (P, 3)`` float64 world poses; ``free_points (F, 2)`` and ``hit_points (E, 2)``
     float32 robot-frame points (samples along the beams, endpoints of beams shorter than
-    ``max_urange``). Every tile a map writes is first made its own (copy on write).
+    ``max_urange``). ``free_beams (F,)`` int, the beam of each free sample (samples of a beam
+    consecutive), selects GMapping's per-beam counting; None counts once per scan. ``by_centres``:
+    the match field picks targets by cell-centre distance (``match_target: centres``), else by
+    mean-hit distance. Every tile a map writes is first made its own (copy on write).
     """
     geom = MapGeometry(maps.grid.width, maps.grid.height)
     _, fcell = cell_coords(poses, free_points, origin, resolution, geom, border)
     huv, hcell = cell_coords(poses, hit_points, origin, resolution, geom, border)
-    free_idx = word_indices(fcell, geom, first_map).reshape(-1)
+    free_idx = word_indices(fcell, geom, first_map)
     hit_idx = word_indices(hcell, geom, first_map).reshape(-1)
+    q = quantize(huv - hcell).reshape(-1, 2)
+    if free_beams is not None:
+        dirty_idx = _count_beams(maps, free_idx, free_beams, hit_idx, q, fullness)
+    else:
+        dirty_idx = _count_scan(maps, free_idx.reshape(-1), hit_idx, q, fullness)
+    if dirty_idx.numel():
+        recompute_targets(maps, geom, dirty_idx, table, fullness, by_centres)
+
+
+def _count_scan(maps: TileMaps, free_idx, hit_idx, q, fullness: float) -> torch.Tensor:
+    """``count: scan`` on ``free_idx (F',)`` / ``hit_idx (E',)`` logical cells (``q (E', 2)`` the
+    hits' sub-cell offsets); returns the cells whose match-field neighbourhood changed."""
     all_idx = torch.cat([free_idx, hit_idx])
     maps.make_private(torch.unique(all_idx >> CELL_BITS))
     flat = maps.tiles.view(-1)
@@ -142,7 +184,6 @@ def integrate_scan(
     # Hit pass: one hit per endpoint cell, this scan's mean sub-cell hit position per cell.
     dirty = [all_idx[occ0 & ~is_occupied(v1, h1, fullness)]]
     if hit_idx.numel():
-        q = quantize(huv - hcell).reshape(-1, 2).clamp(-SUBCELL // 2, SUBCELL // 2)
         cells, inv = torch.unique(hit_idx, return_inverse=True)
         U = cells.shape[0]
         count = torch.zeros(U, dtype=torch.int32, device=flat.device)
@@ -159,18 +200,55 @@ def integrate_scan(
         hh = torch.where(sat, (hh + 1) >> 1, hh)
         vv = torch.where(sat, (v + 1) >> 1, v)
         occ = is_occupied(vv, hh, fullness)
-        ntx = torch.where(
-            before, tx + torch.div(mean[:, 0] - tx, hh, rounding_mode="trunc"), mean[:, 0]
-        )
-        nty = torch.where(
-            before, ty + torch.div(mean[:, 1] - ty, hh, rounding_mode="trunc"), mean[:, 1]
-        )
+        one = torch.ones_like(hh)
+        ntx = torch.where(before, moved_mean(tx, mean[:, 0], one, hh), mean[:, 0])
+        nty = torch.where(before, moved_mean(ty, mean[:, 1], one, hh), mean[:, 1])
         flat[phys] = pack(vv, hh, has | occ, torch.where(occ, ntx, tx), torch.where(occ, nty, ty))
         moved = occ & (~before | (ntx != tx) | (nty != ty))
         dirty.append(cells[moved | (~occ & before)])
-    dirty_idx = torch.cat(dirty)
-    if dirty_idx.numel():
-        recompute_targets(maps, geom, dirty_idx, table, fullness)
+    return torch.cat(dirty)
+
+
+def _count_beams(maps: TileMaps, free_idx, free_beams, hit_idx, q, fullness: float):
+    """``count: beam`` (GMapping): ``free_idx (P, F)`` logical cells of the free samples,
+    ``free_beams (F,)`` their beams; a beam's consecutive samples in one cell are one crossing."""
+    P, F = free_idx.shape
+    if F:
+        beam = free_beams.to(free_idx.device)
+        repeat = torch.zeros_like(free_idx, dtype=torch.bool)
+        repeat[:, 1:] = (free_idx[:, 1:] == free_idx[:, :-1]) & (beam[1:] == beam[:-1])[None, :]
+        crossed = free_idx[~repeat]
+    else:
+        crossed = free_idx.reshape(-1)
+    every = torch.cat([crossed, hit_idx])
+    cells, inv = torch.unique(every, return_inverse=True)
+    U = cells.shape[0]
+    dev = every.device
+    n_visit = torch.zeros(U, dtype=torch.int32, device=dev)
+    n_visit.scatter_add_(0, inv, torch.ones_like(inv, dtype=torch.int32))
+    hit_inv = inv[crossed.shape[0] :]
+    n_hit = torch.zeros(U, dtype=torch.int32, device=dev)
+    n_hit.scatter_add_(0, hit_inv, torch.ones_like(hit_inv, dtype=torch.int32))
+    sums = torch.zeros(U, 2, dtype=torch.int32, device=dev)
+    sums.index_add_(0, hit_inv, q)
+    maps.make_private(torch.unique(cells >> CELL_BITS))
+    flat = maps.tiles.view(-1)
+    phys = maps.physical(cells)
+    v, h, has, tx, ty = unpack(flat[phys])
+    before = is_occupied(v, h, fullness)
+    vv, hh = saturate(v + n_visit, h + n_hit)
+    occ = is_occupied(vv, hh, fullness)
+    hit = n_hit > 0
+    mean = torch.div(sums, n_hit.clamp(min=1)[:, None], rounding_mode="trunc")
+    weight = torch.minimum(n_hit, hh)
+    safe = hh.clamp(min=1)
+    ntx = torch.where(before, moved_mean(tx, mean[:, 0], weight, safe), mean[:, 0])
+    nty = torch.where(before, moved_mean(ty, mean[:, 1], weight, safe), mean[:, 1])
+    take = occ & hit  # an occupied cell hit this scan moves its mean
+    ntx, nty = torch.where(take, ntx, tx), torch.where(take, nty, ty)
+    flat[phys] = pack(vv, hh, has | take, ntx, nty)
+    moved = take & (~before | (ntx != tx) | (nty != ty))
+    return cells[moved | (before & ~occ)]
 
 
 def recompute_targets(
@@ -179,10 +257,11 @@ def recompute_targets(
     changed: torch.Tensor,
     table: FieldTable,
     fullness: float,
+    by_centres: bool = True,
 ) -> None:
     """Every non-occupied cell in the window of a ``changed (D,)`` cell (logical indices) takes as
-    its target the mean hit point, nearest to its centre, of an occupied cell in its own window
-    (none if there is none). Occupied cells keep their own mean."""
+    its target the mean hit point of the occupied cell in its own window nearest to it (none if
+    there is none): nearest by ``target_key``. Occupied cells keep their own mean."""
     offs = table.offsets.to(changed.device)
     m, ix, iy = index_to_cell(changed, geom)
     cx = (ix[:, None] + offs[None, :, 0]).reshape(-1)
@@ -202,7 +281,8 @@ def recompute_targets(
     occupied = is_occupied(qv, qh, fullness)
     vx = offs[None, :, 0].to(torch.int32) * SUBCELL + qtx
     vy = offs[None, :, 1].to(torch.int32) * SUBCELL + qty
-    d2 = torch.where(occupied, vx * vx + vy * vy, torch.full_like(vx, 1 << 30))
+    key = target_key(offs[None, :, 0], offs[None, :, 1], vx, vy, by_centres)
+    d2 = torch.where(occupied, key, torch.full_like(key, NO_TARGET))
     pick = d2.argmin(dim=1, keepdim=True)
     found = occupied.any(dim=1)
     # Reads above see the maps before any of these writes (targets depend on occupancy only).
@@ -220,13 +300,33 @@ def recompute_targets(
     )
 
 
-def rebuild_targets(dense_words: torch.Tensor, table: FieldTable, fullness: float) -> torch.Tensor:
+# Ranks a candidate target: centre distance (cells^2, at most 2 * 3^2) above, the mean-hit
+# distance (1/SUBCELL units squared, below 2 * (3.5 * SUBCELL)^2 < 2^16) below.
+KEY_SHIFT = 16
+NO_TARGET = 1 << 30
+
+
+def target_key(dx, dy, vx, vy, by_centres: bool) -> torch.Tensor:
+    """The order in which the match field picks among occupied cells at cell offsets ``(dx, dy)``
+    whose mean hit points lie at ``(vx, vy)`` (1/SUBCELL units from the cell's centre): by mean-hit
+    distance (GMapping), or, for ``match_target: centres``, by the cell-centre distance the score
+    uses, ties by mean-hit distance. Smaller is nearer; int32."""
+    mean_d2 = (vx * vx + vy * vy).to(torch.int32)
+    if not by_centres:
+        return mean_d2
+    centre_d2 = (dx * dx + dy * dy).to(torch.int32)
+    return (centre_d2 << KEY_SHIFT) + mean_d2
+
+
+def rebuild_targets(
+    dense_words: torch.Tensor, table: FieldTable, fullness: float, by_centres: bool = True
+) -> torch.Tensor:
     """Reference: the targets of one dense ``(H, W)`` map recomputed from scratch (occupied cells
     keep theirs), as ``(has (H, W) bool, tx, ty (H, W) int32)``. For tests."""
     v, h, has, tx, ty = unpack(dense_words)
     occ = is_occupied(v, h, fullness)
     H, W = dense_words.shape
-    best = torch.full((H, W), 1 << 30, dtype=torch.int32, device=dense_words.device)
+    best = torch.full((H, W), NO_TARGET, dtype=torch.int32, device=dense_words.device)
     bx = torch.zeros_like(best)
     by = torch.zeros_like(best)
 
@@ -241,10 +341,11 @@ def rebuild_targets(dense_words: torch.Tensor, table: FieldTable, fullness: floa
         o = shifted(occ, dx, dy, False)
         cvx = dx * SUBCELL + shifted(tx, dx, dy, 0)
         cvy = dy * SUBCELL + shifted(ty, dx, dy, 0)
-        d2 = torch.where(o, cvx * cvx + cvy * cvy, torch.full_like(cvx, 1 << 30))
+        key = target_key(torch.tensor(dx), torch.tensor(dy), cvx, cvy, by_centres)
+        d2 = torch.where(o, key, torch.full_like(cvx, NO_TARGET))
         better = d2 < best
         best = torch.where(better, d2, best)
         bx = torch.where(better, cvx, bx)
         by = torch.where(better, cvy, by)
-    found = best < (1 << 30)
+    found = best < NO_TARGET
     return (torch.where(occ, has, found), torch.where(occ, tx, bx), torch.where(occ, ty, by))

@@ -21,6 +21,13 @@ class MatchTarget(Enum):
     mean_hits = "mean_hits"
 
 
+class CountMode(Enum):
+    """How a scan's beams count into map cells (see ``slam_ann.grid.occupancy``)."""
+
+    beam = "beam"  # GMapping: a visit per beam crossing, a visit and a hit per beam end
+    scan = "scan"  # a cell changes at most once per scan
+
+
 class OnOutside(Enum):
     """What to do when a scan reaches beyond the map."""
 
@@ -50,7 +57,8 @@ class GMappingConfig:
     hits/visits exceed it), ``occ_thresh`` (slam_gmapping's threshold for the published map),
     ``max_rounds`` (cap on batched hill-climb rounds), ``match_target`` (``centres``: score
     endpoints by the distance between cell centres; ``mean_hits``: to the mean hit point, as
-    GMapping), ``deskew`` (undo a spinning head's motion skew from
+    GMapping), ``count`` (``beam``: GMapping's per-beam visits and hits; ``scan``: each cell
+    at most once per scan), ``deskew`` (undo a spinning head's motion skew from
     per-beam times), ``map_margin`` (m added around the computed extent: on CPU the maps are
     zeroed lazily, so a generous extent costs address space, not RAM), ``on_outside``
     (``grow``/``error`` when data leave the map), ``chunk_samples`` (ray samples per map-update
@@ -90,6 +98,7 @@ class GMappingConfig:
     occ_thresh: float = 0.25
     max_rounds: int = 40
     match_target: MatchTarget = MatchTarget.centres
+    count: CountMode = CountMode.scan
     deskew: bool = True
     map_margin: float = 20.0
     on_outside: OnOutside = OnOutside.grow

@@ -29,6 +29,7 @@ from slam_ann.grid.frame import grid_transform, to_cells
 from slam_ann.grid.pool import TileMaps, tile_box_count
 from slam_ann.grid.spec import GridSpec, OccupancyMap
 from slam_ann.io.log import LaserInfo, ScanLog
+from slam_ann.rbpf import gate
 from slam_ann.rbpf.config import GMappingConfig, OnOutside
 from slam_ann.rbpf.extent import BORDER_CELLS, extent_around, extent_from_log
 from slam_ann.rbpf.kernels import make_kernels
@@ -179,11 +180,11 @@ class RBPF:
         cfg = self.cfg
         due = (
             self._count == 0
-            or self._linear >= cfg.linear_update
-            or self._angular >= cfg.angular_update
+            or gate.MOTION_GATE(self._linear, cfg.linear_update)
+            or gate.MOTION_GATE(self._angular, cfg.angular_update)
             or (
                 cfg.temporal_update >= 0
-                and stamp - self._last_processed_stamp > cfg.temporal_update
+                and gate.TEMPORAL_GATE(stamp - self._last_processed_stamp, cfg.temporal_update)
             )
         )
         if not due:
@@ -301,7 +302,12 @@ class RBPF:
         halo = self.cfg.kernel_size + 1
         st.maps.reserve(P * tile_box_count(*box, halo))
         self.kernels.integrate(
-            st.maps, st.poses.reshape(P, 3), scan.free_points, scan.hit_points, BORDER_CELLS
+            st.maps,
+            st.poses.reshape(P, 3),
+            scan.free_points,
+            scan.hit_points,
+            BORDER_CELLS,
+            scan.free_beams,
         )
 
     def _ensure_inside(self, points: torch.Tensor) -> tuple[int, int, int, int]:

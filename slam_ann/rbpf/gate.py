@@ -2,16 +2,16 @@
 
 GMapping (``GridSlamProcessor::processScan``; ``slam_ann.rbpf.filter.RBPF.step``) processes the
 first reading, then a reading once the robot's accumulated motion since the last processed one
-reaches ``linear_update`` (m, sum of the per-reading translations) or ``angular_update`` (rad, sum
+exceeds ``linear_update`` (m, sum of the per-reading translations) or ``angular_update`` (rad, sum
 of the absolute per-reading rotations), or more than ``temporal_update`` s passed (when >= 0).
 Only odometry and stamps enter the gate, never the ranges or the particles, so the set of
 processed scans is fixed by the log and the config: the same for every trial, seed and corrector.
 That is what lets the evaluation build a ground truth from exactly those scans
 (``gt_mode=observed_processed``).
 
-The filter does not import this module (``filter.py`` has its own copy of the rule);
+The filter compares with ``MOTION_GATE`` / ``TEMPORAL_GATE`` from here;
 ``tests/unit/rbpf/test_rbpf_gate.py`` runs both on logs whose motion lands exactly on the
-thresholds, so the comparisons below cannot drift from the filter's without a failing test.
+thresholds.
 """
 
 from __future__ import annotations
@@ -25,10 +25,11 @@ from slam_ann.errors import ShapeError
 from slam_ann.geometry import relative
 from slam_ann.rbpf.config import GMappingConfig
 
-# The one place the gate's comparisons live. RBPF.step today: ``linear >= linear_update``,
-# ``angular >= angular_update`` (GMapping's ``m_linearDistance >= m_linearThresholdDistance``),
-# ``stamp - last_processed > temporal_update``. Change these together with filter.py.
-MOTION_GATE = operator.ge
+# The one place the gate's comparisons live: OpenSLAM's ``m_linearDistance >
+# m_linearThresholdDistance || m_angularDistance > m_angularThresholdDistance``
+# (gridslamprocessor.cpp), and ``stamp - last_processed > temporal_update`` (slam_gmapping's
+# ``period_``). With ``linear_update = angular_update = 0`` a stationary scan is not processed.
+MOTION_GATE = operator.gt
 TEMPORAL_GATE = operator.gt
 
 

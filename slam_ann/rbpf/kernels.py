@@ -19,7 +19,7 @@ from slam_ann.grid.frame import grid_transform
 from slam_ann.grid.occupancy import integrate_scan
 from slam_ann.grid.pool import TileMaps
 from slam_ann.grid.spec import GridSpec
-from slam_ann.rbpf.config import GMappingConfig, MatchTarget
+from slam_ann.rbpf.config import CountMode, GMappingConfig, MatchTarget
 from slam_ann.rbpf.likelihood import pose_scores
 from slam_ann.rbpf.scanmatch import climb_round
 
@@ -184,10 +184,14 @@ class Kernels:
             active = active & keep
         return cur, cur_score, taken.max()
 
-    def integrate(self, maps: TileMaps, poses, free_points, hit_points, border: int) -> None:
+    def integrate(
+        self, maps: TileMaps, poses, free_points, hit_points, border: int, free_beams=None
+    ) -> None:
         """Integrate one scan into every map of ``maps`` seen from ``poses (P, 3)`` (in place,
-        copy on write)."""
+        copy on write); ``free_beams (F,)`` the beam of each free sample (needed for
+        ``count: beam``)."""
         cfg = self.cfg
+        beams = _beams_for(cfg, free_beams, free_points)
         g = maps.grid
         origin = _origin(g, self.device)
         P = poses.shape[0]
@@ -205,11 +209,22 @@ class Kernels:
                 cfg.fullness_threshold,
                 border,
                 first_map=p0,
+                free_beams=beams,
+                by_centres=not self.mean_hits,
             )
 
 
 def _ptr(t: torch.Tensor) -> int:
     return t.data_ptr()
+
+
+def _beams_for(cfg: GMappingConfig, free_beams, free_points):
+    """The free samples' beams ``(F,)`` when ``cfg.count`` is ``beam``, else None (scan)."""
+    if cfg.count is not CountMode.beam:
+        return None
+    if free_beams is None or free_beams.shape[0] != free_points.shape[0]:
+        raise ValueError("count: beam needs free_beams (F,) for the free samples (PreparedScan)")
+    return free_beams
 
 
 class NativeKernels:
@@ -300,11 +315,15 @@ class NativeKernels:
         )
         return out, score, rounds.max().to(torch.int64)
 
-    def integrate(self, maps: TileMaps, poses, free_points, hit_points, border: int) -> None:
+    def integrate(
+        self, maps: TileMaps, poses, free_points, hit_points, border: int, free_beams=None
+    ) -> None:
         """Integrate one scan into every map of ``maps`` (in place, copy on write). The caller
         has reserved enough pool rows (``TileMaps.reserve``): C cannot move the pool."""
         rot, shift = self._frames(maps.grid, poses)
         free, hit = free_points.contiguous(), hit_points.contiguous()
+        beams = _beams_for(self.cfg, free_beams, free_points)
+        beams = None if beams is None else beams.to(torch.int32).contiguous()
         self.lib.integrate(
             *self._geo(maps),
             _ptr(maps.refcount),
@@ -315,12 +334,14 @@ class NativeKernels:
             _ptr(shift),
             _ptr(free),
             free.shape[0],
+            None if beams is None else _ptr(beams),
             _ptr(hit),
             hit.shape[0],
             _ptr(self.offsets),
             self.offsets.shape[0],
             self.cfg.fullness_threshold,
             border,
+            int(not self.mean_hits),
             self._threads(),
         )
         maps.check()

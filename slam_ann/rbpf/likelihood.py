@@ -23,7 +23,14 @@ from __future__ import annotations
 
 import torch
 
-from slam_ann.grid.cells import SUBCELL, TARGET_BIT, TILE_CELLS, flat_index
+from slam_ann.grid.cells import (
+    SUBCELL,
+    TARGET_BIT,
+    TILE_CELLS,
+    flat_index,
+    target_cell,
+    target_units,
+)
 from slam_ann.grid.frame import grid_transform, to_cells
 from slam_ann.grid.pool import CELL_BITS
 
@@ -33,14 +40,12 @@ def target_d2(u, v, cx, cy, w, mean_hits: bool) -> torch.Tensor:
     ``(cx, cy)`` name: the target point itself (``mean_hits``, GMapping's mean hit point) or the
     centre of the occupied cell it lies in (distance between cell centres: a straight wall then
     scores the same all along it)."""
-    tx = (((w >> 8) & 0xFF) ^ 0x80) - 0x80
-    ty = ((w & 0xFF) ^ 0x80) - 0x80
+    tx, ty = target_units(w)
     if mean_hits:
         dx = u - (cx + 0.5 + tx.to(torch.float32) / SUBCELL)
         dy = v - (cy + 0.5 + ty.to(torch.float32) / SUBCELL)
         return dx * dx + dy * dy
-    ox = (tx + SUBCELL // 2) >> 5
-    oy = (ty + SUBCELL // 2) >> 5
+    ox, oy = target_cell(tx), target_cell(ty)
     return (ox * ox + oy * oy).to(torch.float32)
 
 

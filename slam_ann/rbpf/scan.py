@@ -26,7 +26,8 @@ class PreparedScan:
 
     ``match_points (Bm, 2)``: endpoints of beams used for matching and weighting (valid, at most
     ``max_urange``, every ``(lskip+1)``-th beam). ``free_points (L, 2)``: samples along every valid
-    beam (range clipped to ``max_urange``), one per cell length, the endpoint excluded.
+    beam (range clipped to ``max_urange``), one per cell length, the endpoint excluded, beam by
+    beam; ``free_beams (L,)`` int32: the beam of each (GMapping's per-beam counting).
     ``hit_points (Bh, 2)``: endpoints of valid beams shorter than ``max_urange``.
     ``extent_points (E, 2)``: ray origins and (clipped) ends of every valid beam; every cell the
     scan touches lies in their bounding box. ``reach (float)``: the longest ray (m) from the robot
@@ -38,6 +39,7 @@ class PreparedScan:
     hit_points: torch.Tensor
     extent_points: torch.Tensor
     reach: float
+    free_beams: torch.Tensor | None = None
 
 
 def beam_offsets(
@@ -100,4 +102,7 @@ def prepare_scan(
         return torch.as_tensor(np.ascontiguousarray(x, dtype=np.float32), device=device)
 
     extent = np.concatenate([lpose[[0, -1], :2], ends[valid]])
-    return PreparedScan(tensor(ends[use]), tensor(free), tensor(ends[hit]), tensor(extent), reach)
+    beams = torch.as_tensor(beam.astype(np.int32), device=device)
+    return PreparedScan(
+        tensor(ends[use]), tensor(free), tensor(ends[hit]), tensor(extent), reach, beams
+    )

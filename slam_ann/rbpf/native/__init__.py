@@ -101,6 +101,39 @@ def isa_flags() -> list[str]:
     return []
 
 
+# The word and pool layout the C source is compiled with, in the order its layout() reports it.
+LAYOUT_NAMES = (
+    "TILE_SHIFT VISITS_SHIFT HITS_SHIFT TARGET_SHIFT TX_SHIFT MAX_VISITS MAX_HITS SUBCELL_SHIFT "
+    "Q_MIN Q_MAX H_FREE H_FRESH H_CAP H_ERROR KEY_SHIFT"
+).split()
+
+
+def layout_values() -> list[int]:
+    """The layout constants (``slam_ann.grid.cells``, ``slam_ann.grid.pool``,
+    ``slam_ann.grid.occupancy``) in ``LAYOUT_NAMES`` order: what kernels.c must be built with."""
+    from slam_ann.grid import cells, occupancy, pool
+
+    return [
+        cells.TILE_SHIFT, cells.VISITS_SHIFT, cells.HITS_SHIFT, cells.TARGET_SHIFT,
+        cells.TX_SHIFT, cells.MAX_VISITS, cells.MAX_HITS, cells.SUBCELL_SHIFT, cells.Q_MIN,
+        cells.Q_MAX, pool.FREE_COUNT, pool.NEXT_FRESH, pool.CAPACITY, pool.ERROR,
+        occupancy.KEY_SHIFT,
+    ]  # fmt: skip
+
+
+def layout_defines() -> list[str]:
+    """``-DNAME=(value)`` flags giving kernels.c the layout."""
+    pairs = zip(LAYOUT_NAMES, layout_values(), strict=True)
+    return [f"-D{name}=({value})" for name, value in pairs]
+
+
+def built_layout(lib: ctypes.CDLL) -> list[int]:
+    """The layout ``lib`` was compiled with (its ``layout()``), in ``LAYOUT_NAMES`` order."""
+    out = (ctypes.c_int64 * len(LAYOUT_NAMES))()
+    lib.layout(out)
+    return list(out)
+
+
 def cache_key(source: bytes, identity: str, flags: list[str]) -> str:
     """The build's cache key: a hash of the kernel source, the compiler identity and flags."""
     blob = source + b"\0" + identity.encode() + b"\0" + " ".join(flags).encode()
@@ -155,9 +188,10 @@ def load() -> ctypes.CDLL | None:
     source = SOURCE.read_bytes()
     reasons = []
     isa = isa_flags()
-    candidates = [FLAGS + OPENMP, FLAGS]
+    base = FLAGS + layout_defines()
+    candidates = [base + OPENMP, base]
     if isa:  # a compiler too old for the level falls back to the portable build
-        candidates.insert(0, isa + FLAGS + OPENMP)
+        candidates.insert(0, isa + base + OPENMP)
     for flags in candidates:
         target = cache_dir() / f"slam_ann_kernels_{cache_key(source, identity, flags)}.so"
         if not target.is_file():
@@ -174,7 +208,7 @@ def load() -> ctypes.CDLL | None:
         except (OSError, AttributeError) as err:  # AttributeError: a symbol is missing
             reasons.append(f"cannot load {target}: {err}")
             continue
-        if flags is FLAGS and reasons:
+        if flags is base and reasons:
             log.warning("native kernels: built without OpenMP (single-threaded): %s", reasons[0])
         return lib
     log.warning("native kernels: %s; using the tensor programs", "; ".join(reasons))
@@ -207,9 +241,13 @@ def _declare(lib: ctypes.CDLL) -> None:
     lib.score_poses.restype = None
     lib.climb.argtypes = [*geo, i64, p, p, f64, p, i64, f32, i32, f64, f64, i32, i32, p, p, i32]
     lib.climb.restype = None
-    # ... refcount, free stack, header, P, rot, shift, free pts, F, hit pts, E, offsets, O,
-    # fullness, border, threads
-    lib.integrate.argtypes = [*geo, p, p, p, i64, p, p, p, i64, p, i64, p, i32, f32, i32, i32]
+    # ... refcount, free stack, header, P, rot, shift, free pts, F, free beams (or NULL), hit
+    # pts, E, offsets, O, fullness, border, by_centres, threads
+    lib.integrate.argtypes = [
+        *geo, p, p, p, i64, p, p, p, i64, p, p, i64, p, i32, f32, i32, i32, i32
+    ]  # fmt: skip
     lib.integrate.restype = None
+    lib.layout.argtypes = [p]
+    lib.layout.restype = None
     lib.release_scratch.argtypes = [i32]
     lib.release_scratch.restype = None

@@ -7,12 +7,12 @@
  *                  log-likelihood) against the cell's target point;
  *   - climb:       GMapping's hill climb (ScanMatcher::optimize) for every particle;
  *   - integrate:   one scan into every particle's map: visits, hits, mean hit points and the
- *                  match field, each cell counted at most once per scan.
+ *                  match field, counted per beam (GMapping) or once per cell and scan.
  * Map layout: slam_ann/grid/pool.py: every particle's map is a row of a tile table (P, TT) whose
  * entries name rows of one shared pool of 32x32-cell tiles (-1: never written, reads as empty);
  * a map writes only tiles it owns alone (refcount 1) and copies a shared tile first (copy on
- * write). Word bits: slam_ann/grid/cells.py (visits:8 | hits:4 | - | target:1 | tx:8 | ty:8). Endpoints are computed in float32 in the same
- * operation order as the torch code, without FMA contraction (-ffp-contract=off), so cells and
+ * write). Word bits: slam_ann/grid/cells.py (visits:8 | hits:4 | - | target:1 | tx:8 | ty:8).
+ * Endpoints are computed in float32 in the same operation order as the torch code, without FMA contraction (-ffp-contract=off), so cells and
  * integer map contents agree bit for bit; score sums differ only in summation order.
  */
 #include <math.h>
@@ -21,22 +21,30 @@
 #include <string.h>
 
 #define PI_D 3.14159265358979323846
-#define TILE_SHIFT 5
-#define TILE_MASK 31
-#define VISITS_SHIFT 24
-#define HITS_SHIFT 20
-#define TARGET_BIT (1 << 16)
-#define MAX_VISITS 255
-#define MAX_HITS 15
-#define SUBCELL 32
+/* The word and pool layout comes from Python (slam_ann/rbpf/native/__init__.py passes
+ * slam_ann.grid.cells / slam_ann.grid.pool constants as -D flags); layout() reports it back and a
+ * test compares, so the numbers live in one place. KEY_SHIFT orders match-field candidates
+ * (slam_ann.grid.occupancy.target_key). */
+#if !defined(TILE_SHIFT) || !defined(VISITS_SHIFT) || !defined(HITS_SHIFT) ||                 \
+    !defined(TARGET_SHIFT) || !defined(TX_SHIFT) || !defined(MAX_VISITS) || !defined(MAX_HITS) || \
+    !defined(SUBCELL_SHIFT) || !defined(Q_MIN) || !defined(Q_MAX) || !defined(H_FREE) ||        \
+    !defined(H_FRESH) || !defined(H_CAP) || !defined(H_ERROR) || !defined(KEY_SHIFT)
+#error "build through slam_ann.rbpf.native.load(): the layout comes as -D flags"
+#endif
+#define TILE_MASK ((1 << TILE_SHIFT) - 1)
+#define TARGET_BIT (1 << TARGET_SHIFT)
+#define SUBCELL (1 << SUBCELL_SHIFT)
 #define CELL_BITS (2 * TILE_SHIFT) /* logical cell index -> (tile position, word in tile) */
 #define CELL_MASK ((1 << CELL_BITS) - 1)
 #define TILE_WORDS (1 << CELL_BITS)
-/* header slots, as slam_ann/grid/pool.py: FREE_COUNT, NEXT_FRESH, CAPACITY, ERROR */
-#define H_FREE 0
-#define H_FRESH 1
-#define H_CAP 2
-#define H_ERROR 3
+
+/* The layout this library was built with, in slam_ann.rbpf.native.layout_values() order. */
+void layout(int64_t *out) {
+    const int64_t v[] = {TILE_SHIFT, VISITS_SHIFT, HITS_SHIFT, TARGET_SHIFT, TX_SHIFT,
+                         MAX_VISITS, MAX_HITS,     SUBCELL_SHIFT, Q_MIN,      Q_MAX,
+                         H_FREE,     H_FRESH,      H_CAP,      H_ERROR,     KEY_SHIFT};
+    for (size_t i = 0; i < sizeof v / sizeof v[0]; i++) out[i] = v[i];
+}
 
 /* mark bits (per cell, per thread, during one particle's update) */
 #define M_VISITED 1
@@ -84,15 +92,18 @@ static inline int64_t flat(const Geometry *g, int64_t ix, int64_t iy) {
 static inline int32_t w_visits(int32_t w) { return (w >> VISITS_SHIFT) & 0xFF; }
 static inline int32_t w_hits(int32_t w) { return (w >> HITS_SHIFT) & MAX_HITS; }
 static inline int w_has(int32_t w) { return (w & TARGET_BIT) != 0; }
-static inline int32_t w_tx(int32_t w) { return (int8_t)((w >> 8) & 0xFF); }
+static inline int32_t w_tx(int32_t w) { return (int8_t)((w >> TX_SHIFT) & 0xFF); }
 static inline int32_t w_ty(int32_t w) { return (int8_t)(w & 0xFF); }
 
 static inline int32_t make_word(int32_t v, int32_t h, int has, int32_t tx, int32_t ty) {
     uint32_t u = ((uint32_t)v << VISITS_SHIFT) | ((uint32_t)h << HITS_SHIFT) |
-                 (has ? (uint32_t)TARGET_BIT : 0u) | (((uint32_t)tx & 0xFFu) << 8) |
+                 (has ? (uint32_t)TARGET_BIT : 0u) | (((uint32_t)tx & 0xFFu) << TX_SHIFT) |
                  ((uint32_t)ty & 0xFFu);
     return (int32_t)u;
 }
+
+/* The cell (offset per axis) a target offset t in 1/SUBCELL units lies in (cells.target_cell). */
+static inline int32_t target_cell(int32_t t) { return (t + SUBCELL / 2) >> SUBCELL_SHIFT; }
 
 static inline int is_occupied(int32_t w, float fullness) {
     int32_t v = w_visits(w), h = w_hits(w);
@@ -109,7 +120,7 @@ static inline float target_d2(float u, float v, float cx, float cy, int32_t w, i
         float dy = v - (cy + 0.5f + (float)w_ty(w) / (float)SUBCELL);
         return dx * dx + dy * dy;
     }
-    int32_t ox = (w_tx(w) + SUBCELL / 2) >> 5, oy = (w_ty(w) + SUBCELL / 2) >> 5;
+    int32_t ox = target_cell(w_tx(w)), oy = target_cell(w_ty(w));
     return (float)(ox * ox + oy * oy);
 }
 
@@ -134,7 +145,7 @@ static inline float corner_value(int32_t w, float u, float v, float cx, float cy
                                  const Scoring *sc) {
     if (!w_has(w)) return sc->none;
     if (!sc->mean_hits) {
-        int32_t ox = (w_tx(w) + SUBCELL / 2) >> 5, oy = (w_ty(w) + SUBCELL / 2) >> 5;
+        int32_t ox = target_cell(w_tx(w)), oy = target_cell(w_ty(w));
         return sc->lut[ox * ox + oy * oy];
     }
     float d2 = target_d2(u, v, cx, cy, w, 1);
@@ -277,10 +288,11 @@ void climb(const int32_t *tiles, const int32_t *table, int64_t tiles_per_map, in
     }
 }
 
-/* Target of a non-occupied cell (ix, iy): the mean hit point, nearest to its centre, of an
- * occupied cell in its window (offsets in scan order; ties keep the first). */
+/* Target of a non-occupied cell (ix, iy): the mean hit point of the occupied cell in its window
+ * nearest to it (offsets in scan order; ties keep the first). Nearest by mean-hit distance, or with
+ * by_centres by cell-centre distance, ties by mean-hit distance (occupancy.target_key). */
 static int32_t recompute_target(const MapView *map, const Geometry *g, int64_t ix, int64_t iy,
-                                const int32_t *offs, int O, float fullness) {
+                                const int32_t *offs, int O, float fullness, int by_centres) {
     int best_d2 = -1, bx = 0, by = 0;
     for (int o = 0; o < O; o++) {
         int32_t dx = offs[2 * o], dy = offs[2 * o + 1];
@@ -288,6 +300,7 @@ static int32_t recompute_target(const MapView *map, const Geometry *g, int64_t i
         if (!is_occupied(wq, fullness)) continue;
         int32_t cx = dx * SUBCELL + w_tx(wq), cy = dy * SUBCELL + w_ty(wq);
         int d2 = cx * cx + cy * cy;
+        if (by_centres) d2 += (dx * dx + dy * dy) << KEY_SHIFT;
         if (best_d2 < 0 || d2 < best_d2) {
             best_d2 = d2;
             bx = cx;
@@ -300,7 +313,7 @@ static int32_t recompute_target(const MapView *map, const Geometry *g, int64_t i
 
 static inline int32_t quantize(float frac) {
     int32_t q = (int32_t)floor_small((frac - 0.5f) * (float)SUBCELL + 0.5f); /* |.| <= 17 */
-    return q < -SUBCELL / 2 ? -SUBCELL / 2 : (q > SUBCELL / 2 ? SUBCELL / 2 : q);
+    return q < Q_MIN ? Q_MIN : (q > Q_MAX ? Q_MAX : q);
 }
 
 /* Per-thread scratch reused across calls: a mark byte per cell, cleared after each particle
@@ -317,13 +330,30 @@ static uint8_t *scratch(int64_t cells) {
     return tl_mark;
 }
 
-/* Free every thread's scratch (after a run: the buffer is as large as one map's cells). */
+/* count: beam keeps per-cell accumulators in a list; slot[c] is cell c's entry, valid while
+ * mark[c] has M_VISITED (so it needs no clearing). */
+static _Thread_local int32_t *tl_slot = NULL;
+static _Thread_local int64_t tl_slot_cap = 0;
+
+static int32_t *slot_scratch(int64_t cells) {
+    if (cells > tl_slot_cap) {
+        free(tl_slot);
+        tl_slot = (int32_t *)malloc(sizeof(int32_t) * (size_t)cells);
+        tl_slot_cap = tl_slot ? cells : 0;
+    }
+    return tl_slot;
+}
+
+/* Free every thread's scratch (after a run: the buffers are as large as one map's cells). */
 void release_scratch(int nthreads) {
 #pragma omp parallel num_threads(nthreads)
     {
         free(tl_mark);
         tl_mark = NULL;
         tl_cap = 0;
+        free(tl_slot);
+        tl_slot = NULL;
+        tl_slot_cap = 0;
     }
 }
 
@@ -402,119 +432,221 @@ static inline int32_t *cell_ptr(Pool *pl, int32_t *tab, TileCache *tc, int64_t c
     return tc->ptr + (c & CELL_MASK);
 }
 
+/* Counts halved together (rounding up) until both fit (occupancy.saturate). */
+static inline void saturate(int32_t *v, int32_t *h) {
+    while (*v > MAX_VISITS || *h > MAX_HITS) {
+        *v = (*v + 1) >> 1;
+        *h = (*h + 1) >> 1;
+    }
+}
+
+/* A mean hit offset moved toward this scan's mean by weight / hits (occupancy.moved_mean). */
+static inline int32_t moved_mean(int32_t t, int32_t mean, int32_t weight, int32_t hits) {
+    return t + (mean - t) * weight / hits;
+}
+
+/* Per-thread buffers of one integrate call, sized for one scan. */
+typedef struct {
+    int64_t *touched, *hcell, *dirty, *recomputed;
+    Hit *hits;
+    int32_t *hsum, *acc, *spare;
+    size_t rec_cap;
+} Work;
+
+/* count: scan. Visits once per touched cell, then one hit per endpoint cell; returns the cells
+ * whose match-field neighbourhood changed in w->dirty (count in *nd), touched cells in *n. */
+static void count_scan(Pool *pool, int32_t *tab, TileCache *tc, const MapView *view,
+                       const Geometry *g, uint8_t *mark, Work *w, const float *r, const float *s,
+                       const float *free_pts, int64_t F, const float *hit_pts, int64_t E,
+                       float fullness, int border, int64_t *n_out, int64_t *nd_out) {
+    int64_t n = 0, nh = 0, nd = 0;
+    /* Visit pass: every crossed or endpoint cell gains one visit, once. */
+    for (int64_t j = 0; j < F + E; j++) {
+        const float *pt = j < F ? free_pts + 2 * j : hit_pts + 2 * (j - F);
+        float u = pt[0] * r[0] + pt[1] * r[2] + s[0];
+        float v = pt[0] * r[1] + pt[1] * r[3] + s[1];
+        float fx = floor_clamped(u, (float)border, (float)(g->width - 1 - border));
+        float fy = floor_clamped(v, (float)border, (float)(g->height - 1 - border));
+        int64_t c = flat(g, (int64_t)fx, (int64_t)fy);
+        if (j >= F) { /* this scan's hits: cell and sub-cell position */
+            Hit *hp = w->hits + (j - F);
+            hp->cell = c;
+            hp->qx = quantize(u - fx);
+            hp->qy = quantize(v - fy);
+            mark[c] |= M_HIT;
+        }
+        if (mark[c] & M_VISITED) continue;
+        mark[c] |= M_VISITED;
+        int32_t *wp = cell_ptr(pool, tab, tc, c, w->spare);
+        int32_t word = *wp;
+        if (is_occupied(word, fullness)) mark[c] |= M_BEFORE;
+        w->touched[n++] = c;
+        int32_t vv = w_visits(word) + 1, hh = w_hits(word);
+        if (vv > MAX_VISITS) {
+            vv >>= 1;
+            hh >>= 1;
+        }
+        *wp = make_word(vv, hh, w_has(word), w_tx(word), w_ty(word));
+    }
+    /* Group the hits by cell (sorted by index): per cell the sum of sub-cell offsets. */
+    qsort(w->hits, (size_t)E, sizeof(Hit), hit_order);
+    for (int64_t e = 0; e < E; e++) {
+        if (nh == 0 || w->hcell[nh - 1] != w->hits[e].cell) {
+            w->hcell[nh] = w->hits[e].cell;
+            w->hsum[3 * nh] = w->hsum[3 * nh + 1] = w->hsum[3 * nh + 2] = 0;
+            nh++;
+        }
+        w->hsum[3 * (nh - 1)] += w->hits[e].qx;
+        w->hsum[3 * (nh - 1) + 1] += w->hits[e].qy;
+        w->hsum[3 * (nh - 1) + 2] += 1;
+    }
+    /* Hit pass: one hit per endpoint cell; occupied cells keep their mean hit point. */
+    for (int64_t q = 0; q < nh; q++) {
+        int64_t c = w->hcell[q];
+        int32_t *wp = cell_ptr(pool, tab, tc, c, w->spare);
+        int32_t word = *wp;
+        int32_t vv = w_visits(word), hh = w_hits(word) + 1;
+        if (hh > MAX_HITS) {
+            hh = (hh + 1) >> 1;
+            vv = (vv + 1) >> 1;
+        }
+        int32_t cnt = w->hsum[3 * q + 2];
+        int32_t mx = w->hsum[3 * q] / cnt, my = w->hsum[3 * q + 1] / cnt; /* trunc */
+        int before = (mark[c] & M_BEFORE) != 0;
+        int32_t probe = make_word(vv, hh, 0, 0, 0);
+        int32_t nw;
+        if (is_occupied(probe, fullness)) {
+            int32_t tx = mx, ty = my;
+            if (before) {
+                tx = moved_mean(w_tx(word), mx, 1, hh);
+                ty = moved_mean(w_ty(word), my, 1, hh);
+            }
+            nw = make_word(vv, hh, 1, tx, ty);
+            if (!before || tx != w_tx(word) || ty != w_ty(word)) w->dirty[nd++] = c;
+        } else {
+            nw = make_word(vv, hh, w_has(word), w_tx(word), w_ty(word));
+            if (before) w->dirty[nd++] = c;
+        }
+        *wp = nw;
+    }
+    /* Crossed-only cells that stopped being occupied. */
+    for (int64_t i = 0; i < n; i++) {
+        int64_t c = w->touched[i];
+        if ((mark[c] & M_BEFORE) && !(mark[c] & M_HIT) &&
+            !is_occupied(read_cell(view, c), fullness)) {
+            w->dirty[nd++] = c;
+        }
+    }
+    *n_out = n;
+    *nd_out = nd;
+}
+
+/* count: beam (GMapping's registerScan). Each beam adds a visit to every cell its samples cross
+ * (consecutive samples of one beam in one cell are one crossing) and a visit and a hit to its
+ * endpoint cell; counts saturate together. Same outputs as count_scan. */
+static void count_beam(Pool *pool, int32_t *tab, TileCache *tc, const Geometry *g,
+                       uint8_t *mark, int32_t *slot, Work *w, const float *r, const float *s,
+                       const float *free_pts, const int32_t *free_beams, int64_t F,
+                       const float *hit_pts, int64_t E, float fullness, int border,
+                       int64_t *n_out, int64_t *nd_out) {
+    int64_t n = 0, nd = 0, prev = -1;
+    for (int64_t j = 0; j < F + E; j++) {
+        const float *pt = j < F ? free_pts + 2 * j : hit_pts + 2 * (j - F);
+        float u = pt[0] * r[0] + pt[1] * r[2] + s[0];
+        float v = pt[0] * r[1] + pt[1] * r[3] + s[1];
+        float fx = floor_clamped(u, (float)border, (float)(g->width - 1 - border));
+        float fy = floor_clamped(v, (float)border, (float)(g->height - 1 - border));
+        int64_t c = flat(g, (int64_t)fx, (int64_t)fy);
+        if (j < F) {
+            int repeat = j > 0 && c == prev && free_beams[j] == free_beams[j - 1];
+            prev = c;
+            if (repeat) continue;
+        }
+        if (!(mark[c] & M_VISITED)) {
+            mark[c] |= M_VISITED;
+            slot[c] = (int32_t)n;
+            w->touched[n] = c;
+            memset(w->acc + 4 * n, 0, sizeof(int32_t) * 4);
+            n++;
+        }
+        int32_t *a = w->acc + 4 * (int64_t)slot[c];
+        a[0] += 1; /* visits */
+        if (j >= F) {
+            a[1] += 1; /* hits and their sub-cell offsets */
+            a[2] += quantize(u - fx);
+            a[3] += quantize(v - fy);
+        }
+    }
+    for (int64_t i = 0; i < n; i++) {
+        int64_t c = w->touched[i];
+        const int32_t *a = w->acc + 4 * i;
+        int32_t *wp = cell_ptr(pool, tab, tc, c, w->spare);
+        int32_t word = *wp;
+        int before = is_occupied(word, fullness);
+        int32_t vv = w_visits(word) + a[0], hh = w_hits(word) + a[1];
+        saturate(&vv, &hh);
+        int32_t probe = make_word(vv, hh, 0, 0, 0);
+        int occ = is_occupied(probe, fullness);
+        int32_t tx = w_tx(word), ty = w_ty(word);
+        int take = occ && a[1] > 0; /* an occupied cell hit this scan moves its mean */
+        if (take) {
+            int32_t mx = a[2] / a[1], my = a[3] / a[1]; /* trunc */
+            int32_t weight = a[1] < hh ? a[1] : hh;
+            tx = before ? moved_mean(w_tx(word), mx, weight, hh) : mx;
+            ty = before ? moved_mean(w_ty(word), my, weight, hh) : my;
+        }
+        *wp = make_word(vv, hh, w_has(word) || take, tx, ty);
+        if ((take && (!before || tx != w_tx(word) || ty != w_ty(word))) || (before && !occ)) {
+            w->dirty[nd++] = c;
+        }
+    }
+    *n_out = n;
+    *nd_out = nd;
+}
+
 /* One scan into every particle's map. rot (P, 4), shift (P, 2); free_pts (F, 2), hit_pts (E, 2)
- * robot-frame points; offs (O, 2) the window. Cells are logical indices within a map. */
+ * robot-frame points; free_beams (F,) the beam of each free sample, or NULL for count: scan;
+ * offs (O, 2) the window; by_centres: the match field ranks targets by cell-centre distance.
+ * Cells are logical indices within a map. */
 void integrate(int32_t *tiles, int32_t *table, int64_t tiles_per_map, int64_t width,
                int64_t height, int64_t tiles_x, int32_t *refcount, int32_t *free_stack,
                int64_t *header, int64_t P, const float *rot, const float *shift,
-               const float *free_pts, int64_t F, const float *hit_pts, int64_t E,
-               const int32_t *offs, int O, float fullness, int border, int nthreads) {
+               const float *free_pts, int64_t F, const int32_t *free_beams, const float *hit_pts,
+               int64_t E, const int32_t *offs, int O, float fullness, int border, int by_centres,
+               int nthreads) {
     Geometry g = {width, height, tiles_x, tiles_per_map};
     Pool pool = {tiles, refcount, free_stack, header};
     const int64_t map_words = tiles_per_map << CELL_BITS;
 #pragma omp parallel num_threads(nthreads)
     {
         uint8_t *mark = scratch(map_words);
-        int64_t *touched = (int64_t *)malloc(sizeof(int64_t) * (size_t)(F + E + 1));
-        Hit *hits = (Hit *)malloc(sizeof(Hit) * (size_t)(E + 1));
-        int64_t *hcell = (int64_t *)malloc(sizeof(int64_t) * (size_t)(E + 1));
-        int32_t *hsum = (int32_t *)malloc(sizeof(int32_t) * 3 * (size_t)(E + 1));
-        int64_t *dirty = (int64_t *)malloc(sizeof(int64_t) * (size_t)(F + E + 1));
-        int32_t *spare = (int32_t *)malloc(sizeof(int32_t) * TILE_WORDS);
-        int64_t *recomputed = NULL;
-        size_t rec_cap = 0;
+        int32_t *slot = free_beams ? slot_scratch(map_words) : NULL;
+        Work w = {0};
+        w.touched = (int64_t *)malloc(sizeof(int64_t) * (size_t)(F + E + 1));
+        w.hits = (Hit *)malloc(sizeof(Hit) * (size_t)(E + 1));
+        w.hcell = (int64_t *)malloc(sizeof(int64_t) * (size_t)(E + 1));
+        w.hsum = (int32_t *)malloc(sizeof(int32_t) * 3 * (size_t)(E + 1));
+        w.acc = free_beams ? (int32_t *)malloc(sizeof(int32_t) * 4 * (size_t)(F + E + 1)) : NULL;
+        w.dirty = (int64_t *)malloc(sizeof(int64_t) * (size_t)(F + E + 1));
+        w.spare = (int32_t *)malloc(sizeof(int32_t) * TILE_WORDS);
 #pragma omp for schedule(dynamic, 1)
         for (int64_t p = 0; p < P; p++) {
             int32_t *tab = table + p * tiles_per_map;
             MapView view = {tiles, tab};
             TileCache tc = {-1, NULL};
             const float *r = rot + 4 * p, *s = shift + 2 * p;
-            int64_t n = 0, nh = 0, nd = 0, nrec = 0;
-            /* Visit pass: every crossed or endpoint cell gains one visit, once. */
-            for (int64_t j = 0; j < F + E; j++) {
-                const float *pt = j < F ? free_pts + 2 * j : hit_pts + 2 * (j - F);
-                float u = pt[0] * r[0] + pt[1] * r[2] + s[0];
-                float v = pt[0] * r[1] + pt[1] * r[3] + s[1];
-                float fx = floor_clamped(u, (float)border, (float)(width - 1 - border));
-                float fy = floor_clamped(v, (float)border, (float)(height - 1 - border));
-                int64_t c = flat(&g, (int64_t)fx, (int64_t)fy);
-                if (j >= F) { /* this scan's hits: cell and sub-cell position */
-                    Hit *hp = hits + (j - F);
-                    hp->cell = c;
-                    hp->qx = quantize(u - fx);
-                    hp->qy = quantize(v - fy);
-                    mark[c] |= M_HIT;
-                }
-                if (mark[c] & M_VISITED) continue;
-                mark[c] |= M_VISITED;
-                int32_t *wp = cell_ptr(&pool, tab, &tc, c, spare);
-                int32_t w = *wp;
-                if (is_occupied(w, fullness)) mark[c] |= M_BEFORE;
-                touched[n++] = c;
-                int32_t vv = w_visits(w) + 1, hh = w_hits(w);
-                if (vv > MAX_VISITS) {
-                    vv >>= 1;
-                    hh >>= 1;
-                }
-                *wp = make_word(vv, hh, w_has(w), w_tx(w), w_ty(w));
-            }
-            /* Group the hits by cell (sorted by index): per cell the sum of sub-cell offsets. */
-            qsort(hits, (size_t)E, sizeof(Hit), hit_order);
-            for (int64_t e = 0; e < E; e++) {
-                if (nh == 0 || hcell[nh - 1] != hits[e].cell) {
-                    hcell[nh] = hits[e].cell;
-                    hsum[3 * nh] = hsum[3 * nh + 1] = hsum[3 * nh + 2] = 0;
-                    nh++;
-                }
-                hsum[3 * (nh - 1)] += hits[e].qx;
-                hsum[3 * (nh - 1) + 1] += hits[e].qy;
-                hsum[3 * (nh - 1) + 2] += 1;
-            }
-            /* Hit pass: one hit per endpoint cell; occupied cells keep their mean hit point. */
-            for (int64_t q = 0; q < nh; q++) {
-                int64_t c = hcell[q];
-                int32_t *wp = cell_ptr(&pool, tab, &tc, c, spare);
-                int32_t w = *wp;
-                int32_t vv = w_visits(w), hh = w_hits(w) + 1;
-                if (hh > MAX_HITS) {
-                    hh = (hh + 1) >> 1;
-                    vv = (vv + 1) >> 1;
-                }
-                int32_t cnt = hsum[3 * q + 2];
-                int32_t mx = hsum[3 * q] / cnt, my = hsum[3 * q + 1] / cnt; /* trunc */
-                int before = (mark[c] & M_BEFORE) != 0;
-                int32_t probe = make_word(vv, hh, 0, 0, 0);
-                int32_t nw;
-                if (is_occupied(probe, fullness)) {
-                    int32_t tx = mx, ty = my;
-                    if (before) { /* running mean, weight 1 / hits */
-                        tx = w_tx(w) + (mx - w_tx(w)) / hh;
-                        ty = w_ty(w) + (my - w_ty(w)) / hh;
-                    }
-                    nw = make_word(vv, hh, 1, tx, ty);
-                    if (!before || tx != w_tx(w) || ty != w_ty(w)) {
-                        dirty[nd++] = c;
-                    }
-                } else {
-                    nw = make_word(vv, hh, w_has(w), w_tx(w), w_ty(w));
-                    if (before) {
-                        dirty[nd++] = c;
-                    }
-                }
-                *wp = nw;
-            }
-            /* Crossed-only cells that stopped being occupied. */
-            for (int64_t i = 0; i < n; i++) {
-                int64_t c = touched[i];
-                if ((mark[c] & M_BEFORE) && !(mark[c] & M_HIT) &&
-                    !is_occupied(read_cell(&view, c), fullness)) {
-                    dirty[nd++] = c;
-                }
+            int64_t n = 0, nd = 0, nrec = 0;
+            if (free_beams) {
+                count_beam(&pool, tab, &tc, &g, mark, slot, &w, r, s, free_pts, free_beams, F,
+                           hit_pts, E, fullness, border, &n, &nd);
+            } else {
+                count_scan(&pool, tab, &tc, &view, &g, mark, &w, r, s, free_pts, F, hit_pts, E,
+                           fullness, border, &n, &nd);
             }
             /* Match field: every non-occupied cell in a dirty cell's window recomputes its target.
              * The cell coordinates of a dirty cell are recovered from its flat index. */
             for (int64_t i = 0; i < nd; i++) {
-                int64_t c = dirty[i];
+                int64_t c = w.dirty[i];
                 int64_t tile = c >> CELL_BITS, in = c & CELL_MASK;
                 int64_t ix = (tile % tiles_x) * (1 << TILE_SHIFT) + (in & TILE_MASK);
                 int64_t iy = (tile / tiles_x) * (1 << TILE_SHIFT) + (in >> TILE_SHIFT);
@@ -523,25 +655,28 @@ void integrate(int32_t *tiles, int32_t *table, int64_t tiles_per_map, int64_t wi
                     int64_t cc = flat(&g, cx, cy);
                     if (mark[cc] & M_RECOMPUTED) continue;
                     if (is_occupied(read_cell(&view, cc), fullness)) continue;
-                    int32_t nw = recompute_target(&view, &g, cx, cy, offs, O, fullness);
-                    *cell_ptr(&pool, tab, &tc, cc, spare) = nw;
+                    int32_t nw =
+                        recompute_target(&view, &g, cx, cy, offs, O, fullness, by_centres);
+                    *cell_ptr(&pool, tab, &tc, cc, w.spare) = nw;
                     mark[cc] |= M_RECOMPUTED;
-                    if ((size_t)nrec >= rec_cap) {
-                        rec_cap = rec_cap ? 2 * rec_cap : 4096;
-                        recomputed = (int64_t *)realloc(recomputed, sizeof(int64_t) * rec_cap);
+                    if ((size_t)nrec >= w.rec_cap) {
+                        w.rec_cap = w.rec_cap ? 2 * w.rec_cap : 4096;
+                        w.recomputed =
+                            (int64_t *)realloc(w.recomputed, sizeof(int64_t) * w.rec_cap);
                     }
-                    recomputed[nrec++] = cc;
+                    w.recomputed[nrec++] = cc;
                 }
             }
-            for (int64_t i = 0; i < n; i++) mark[touched[i]] = 0;
-            for (int64_t i = 0; i < nrec; i++) mark[recomputed[i]] = 0;
+            for (int64_t i = 0; i < n; i++) mark[w.touched[i]] = 0;
+            for (int64_t i = 0; i < nrec; i++) mark[w.recomputed[i]] = 0;
         }
-        free(touched);
-        free(hits);
-        free(hcell);
-        free(hsum);
-        free(dirty);
-        free(spare);
-        free(recomputed);
+        free(w.touched);
+        free(w.hits);
+        free(w.hcell);
+        free(w.hsum);
+        free(w.acc);
+        free(w.dirty);
+        free(w.spare);
+        free(w.recomputed);
     }
 }

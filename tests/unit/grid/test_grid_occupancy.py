@@ -3,6 +3,8 @@ import pytest
 import torch
 
 from slam_ann.grid.cells import (
+    Q_MAX,
+    Q_MIN,
     SUBCELL,
     TILE_CELLS,
     dense,
@@ -11,15 +13,23 @@ from slam_ann.grid.cells import (
     from_dense,
     is_occupied,
     occupancy,
+    pack,
+    quantize,
+    target_cell,
     tiles_for,
     unpack,
 )
-from slam_ann.grid.occupancy import MapGeometry, index_to_cell, rebuild_targets
+from slam_ann.grid.occupancy import (
+    MapGeometry,
+    index_to_cell,
+    rebuild_targets,
+    recompute_targets,
+)
 from slam_ann.grid.pool import TileMaps
 from slam_ann.grid.spec import GridSpec
 from slam_ann.io.log import LaserInfo
 from slam_ann.rbpf import native
-from slam_ann.rbpf.config import GMappingConfig
+from slam_ann.rbpf.config import CountMode, GMappingConfig, MatchTarget
 from slam_ann.rbpf.kernels import Kernels, NativeKernels
 from slam_ann.rbpf.scan import prepare_scan
 
@@ -29,12 +39,16 @@ GRID = GridSpec(0.0, 0.0, 0.05, 120, 90)
 BORDER = 8
 
 
-def kernels():
-    out = [Kernels(CFG, TABLE, torch.device("cpu"), False)]
+def kernels(cfg: GMappingConfig = CFG):
+    out = [Kernels(cfg, TABLE, torch.device("cpu"), False)]
     lib = native.load()
     if lib is not None:
-        out.append(NativeKernels(CFG, TABLE, lib))
+        out.append(NativeKernels(cfg, TABLE, lib))
     return out
+
+
+def integrate(kern, maps, poses, scan):
+    kern.integrate(maps, poses, scan.free_points, scan.hit_points, BORDER, scan.free_beams)
 
 
 def empty_maps(P: int) -> TileMaps:
@@ -123,13 +137,16 @@ def random_scans(P: int, n: int, seed: int):
 
 
 @pytest.mark.skipif(native.load() is None, reason="no C compiler for the native kernels")
-def test_native_and_tensor_kernels_agree_bit_for_bit():
+@pytest.mark.parametrize("count", list(CountMode))
+@pytest.mark.parametrize("target", list(MatchTarget))
+def test_native_and_tensor_kernels_agree_bit_for_bit(count, target):
     P = 3
-    kt, kn = kernels()
+    cfg = GMappingConfig(max_range=10.0, max_urange=10.0, count=count, match_target=target)
+    kt, kn = kernels(cfg)
     wt, wn = empty_maps(P), empty_maps(P)
     for poses, scan in random_scans(P, 25, 11):
-        kt.integrate(wt, poses, scan.free_points, scan.hit_points, BORDER)
-        kn.integrate(wn, poses, scan.free_points, scan.hit_points, BORDER)
+        integrate(kt, wt, poses, scan)
+        integrate(kn, wn, poses, scan)
     for p in range(P):
         assert torch.equal(wt.map_tiles(p), wn.map_tiles(p))
         assert torch.equal(wt.written(p), wn.written(p))
@@ -164,3 +181,101 @@ def test_incremental_field_equals_a_rebuild_from_scratch():
         tw, th = tiles_for(GRID.width, GRID.height)
         nonempty = (maps.map_tiles(p).view(-1, TILE_CELLS) != 0).any(1)
         assert torch.equal(nonempty & maps.written(p).reshape(-1), nonempty)
+
+
+BEAM = GMappingConfig(max_range=10.0, max_urange=10.0, count=CountMode.beam)
+
+
+def test_per_beam_counting_follows_gmapping():
+    # A cell hit by one beam and crossed by ten others reads 1 hit / 11 visits (GMapping's
+    # registerScan: update(false) per crossing, update(true) at the end), and once per scan
+    # under count: scan.
+    laser = LaserInfo(range_min=0.0, range_max=10.0)
+    r = np.array([1.0] + [1.5] * 10)  # all along +x from the centre of cell (20, 30)
+    scan = prepare_scan(r, np.zeros(11), laser, BEAM)
+    pose = torch.tensor([[20.5 * 0.05, 30.5 * 0.05, 0.0]], dtype=torch.float64)
+    for kern in kernels(BEAM):
+        maps = empty_maps(1)
+        integrate(kern, maps, pose, scan)
+        v, h, *_ = unpack(words_of(maps))
+        assert (int(h[30, 40]), int(v[30, 40])) == (1, 11)
+        assert (int(h[30, 50]), int(v[30, 50])) == (10, 10)
+        assert int(v[30, 30]) == 11 and int(h[30, 30]) == 0  # crossed by all eleven
+        assert int(v[30, 45]) == 10
+    for kern in kernels(CFG):
+        maps = empty_maps(1)
+        integrate(kern, maps, pose, scan)
+        v, h, *_ = unpack(words_of(maps))
+        assert (int(h[30, 40]), int(v[30, 40])) == (1, 1)
+
+
+def test_per_beam_counts_saturate_by_halving_both():
+    # Twenty beams end in one cell: 20 hits / 20 visits exceed MAX_HITS (15), so both halve
+    # (rounding up) to 10 / 10: the ratio is kept.
+    laser = LaserInfo(range_min=0.0, range_max=10.0)
+    scan = prepare_scan(np.full(20, 1.0), np.zeros(20), laser, BEAM)
+    pose = torch.tensor([[20.5 * 0.05, 30.5 * 0.05, 0.0]], dtype=torch.float64)
+    for kern in kernels(BEAM):
+        maps = empty_maps(1)
+        integrate(kern, maps, pose, scan)
+        v, h, *_ = unpack(words_of(maps))
+        assert (int(h[30, 40]), int(v[30, 40])) == (10, 10)
+        assert int(v[30, 30]) == 20 and int(h[30, 30]) == 0
+
+
+def test_a_hit_at_the_top_edge_of_a_cell_targets_that_cell():
+    # The last 1/64 of a cell used to quantise to +16/32 and read as the next cell (the
+    # match-field off-by-one): every sub-cell position must name its own cell.
+    frac = torch.linspace(0.0, 1.0 - 1e-6, 4097)
+    q = quantize(frac)
+    assert int(q.min()) == Q_MIN and int(q.max()) == Q_MAX
+    assert torch.all(target_cell(q) == 0)
+    assert torch.all(target_cell(q + SUBCELL) == 1) and torch.all(target_cell(q - SUBCELL) == -1)
+    pose = torch.tensor([[20.5 * 0.05, 30.5 * 0.05, 0.0]], dtype=torch.float64)
+    ids = torch.zeros(1, dtype=torch.int64)
+    for kern in kernels():
+        scores = []
+        # 0.49 cell past / before the centre of cell 40 (the laser sits at the centre of 20).
+        for r, want in ((1.0245, Q_MAX), (0.9755, Q_MIN)):
+            maps = empty_maps(1)
+            integrate(kern, maps, pose, one_beam(r))
+            _, h, _, tx, _ = unpack(words_of(maps))
+            assert int(h[30, 40]) == 1 and int(tx[30, 40]) == want
+            scores.append(float(kern.score(maps, ids, pose, one_beam(r).match_points)))
+        # An endpoint at its own hit scores the same on either side of the centre (with the
+        # off-by-one the +x side read its own cell as the neighbour: 0.91 against 0.976).
+        assert scores[0] == pytest.approx(scores[1], rel=1e-6)
+
+
+@pytest.mark.parametrize("target", list(MatchTarget))
+def test_the_match_field_picks_by_the_distance_it_scores_with(target):
+    # Cell (30, 30) is free; its orthogonal neighbour (31, 30) has a mean hit point near its far
+    # edge (+15/32 in x), its diagonal neighbour (31, 31) one near its near corner (-16, -16).
+    # By mean-hit distance the diagonal one is nearer ((16^2 + 16^2) < 47^2); by cell-centre
+    # distance the orthogonal one (1 < 2). Centres mode must choose what it scores by.
+    cfg = GMappingConfig(max_range=10.0, max_urange=10.0, match_target=target)
+    d = torch.zeros(GRID.height, GRID.width, dtype=torch.int32)
+
+    def put(ix, iy, tx, ty):
+        d[iy, ix] = pack(*(torch.tensor(x) for x in (4, 4, True, tx, ty)))
+
+    put(31, 30, 15, 0)
+    put(31, 31, -16, -16)
+    by_centres = target is MatchTarget.centres
+    has, tx, ty = rebuild_targets(d, TABLE, cfg.fullness_threshold, by_centres)
+    assert bool(has[30, 30])
+    got = (int(tx[30, 30]), int(ty[30, 30]))
+    if target is MatchTarget.centres:
+        assert got == (SUBCELL + 15, 0)
+    else:
+        assert got == (SUBCELL - 16, SUBCELL - 16)
+    # The incremental field (the tensor program; native == tensor is checked above) agrees.
+    maps = empty_maps(1)
+    maps.make_private(torch.arange(maps.tiles_per_map))
+    words = from_dense(d)
+    maps.tiles.view(-1)[maps.physical(torch.arange(words.numel()))] = words
+    geom = MapGeometry(GRID.width, GRID.height)
+    changed = flat_index(torch.tensor([31, 31]), torch.tensor([30, 31]), geom.tiles_x)
+    recompute_targets(maps, geom, changed, TABLE, cfg.fullness_threshold, by_centres)
+    _, _, h2, x2, y2 = unpack(words_of(maps))
+    assert bool(h2[30, 30]) and (int(x2[30, 30]), int(y2[30, 30])) == got

@@ -69,19 +69,21 @@ def test_gate_selects_the_filters_frames_on_a_simulated_run(gates):
 
 def test_motion_on_the_threshold_is_processed_as_the_filter_does():
     # 0.25 m steps straight along x (yaw 0): relative() and hypot are exact, so the accumulated
-    # translation is exactly 0.5 m = linear_update every second reading.
+    # translation is exactly 0.5 m = linear_update every second reading. OpenSLAM's gate is
+    # "more than" (gridslamprocessor.cpp: m_linearDistance > m_linearThresholdDistance), so
+    # 0.5 m waits and 0.75 m goes: every third reading.
     T = 9
     odom = np.zeros((T, 3))
     odom[:, 0] = 0.25 * np.arange(T)
     log = synthetic_log(odom, 0.2 * np.arange(T))
     cfg = slam_cfg(linear_update=0.5, angular_update=10.0, temporal_update=-1.0)
-    assert processed_frames(log.odom, log.stamps, cfg).tolist() == [0, 2, 4, 6, 8]
-    assert filter_frames(log, cfg) == [0, 2, 4, 6, 8]
+    assert processed_frames(log.odom, log.stamps, cfg).tolist() == [0, 3, 6]
+    assert filter_frames(log, cfg) == [0, 3, 6]
 
 
 def test_rotation_on_the_threshold_is_processed_as_the_filter_does():
     # Turning on the spot by 0.125 rad per reading; angular_update is set to exactly what two
-    # readings accumulate (wrap_angle may round it), so ">=" fires every second reading.
+    # readings accumulate (wrap_angle may round it), so ">" fires every third reading.
     T = 9
     odom = np.zeros((T, 3))
     odom[:, 2] = 0.125 * np.arange(T)
@@ -90,7 +92,7 @@ def test_rotation_on_the_threshold_is_processed_as_the_filter_does():
     cfg = slam_cfg(linear_update=10.0, angular_update=two, temporal_update=-1.0)
     want = filter_frames(log, cfg)
     assert processed_frames(log.odom, log.stamps, cfg).tolist() == want
-    assert want[:3] == [0, 2, 4]
+    assert want[:3] == [0, 3, 6]
 
 
 def test_time_on_the_threshold_waits_as_the_filter_does():
@@ -105,10 +107,22 @@ def test_time_on_the_threshold_waits_as_the_filter_does():
 
 def test_the_comparison_comes_from_one_place(monkeypatch):
     # The boundary logs above can tell ">=" from ">": switching the module constant changes the
-    # selection, so a filter switched to ">" would fail the tests above until gate.py follows.
+    # selection of both the gate function and the filter (which compares with the same constant).
     T = 9
     odom = np.zeros((T, 3))
     odom[:, 0] = 0.25 * np.arange(T)
     cfg = slam_cfg(linear_update=0.5, angular_update=10.0, temporal_update=-1.0)
-    monkeypatch.setattr(gate, "MOTION_GATE", operator.gt)
-    assert processed_frames(odom, 0.2 * np.arange(T), cfg).tolist() == [0, 3, 6]
+    monkeypatch.setattr(gate, "MOTION_GATE", operator.ge)
+    assert processed_frames(odom, 0.2 * np.arange(T), cfg).tolist() == [0, 2, 4, 6, 8]
+    assert filter_frames(synthetic_log(odom, 0.2 * np.arange(T)), cfg) == [0, 2, 4, 6, 8]
+
+
+def test_with_zero_thresholds_only_moving_scans_are_processed():
+    # linear_update = angular_update = 0 (every scan): a stationary stretch adds nothing, and
+    # "0 > 0" is false, so only the first scan and the scans after motion are processed.
+    odom = np.zeros((8, 3))
+    odom[4:, 0] = 0.1 * np.arange(1, 5)
+    log = synthetic_log(odom, 0.2 * np.arange(8))
+    cfg = slam_cfg(linear_update=0.0, angular_update=0.0, temporal_update=-1.0)
+    assert processed_frames(log.odom, log.stamps, cfg).tolist() == [0, 4, 5, 6, 7]
+    assert filter_frames(log, cfg) == [0, 4, 5, 6, 7]

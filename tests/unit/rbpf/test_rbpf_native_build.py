@@ -103,3 +103,22 @@ def test_isa_level_only_when_the_cpu_has_every_feature(monkeypatch, tmp_path):
     assert nat.cache_key(b"src", "cc", nat.X86_64_V3 + nat.FLAGS) != nat.cache_key(
         b"src", "cc", nat.FLAGS
     )
+
+
+@pytest.mark.skipif(native.load() is None, reason="no C compiler for the native kernels")
+def test_the_kernels_are_built_with_the_python_layout():
+    # The word and pool layout lives in slam_ann.grid.{cells,pool,occupancy}; kernels.c gets it
+    # as -D flags and reports back what it was compiled with.
+    lib = native.load()
+    assert native.built_layout(lib) == native.layout_values()
+    assert len(native.layout_values()) == len(native.LAYOUT_NAMES)
+    flags = native.layout_defines()
+    assert all(f.startswith("-D") for f in flags) and len(flags) == len(native.LAYOUT_NAMES)
+
+
+def test_the_source_names_no_layout_number_of_its_own():
+    # Every layout constant must come from the build flags: a #define in the source would shadow
+    # nothing (the flag wins with a redefinition warning) but could silently drift.
+    src = native.SOURCE.read_text()
+    for name in native.LAYOUT_NAMES:
+        assert f"#define {name} " not in src, name
