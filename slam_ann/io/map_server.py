@@ -14,15 +14,14 @@ YAML keys: ``image`` (relative to the YAML's folder, or absolute), ``resolution`
 * ``raw``: the pixel is the occupancy in percent (0..100), anything above is unknown.
 
 PGM row 0 is the top of the map (largest y); ``OccupancyMap`` row 0 is the bottom, so rows are
-flipped at this boundary. Read: binary P5 (8 or 16 bit) and ASCII P2 PGMs, other images (PNG,
-...) through Pillow. Written: binary P5, 8 bit.
+flipped at this boundary. Read through Pillow: binary P5 (8 or 16 bit) and ASCII P2 PGMs, pixel
+values as stored (any maxval), and other images (PNG, ...). Written: binary P5, 8 bit.
 """
 
 from __future__ import annotations
 
 import math
 import os
-import re
 from pathlib import Path
 from typing import Any
 
@@ -39,57 +38,98 @@ PIXEL_OCCUPIED = 0
 PIXEL_FREE = 254
 PIXEL_UNKNOWN = 205
 MAXVAL_8 = 255
+MAXVAL_16 = 65535
 RAW_UNKNOWN = 255  # raw mode: occupancy percent 0..100, -1 (255 as uint8) unknown
 PERCENT = 100.0
 PGM_MAGICS = (b"P5", b"P2")
 
 
+def _read_magic(path: Path) -> bytes:
+    with open(path, "rb") as f:
+        return f.read(2)
+
+
 def _read_pgm(path: Path) -> tuple[np.ndarray, int]:
-    data = path.read_bytes()
-    magic = data[:2]
+    """``(pixels (H, W) int64 as stored in the file, maxval)`` of a P5 (8 or 16 bit) or P2 PGM,
+    decoded by Pillow; every failure is a one-line ``LogFormatError`` naming the file."""
+    magic = _read_magic(path)
     if magic not in PGM_MAGICS:
         raise LogFormatError(f"{path}: not a PGM image (magic {magic!r}, expected P5 or P2)")
-    # header: magic, width, height, maxval, separated by whitespace, with '#' comments
-    fields: list[int] = []
-    pos = 2
-    token = re.compile(rb"\s*(?:#[^\n]*\n\s*)*(\d+)")
-    for name in ("width", "height", "maxval"):
-        m = token.match(data, pos)
-        if not m:
-            raise LogFormatError(f"{path}: PGM header is truncated or malformed: no {name}")
-        fields.append(int(m.group(1)))
-        pos = m.end()
-    width, height, maxval = fields
-    if not 0 < maxval < 65536 or width < 1 or height < 1:
+    PpmImageFile = _pillow_pgm()
+    try:
+        # The plugin class, not Image.open: Image.open refuses images over ~179 Mpixel (a
+        # "decompression bomb"), which a building-sized map may be; the raster size is checked
+        # against the file's below instead, before anything is allocated.
+        with PpmImageFile(str(path)) as im:
+            width, height = im.size
+            maxval, offset = _pgm_layout(im)
+            _check_raster_size(path, magic, width, height, maxval, path.stat().st_size - offset)
+            try:
+                im.load()
+            except (OSError, ValueError) as err:
+                if "not enough image data" in str(err):  # Pillow's words for a short P2 raster
+                    raise LogFormatError(
+                        f"{path}: ASCII PGM holds fewer than {width * height} pixel values "
+                        f"({width}x{height})"
+                    ) from None
+                raise LogFormatError(
+                    f"{path}: PGM pixel values are malformed ({width}x{height}, maxval {maxval}; "
+                    f"{_one_line(err)}); they must be integers in 0..{maxval}"
+                ) from None
+            img = np.asarray(im, dtype=np.int64)
+            out_max = MAXVAL_8 if im.mode == "L" else MAXVAL_16
+    except LogFormatError:
+        raise
+    except (OSError, SyntaxError, ValueError) as err:
+        # Pillow: ValueError for a short or malformed header, SyntaxError for width/height 0
         raise LogFormatError(
-            f"{path}: PGM header has width {width}, height {height}, maxval {maxval}; expected "
+            f"{path}: PGM header is truncated or malformed ({_one_line(err)}); expected "
             "width, height >= 1 and 0 < maxval < 65536"
-        )
-    pos += 1  # exactly one whitespace byte ends the header
+        ) from None
+    if maxval != out_max:
+        # Pillow rescales v to round(v / maxval * out_max); with maxval < out_max that is one to
+        # one, and this gives back the stored v exactly (the error is under half a step).
+        img = np.rint(img * (maxval / out_max)).astype(np.int64)
+    return img, maxval
+
+
+def _pgm_layout(im: Any) -> tuple[int, int]:
+    # Pillow keeps the file's maxval and the raster's byte offset only in the image's tile:
+    # (decoder, extents, offset, args), args (rawmode, maxval), or a bare rawmode ("L" or
+    # "I;16B") when maxval is 255 or 65535 and the raster is copied as it is.
+    _, _, offset, args = im.tile[0]
+    if isinstance(args, tuple):
+        return int(args[-1]), int(offset)
+    return (MAXVAL_8 if args == "L" else MAXVAL_16), int(offset)
+
+
+def _check_raster_size(
+    path: Path, magic: bytes, width: int, height: int, maxval: int, have: int
+) -> None:
     n = width * height
     if magic == b"P5":
-        itemsize = 1 if maxval < 256 else 2
-        raster = data[pos : pos + n * itemsize]
-        if len(raster) < n * itemsize:
+        need = n * (1 if maxval < 256 else 2)
+        if have < need:
             raise LogFormatError(
-                f"{path}: PGM raster is truncated: {len(raster)} of {n * itemsize} bytes "
+                f"{path}: PGM raster is truncated: {max(have, 0)} of {need} bytes "
                 f"({width}x{height}, maxval {maxval})"
             )
-        img = np.frombuffer(raster, dtype=np.uint8 if itemsize == 1 else ">u2")
-    else:
-        values = data[pos:].split()
-        if len(values) < n:
-            raise LogFormatError(
-                f"{path}: ASCII PGM holds {len(values)} of {n} pixel values ({width}x{height})"
-            )
-        try:
-            img = np.array([int(v) for v in values[:n]], dtype=np.int64)
-        except ValueError:
-            raise LogFormatError(f"{path}: ASCII PGM pixel values must be integers") from None
-    img = img.reshape(height, width).astype(np.int64)
-    if img.max() > maxval:
-        raise LogFormatError(f"{path}: pixel value {int(img.max())} exceeds maxval {maxval}")
-    return img, maxval
+    elif have < 2 * n - 1:  # P2: at least one digit per pixel and a separator between pixels
+        raise LogFormatError(
+            f"{path}: ASCII PGM holds fewer than {n} pixel values ({width}x{height})"
+        )
+
+
+def _pillow_pgm() -> Any:
+    try:
+        from PIL.PpmImagePlugin import PpmImageFile
+    except ImportError:
+        raise MissingDependencyError("map images need Pillow: pip install pillow") from None
+    return PpmImageFile
+
+
+def _one_line(err: BaseException) -> str:
+    return f"{type(err).__name__}: {' '.join(str(err).split())}"
 
 
 def _read_other_image(path: Path) -> tuple[np.ndarray, int, np.ndarray | None]:
@@ -109,7 +149,7 @@ def _read_other_image(path: Path) -> tuple[np.ndarray, int, np.ndarray | None]:
                 gray = rgba[..., :3].mean(axis=-1)
             elif im.mode in ("I;16", "I;16B", "I"):
                 gray = np.asarray(im, dtype=np.int64)
-                return gray, 65535, None
+                return gray, MAXVAL_16, None
             else:
                 gray = np.asarray(im.convert("RGB"), dtype=np.int64).mean(axis=-1)
     except OSError as err:
@@ -200,7 +240,7 @@ def read_map(yaml_path: str | os.PathLike) -> OccupancyMap:
     info = read_map_yaml(yaml_path)
     image: Path = info["image"]
     alpha = None
-    if image.suffix.lower() == ".pgm" or image.read_bytes()[:2] in PGM_MAGICS:
+    if image.suffix.lower() == ".pgm" or _read_magic(image) in PGM_MAGICS:
         img, maxval = _read_pgm(image)
     else:
         img, maxval, alpha = _read_other_image(image)
