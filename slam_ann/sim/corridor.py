@@ -7,6 +7,10 @@ wall. Rooms open onto the long corridors through doorways (except ``closed_rooms
 the block's ends also open onto the short corridors. Every room holds a desk, and pilasters stand
 on the outer wall's inner face, so that a 3.5 m lidar sees a feature every few metres along a
 corridor whose axis would otherwise be degenerate.
+
+This module gives the geometry (``corridor_polygons``, ``corridor_route``);
+``slam_ann.sim.world.corridor_loop`` makes the ``World`` of it (so neither module imports the
+other's importer).
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ import math
 import numpy as np
 
 from slam_ann.sim.config import CorridorLoopConfig, RouteConfig
-from slam_ann.sim.world import World, box
+from slam_ann.sim.polygon import box
 
 
 def _wall_with_gaps(x0: float, x1: float, y0: float, y1: float, gaps: list[tuple[float, float]]):
@@ -135,25 +139,3 @@ def corridor_route(cfg: CorridorLoopConfig) -> RouteConfig:
         tuple((float(x), float(y)) for x, y in waypoints),
         "corridor_loop default",
     )
-
-
-def corridor_loop(cfg: CorridorLoopConfig | None = None) -> World:
-    """The generated ``corridor_loop`` world with its default route (see the module docstring)."""
-    cfg = cfg or CorridorLoopConfig()
-    route = corridor_route(cfg)
-    return World(
-        "corridor_loop",
-        tuple(corridor_polygons(cfg)),
-        np.zeros((0, 3)),
-        np.asarray([route.start_pose[:2]]),
-        None,
-        route,
-        "corridor_loop (generated)",
-        {"generator": "slam_ann.sim.corridor", "config": _as_dict(cfg)},
-    )
-
-
-def _as_dict(cfg: CorridorLoopConfig) -> dict:
-    from dataclasses import asdict
-
-    return asdict(cfg)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -27,11 +27,14 @@ from slam_ann.grid.spec import GridSpec, OccupancyMap
 from slam_ann.sim.config import (
     BUILTIN_WORLDS,
     MAP_WORLD,
+    CorridorLoopConfig,
     RouteConfig,
     WorldConfig,
     builtin_config,
     load_route,
 )
+from slam_ann.sim.corridor import corridor_polygons, corridor_route
+from slam_ann.sim.polygon import box  # noqa: F401 - re-exported: worlds are built with world.box
 
 # Geometric tolerance (m): an edge within this of a cell's side only touches that cell.
 EDGE_EPS = 1e-7
@@ -207,9 +210,20 @@ def polygon_segments(polygons) -> np.ndarray:
     return np.concatenate(parts).astype(np.float64)
 
 
-def box(x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
-    """``(4, 2)`` the anticlockwise corners of an axis-aligned rectangle."""
-    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=np.float64)
+def corridor_loop(cfg: CorridorLoopConfig | None = None) -> World:
+    """The generated ``corridor_loop`` world with its default route (``slam_ann.sim.corridor``)."""
+    cfg = cfg or CorridorLoopConfig()
+    route = corridor_route(cfg)
+    return World(
+        "corridor_loop",
+        tuple(corridor_polygons(cfg)),
+        np.zeros((0, 3)),
+        np.asarray([route.start_pose[:2]]),
+        None,
+        route,
+        "corridor_loop (generated)",
+        {"generator": "slam_ann.sim.corridor", "config": asdict(cfg)},
+    )
 
 
 def load_world(spec: str | Path | WorldConfig) -> World:
@@ -236,8 +250,6 @@ def load_world(spec: str | Path | WorldConfig) -> World:
     if cfg.name == MAP_WORLD:
         return load_map_world(cfg.map)
     if cfg.name == "corridor_loop":
-        from slam_ann.sim.corridor import corridor_loop
-
         return corridor_loop(cfg.corridor)
     return load_polygon_world(cfg.name)
 

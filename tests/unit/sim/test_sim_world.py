@@ -11,10 +11,9 @@ from slam_ann.errors import LogFormatError, WorldError
 from slam_ann.grid.spec import GridSpec, OccupancyMap
 from slam_ann.io.map_server import write_map
 from slam_ann.sim.config import CorridorLoopConfig, DriveConfig, WorldConfig
-from slam_ann.sim.corridor import corridor_loop
 from slam_ann.sim.drive import check_route
 from slam_ann.sim.raycast import cast_rays
-from slam_ann.sim.world import World, box, load_world, worlds_dir
+from slam_ann.sim.world import World, box, corridor_loop, load_world, worlds_dir
 
 
 def _shipped(name: str) -> np.ndarray:
