@@ -159,3 +159,43 @@ def test_png_preview(tmp_path, data_dir):
     out = save_map_png(m, tmp_path / "m.png", trajectory=np.array([[-2, -0.5, 0], [0, 0, 0]]))
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert [p.name for p in tmp_path.iterdir()] == ["m.png"]
+
+
+@pytest.mark.parametrize("maxval", [1, 15, 255, 1000, 65535])
+@pytest.mark.parametrize("magic", ["P5", "P2"])
+def test_pgm_pixels_read_as_stored_for_any_maxval(tmp_path, magic, maxval):
+    # Pillow rescales other maxvals to 8 or 16 bit; the reader must give back the stored values.
+    v = np.array([[0, maxval // 3, maxval // 2, maxval]])
+    if magic == "P5":
+        raster = v.astype(np.uint8 if maxval < 256 else ">u2").tobytes()
+        data = f"P5\n# comment\n4 1\n{maxval}\n".encode() + raster
+    else:
+        data = f"P2\n4 1 # comment\n{maxval}\n{' '.join(map(str, v[0]))}\n".encode()
+    (tmp_path / "m.pgm").write_bytes(data)
+    write_yaml(tmp_path / "m.yaml", "m.pgm", "mode: raw\n")
+    raw = read_map(tmp_path / "m.yaml").occupancy[0]  # raw: percent, > 100 unknown
+    expect = np.where(v[0] <= 100, v[0] / 100.0, np.nan).astype(np.float32)
+    np.testing.assert_array_equal(raw, expect)
+
+
+@pytest.mark.parametrize(
+    ("data", "match"),
+    [
+        (b"P5 junk", "PGM header is truncated or malformed"),
+        (b"P5\n4", "PGM header is truncated or malformed"),
+        (b"P5 0 1 255\n", "PGM header is truncated or malformed"),
+        (b"P5 1 1 0\n\x00", "PGM header is truncated or malformed"),
+        (b"P6\n1 1\n255\n\x00\x00\x00", r"not a PGM image \(magic b'P6'"),
+        (b"P5 2 1 1000\n\x00\x00\x00", "raster is truncated: 3 of 4 bytes"),
+        (b"P2\n3 2\n255\n0 255 205\n255\n", "ASCII PGM holds fewer than 6 pixel values"),
+        (b"P2\n3 2\n255\n0 255 x05\n255 1 1\n", "must be integers in 0..255"),
+        (b"P2\n3 2\n255\n0 256 205\n255 1 1\n", "must be integers in 0..255"),
+        (b"P2 60000 60000 255\n1 2 3\n", "fewer than 3600000000 pixel values"),
+    ],
+)
+def test_bad_pgm_is_one_line_naming_the_file(tmp_path, data, match):
+    (tmp_path / "bad.pgm").write_bytes(data)
+    write_yaml(tmp_path / "b.yaml", "bad.pgm")
+    with pytest.raises(LogFormatError, match=match) as err:
+        read_map(tmp_path / "b.yaml")
+    assert str(err.value).startswith(str(tmp_path / "bad.pgm")) and "\n" not in str(err.value)
