@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from slam_ann_training.pipeline import run_pipeline
-    from slam_ann_training.train import quiet_lightning
+    from slam_ann_training.run import quiet_lightning
 
     quiet_lightning()
     with tempfile.TemporaryDirectory(prefix="slam-ann-pipeline-") as tmp:

@@ -28,8 +28,8 @@ import torch
 
 from slam_ann.io.calibration import write_calibration_table
 from slam_ann_training.config import ModelConfig, OptimConfig, TrainConfig, TrainerConfig
+from slam_ann_training.run import run_training
 from slam_ann_training.synthetic import grid, load_sensor_profile, wall_table
-from slam_ann_training.train import run_training
 
 QUIET = TrainerConfig(tensorboard=False, figures=False, progress=False)
 

@@ -39,21 +39,21 @@ import hydra
 from omegaconf import DictConfig
 
 from slam_ann.cli.common import cli_entry, progress, register_schema, run_app, to_object
-from slam_ann.cli.evaluate import (
+from slam_ann.errors import ConfigError
+from slam_ann.eval.comparison import (
     ALIGNMENTS,
     GT_MODES,
     OBJECTIVES,
     WITH,
     WITHOUT,
     EvaluateAppConfig,
-    plain,
 )
-from slam_ann.errors import ConfigError
 from slam_ann.eval.config import EvalConfig
-from slam_ann.io.atomic import write_text_atomic
+from slam_ann.jsonio import plain, write_json
 from slam_ann.rbpf.config import GMappingConfig
 from slam_ann.sensor.spec import SensorConfig
 from slam_ann.sim.config import CalibrationConfig, DriveConfig, WorldConfig
+from slam_ann.typed_config import require_choice
 from slam_ann_training.config import TrainConfig, register_schemas
 
 log = logging.getLogger("slam_ann_training.pipeline")
@@ -147,8 +147,7 @@ class PipelineConfig:
         object.__setattr__(self, "widths", widths)
         if not widths or min(widths) < 1 or len(set(widths)) != len(widths):
             raise ConfigError(f"widths must be distinct positive integers, got {list(widths)}")
-        if self.select not in SELECT:
-            raise ConfigError(f"select must be one of {list(SELECT)}, got {self.select!r}")
+        require_choice("select", self.select, SELECT)
         if self.n_jobs < 1:
             raise ConfigError(f"n_jobs must be >= 1, got {self.n_jobs}")
         if self.trials < 1:
@@ -158,14 +157,8 @@ class PipelineConfig:
                 f"gt_mode must be auto, observed or raster (the truth of the simulated world), "
                 f"got {self.gt_mode!r}"
             )
-        if self.alignment not in ALIGNMENTS:
-            raise ConfigError(
-                f"alignment must be one of {list(ALIGNMENTS)}, got {self.alignment!r}"
-            )
-        if self.objective not in OBJECTIVES:
-            raise ConfigError(
-                f"objective must be one of {list(OBJECTIVES)}, got {self.objective!r}"
-            )
+        require_choice("alignment", self.alignment, ALIGNMENTS)
+        require_choice("objective", self.objective, OBJECTIVES)
         if self.duration_s is not None and not self.duration_s > 0:
             raise ConfigError(f"duration_s must be > 0 or null, got {self.duration_s}")
 
@@ -317,7 +310,7 @@ class StageRunner:
                 "outputs": outputs,
                 "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
             }
-            write_text_atomic(self.marker(name), json.dumps(plain(marker), indent=2) + "\n")
+            write_json(self.marker(name), marker)
             log.info("stage %s: done in %.1f s", name, wall)
         self.records[name] = rec
         self.bar.update(1)
@@ -353,7 +346,7 @@ def calibrate_stage(cfg: PipelineConfig, out: Path) -> dict:
 
 def train_width(train: TrainConfig, hidden: int, run_dir: str, threads: int | None) -> dict:
     """Train one width into ``run_dir`` (a module-level function, so joblib can ship it)."""
-    from slam_ann_training.train import run_training
+    from slam_ann_training.run import run_training
 
     cfg = dataclasses.replace(
         train, model=dataclasses.replace(train.model, hidden=hidden), out=run_dir
@@ -499,7 +492,7 @@ def evaluate_config(cfg: PipelineConfig, out: Path, bag: Path) -> EvaluateAppCon
 
 def evaluate_stage(cfg: PipelineConfig, out: Path, bag: Path) -> dict:
     """Both conditions' trials on the simulated run, scored against what its laser observed."""
-    from slam_ann.cli.evaluate import run_evaluate
+    from slam_ann.eval.comparison import run_evaluate
     from slam_ann.sim.world import load_world
 
     for name in EVALUATE_OUTPUTS:  # a smaller K must not leave an earlier run's trials behind
@@ -565,8 +558,8 @@ class PipelineResult:
 
 def run_pipeline(cfg: PipelineConfig, out_dir: str | Path | None = None) -> PipelineResult:
     """Run (or resume) every stage into ``out_dir`` (default ``cfg.out``); see the module doc."""
-    from slam_ann.cli.evaluate import summary_table
-    from slam_ann.eval.report import Report
+    from slam_ann.eval.markdown import summary_table
+    from slam_ann.eval.results import Report
 
     t0 = time.perf_counter()
     out = Path(out_dir if out_dir is not None else cfg.out)
@@ -602,7 +595,7 @@ def run_pipeline(cfg: PipelineConfig, out_dir: str | Path | None = None) -> Pipe
         "objective": ev.outputs.get("objective"),
         "config": plain(cfg),
     }
-    write_text_atomic(out / "pipeline.json", json.dumps(plain(doc), indent=2) + "\n")
+    write_json(out / "pipeline.json", doc)
     return PipelineResult(out, dict(runner.records), total, table, ev.outputs.get("objective"))
 
 
@@ -611,7 +604,7 @@ def run_pipeline(cfg: PipelineConfig, out_dir: str | Path | None = None) -> Pipe
 @run_app
 def main(cfg: DictConfig) -> float:
     """Console entry point ``slam-ann-pipeline`` (see the module docstring)."""
-    from slam_ann_training.train import quiet_lightning
+    from slam_ann_training.run import quiet_lightning
 
     quiet_lightning()
     app: PipelineConfig = to_object(cfg)

@@ -123,3 +123,18 @@ def test_full_width_sweep_5_to_60_and_its_resume(tables, tmp_path):
     r = _train(*args, timeout=600)
     assert r.returncode == 0 and (r.stdout + r.stderr).count("skipped: finished") == 12
     assert stamps == {p: p.stat().st_mtime_ns for p in out.glob("*/metrics.json")}
+
+
+def test_importing_the_apps_changes_no_logging_or_warnings():
+    # quiet_lightning runs inside the task, never at import (issue 14).
+    code = (
+        "import logging, warnings;"
+        "import slam_ann_training.train, slam_ann_training.pipeline;"
+        "from slam_ann_training.run import QUIET_WARNINGS;"
+        "ours = [f for f in warnings.filters if f[1] and f[1].pattern in QUIET_WARNINGS];"
+        "assert not ours, ours;"
+        "assert logging.getLogger('lightning').level == logging.NOTSET, 'lightning level set';"
+        "print('ok')"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stdout + r.stderr

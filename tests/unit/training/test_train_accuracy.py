@@ -13,8 +13,8 @@ import torch
 
 from slam_ann.sensor.corrector import load_corrector
 from slam_ann_training.config import ModelConfig, OptimConfig, TrainConfig, TrainerConfig
+from slam_ann_training.run import run_training
 from slam_ann_training.synthetic import grid, load_sensor_profile, wall_table
-from slam_ann_training.train import run_training
 
 PER_DISTANCE = 600  # 35 stands x 600 = 21,000 readings; ~2,900 test rows: MSE s.e. ~2.6 %
 QUIET = TrainerConfig(tensorboard=False, figures=False, progress=False)
@@ -119,7 +119,7 @@ def test_lightning_validate_and_test_loops_report_the_same_mse():
     from slam_ann_training.data import prepare_data
     from slam_ann_training.datamodule import CalibrationDataModule
     from slam_ann_training.module import RangeCorrectorModule
-    from slam_ann_training.train import quiet_lightning
+    from slam_ann_training.run import quiet_lightning
 
     quiet_lightning()
     table, heldout = _tables("lds01", per=40)
