@@ -25,7 +25,7 @@ import torch
 
 from slam_ann.sensor.spec import SensorConfig
 from slam_ann.sim.config import DriveConfig, builtin_config
-from slam_ann.sim.record import beam_poses, simulate_run, true_ranges, write_run
+from slam_ann.sim.record import beam_rays, simulate_run, true_ranges, write_run
 from slam_ann.sim.world import load_world
 from slam_ann.trajectory import Trajectory
 
@@ -53,7 +53,7 @@ def main() -> None:
     )
     truth = Trajectory(probe.truth.stamps - probe.truth.stamps[0], probe.truth.poses)
     scan_times = np.arange(args.scans) * sensor.scan_time
-    origins, angles = beam_poses(truth, scan_times, sensor)
+    origins, angles = beam_rays(truth, scan_times, sensor)
     true_ranges(world, origins[:64], angles[:64], sensor.range_max, args.device)  # warm-up
     cast_s = []
     for _ in range(args.repeats):

@@ -27,7 +27,6 @@ import numpy as np
 import torch
 
 from slam_ann.errors import ConfigError, DataError
-from slam_ann.geometry import compose, interpolate_poses
 from slam_ann.grid.spec import GridSpec, OccupancyMap
 from slam_ann.io.log import ScanLog
 
@@ -45,26 +44,6 @@ GT_NOTE = (
     "trajectory (every scan), 'observed_processed' only those seen from the scans the filter "
     "processes under this run's slam gate"
 )
-
-
-def beam_poses(
-    log: ScanLog, poses: np.ndarray | None = None, frames: np.ndarray | None = None
-) -> np.ndarray:
-    """``(F, B, 3)`` laser pose at every beam's time of the scans ``frames (F,)`` (None: all
-    ``T``): the base pose interpolated over the whole log at ``stamps[t] + b * time_increment``
-    (``poses (T, 3)`` at the stamps, default the log's ground truth), composed with the laser
-    mount."""
-    base = log.gt_poses if poses is None else np.asarray(poses, dtype=np.float64)
-    if base is None:
-        raise DataError(
-            f"{log.source}: the log has no ground-truth poses (give poses=<trajectory.tum>, or "
-            "a log recorded with /ground_truth)"
-        )
-    at_stamps = log.stamps if frames is None else log.stamps[frames]
-    times = at_stamps[:, None] + log.beam_times()[None, :]
-    at = interpolate_poses(log.stamps, base, times.reshape(-1)).reshape(*times.shape, 3)
-    mount = np.asarray(log.laser.mount, dtype=np.float64)
-    return compose(at, mount[None, None, :])
 
 
 def _mark_rays(
@@ -107,8 +86,14 @@ def observed_ground_truth(
     range_max)`` count, cleared up to ``max_urange``, their end marked only when shorter; a beam
     with no return (the driver's 0.0) marks nothing.
     """
+    from slam_ann.sim.beams import beam_poses
     from slam_ann.sim.raycast import cast_scans
 
+    if log.gt_poses is None:
+        raise DataError(
+            f"{log.source}: the log has no ground-truth poses (give poses=<trajectory.tum>, or "
+            "a log recorded with /ground_truth)"
+        )
     raster = world.rasterise(resolution, margin)
     grid = raster.grid
     visited = np.zeros(grid.shape, dtype=bool)
@@ -122,7 +107,10 @@ def observed_ground_truth(
     for t0 in range(0, len(frames), SCANS_PER_BATCH):
         # Beam poses interpolate over the whole log (a spinning head's last beams lie between
         # this scan and the next one, processed or not).
-        lp = beam_poses(log, frames=frames[t0 : t0 + SCANS_PER_BATCH])  # (F, B, 3)
+        batch = frames[t0 : t0 + SCANS_PER_BATCH]
+        lp = beam_poses(
+            log.stamps, log.gt_poses, log.stamps[batch], log.beam_times(), log.laser.mount
+        )  # (F, B, 3)
         ang = lp[..., 2] + log.angles[None, :]
         dist = cast_scans(
             torch.as_tensor(lp[..., :2]), torch.as_tensor(ang), segments, hi, circles

@@ -20,11 +20,12 @@ import numpy as np
 import torch
 
 from slam_ann.errors import WorldError
-from slam_ann.geometry import compose, interpolate_poses
+from slam_ann.geometry import interpolate_poses
 from slam_ann.io.log import LaserInfo, ScanLog
 from slam_ann.io.rosbag import OdomStream
 from slam_ann.sensor.lds01 import RangeErrorModel
 from slam_ann.sensor.spec import SensorConfig
+from slam_ann.sim.beams import beam_poses
 from slam_ann.sim.config import DriveConfig, RouteConfig, WorldConfig, load_route
 from slam_ann.sim.drive import DriveResult, check_route, drive_route, wheel_odometry
 from slam_ann.sim.raycast import cast_scans
@@ -67,22 +68,18 @@ def seed_streams(seed: int, n: int = 2) -> list[int]:
     return [int(c.generate_state(1, np.uint64)[0] >> np.uint64(1)) for c in ss.spawn(n)]
 
 
-def beam_poses(
+def beam_rays(
     truth: Trajectory, scan_times: np.ndarray, sensor: SensorConfig
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Laser pose of every beam at its own time.
+    """Every beam's ray, cast from the laser pose at its own time (``slam_ann.sim.beams``).
 
     ``truth``: base poses over time; ``scan_times (T,)`` each scan's first-beam time. Returns
     ``origins (T, B, 2)`` and world-frame beam ``angles (T, B)``: the laser pose (base pose at
     ``scan_times[t] + b * time_increment``, composed with the mount) plus the beam's angle.
     """
-    B = sensor.beams
-    t = scan_times[:, None] + np.arange(B)[None, :] * sensor.time_increment
-    base = interpolate_poses(truth.stamps, truth.poses, t.reshape(-1))
-    laser = compose(base, np.asarray(sensor.mount, dtype=np.float64)[None])
-    origins = laser[:, :2].reshape(len(scan_times), B, 2)
-    angles = laser[:, 2].reshape(len(scan_times), B) + sensor.angles[None, :]
-    return origins, angles
+    beam_times = np.arange(sensor.beams) * sensor.time_increment
+    laser = beam_poses(truth.stamps, truth.poses, scan_times, beam_times, sensor.mount)
+    return laser[..., :2], laser[..., 2] + sensor.angles[None, :]
 
 
 def true_ranges(
@@ -154,7 +151,7 @@ def simulate_run(
     st, ti, B = sensor.scan_time, sensor.time_increment, sensor.beams
     T = max(1, int(math.floor((motion.duration - (B - 1) * ti) / st + 1e-9)) + 1)
     scan_times = np.arange(T, dtype=np.float64) * st
-    origins, angles = beam_poses(truth, scan_times, sensor)
+    origins, angles = beam_rays(truth, scan_times, sensor)
     on_batch = None
     if progress is not None:
 
