@@ -1,6 +1,6 @@
 """``slam-ann-calibrate``: record a wall-calibration table in simulation.
 
-    slam-ann-calibrate sensor=<gazebo|lds01> seed=<int> out=<dir> \\
+    slam-ann-calibrate sensor=<gazebo|lds01> seed=<int> out=<dir> [device=auto] \\
         [calibration.distances=grid|heldout|both] [calibration.readings_per_distance=N]
 
 Writes ``<out>/calibration.csv`` (or ``.parquet``) with its ``calibration.json`` sidecar and, with
@@ -17,6 +17,7 @@ from omegaconf import DictConfig
 
 from slam_ann.cli.common import cli_entry, register_schema, run_app, to_object
 from slam_ann.cli.runs import remove_failed_run
+from slam_ann.device import resolve_device
 from slam_ann.sim.config import CalibrateAppConfig
 
 register_schema("calibrate_schema", CalibrateAppConfig)
@@ -31,6 +32,7 @@ def calibrate(cfg: DictConfig) -> dict[str, Path]:
     written: dict[str, Path] = {}
     try:
         c: CalibrateAppConfig = to_object(cfg)
+        resolve_device(c.device)  # checked like every app's; the draws run on the CPU (schema)
         suffix = ".parquet" if c.calibration.format == "parquet" else ".csv"
         table = simulate_calibration(c.sensor, c.calibration, c.seed, "main")
         written["calibration"] = write_calibration_table(table, out / f"calibration{suffix}")

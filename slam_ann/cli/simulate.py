@@ -18,15 +18,9 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
-from slam_ann.cli.common import (
-    cli_entry,
-    progress,
-    register_schema,
-    resolve_device,
-    run_app,
-    to_object,
-)
+from slam_ann.cli.common import cli_entry, progress, register_schema, run_app, to_object
 from slam_ann.cli.runs import normalise_overrides, remove_failed_run
+from slam_ann.device import resolve_device
 from slam_ann.sim.config import SimulateAppConfig
 
 register_schema("simulate_schema", SimulateAppConfig)

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from slam_ann.device import check_device
 from slam_ann.errors import ConfigError, WorldError
 from slam_ann.sensor.spec import SensorConfig
 from slam_ann.typed_config import config_from_dict, require_positive
@@ -381,7 +382,8 @@ class SimulateAppConfig:
     route ends; the run stops at whichever comes first), seeded by ``seed``. Writes into ``out``:
     ``bag/`` (ROS 2) or ``run.bag`` (``bag_format=ros1``), ``gt_map.pgm`` + ``gt_map.yaml`` and
     ``gt_trajectory.tum``. ``start_stamp``: time of the first scan (s; not 0, which ROS reads as
-    "latest"). ``device``: torch device for ray casting. ``progress``: show a progress bar."""
+    "latest"). ``device``: torch device for ray casting, ``auto`` | ``cpu`` | ``cuda[:i]``
+    (``slam_ann.device``; auto: CUDA when torch sees one). ``progress``: show a progress bar."""
 
     world: WorldConfig = field(default_factory=WorldConfig)
     sensor: SensorConfig = field(default_factory=SensorConfig)
@@ -396,6 +398,7 @@ class SimulateAppConfig:
     out: str = "outputs/simulate/${now:%Y-%m-%d_%H-%M-%S}"
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "device", check_device(self.device))
         if self.bag_format not in ("ros2", "ros1"):
             raise ConfigError(f"bag_format must be ros2 or ros1, got {self.bag_format!r}")
         if self.duration_s is not None and not self.duration_s > 0:
@@ -409,12 +412,20 @@ class SimulateAppConfig:
 @dataclass(frozen=True)
 class CalibrateAppConfig:
     """``slam-ann-calibrate``: record the wall-calibration table of ``sensor`` under
-    ``calibration``'s protocol, seeded by ``seed``, into ``out/calibration.csv`` (+ sidecar)."""
+    ``calibration``'s protocol, seeded by ``seed``, into ``out/calibration.csv`` (+ sidecar).
+
+    ``device``: ``auto`` | ``cpu`` | ``cuda[:i]`` as for every app, checked before any work
+    (``slam_ann.device.resolve_device``). The protocol's draws run on the CPU whatever it says: a
+    table is then the same bit for bit on every machine, and it is too small for a GPU to pay."""
 
     sensor: SensorConfig = field(default_factory=SensorConfig)
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
     seed: int = 0
+    device: str = "auto"
     out: str = "outputs/calibrate/${now:%Y-%m-%d_%H-%M-%S}"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "device", check_device(self.device))
 
 
 def builtin_config(schema: type, group: str, name: str) -> Any:

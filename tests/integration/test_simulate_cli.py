@@ -221,3 +221,28 @@ def test_config_typos_fail_at_compose_time(tmp_path):
         _compose("simulate", ["drive.cruise_sped=0.1", "out=x"])
     with pytest.raises(ConfigError, match=r"d.yaml: unknown key\(s\) \['cruise_sped'\]"):
         config_from_dict(DriveConfig, {"cruise_sped": 0.1}, "d.yaml")
+
+
+def test_simulate_and_calibrate_take_device_auto(tmp_path):
+    # README: every app takes device=auto|cpu|cuda; auto is CUDA when torch sees one, else CPU.
+    from slam_ann.cli.common import to_object
+
+    paths = _simulate(
+        ["world=turtlebot3_world", "duration_s=0.5", "device=auto", f"out={tmp_path / 'sim'}"]
+    )
+    assert read_bag(paths["bag"]).num_scans >= 1
+    cal = tmp_path / "cal"
+    res = _run(
+        [
+            _script("slam-ann-calibrate"),
+            "sensor=lds01",
+            "device=auto",
+            f"out={cal}",
+            "calibration.readings_per_distance=5",
+            "calibration.write_heldout=false",
+        ]
+    )
+    assert res.returncode == 0, res.stderr
+    assert len(read_calibration_table(cal / "calibration.csv")) == 35 * 5
+    with pytest.raises(Exception, match="device: must be auto, cpu or cuda"):
+        to_object(_compose("calibrate", ["device=gpu", "out=x"]))
