@@ -320,38 +320,14 @@ def write_raw_bag(
     if tb3_tf:
         # turtlebot3_burger.urdf: base_footprint -> base_link (z 0.010),
         # base_link -> base_scan (-0.032, 0, 0.172)
-        items.append(
-            (
-                t0 - 10**9,
-                "/tf_static",
-                TF_TYPE,
-                tf(
-                    t0 - 10**9,
-                    frame_prefix + "base_footprint",
-                    frame_prefix + "base_link",
-                    0.0,
-                    0.0,
-                    0.010,
-                    0.0,
-                ),
-            )
+        mount = (
+            ("base_footprint", "base_link", 0.0, 0.0, 0.010),
+            ("base_link", "base_scan", -0.032, 0.0, 0.172),
         )
-        items.append(
-            (
-                t0 - 10**9,
-                "/tf_static",
-                TF_TYPE,
-                tf(
-                    t0 - 10**9,
-                    frame_prefix + "base_link",
-                    frame_prefix + "base_scan",
-                    -0.032,
-                    0.0,
-                    0.172,
-                    0.0,
-                ),
-            )
-        )
+        for parent, child, x, y, z in mount:
+            ns = t0 - 10**9
+            msg = tf(ns, frame_prefix + parent, frame_prefix + child, x, y, z, 0.0)
+            items.append((ns, "/tf_static", TF_TYPE, msg))
     items.sort(key=lambda it: it[0])
     if fmt == "ros1":
         writer = Writer1(path)
