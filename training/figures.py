@@ -1,10 +1,14 @@
-"""The paper's figures for one trained corrector (matplotlib, Agg backend).
+"""The paper's figures for one trained corrector (matplotlib ``Figure`` objects on an Agg canvas).
 
 - ``error_vs_distance``: mean error (bias) per true distance without and with the corrector,
   with +-1 std bands (test split; held-out distances as separate markers).
 - ``std_vs_distance``: the error's std per distance, before and after.
 - ``histograms``: error histograms at the test distances nearest 1 m and 3 m, before and after.
 - ``training``: train / val / test MSE (and μ for LM) per epoch.
+
+The figures are drawn without pyplot (``matplotlib.figure.Figure`` with a ``FigureCanvasAgg``),
+so making them neither switches the process's matplotlib backend nor registers them with pyplot:
+a caller's interactive session is left as it was, and a figure is freed with its last reference.
 """
 
 from __future__ import annotations
@@ -25,13 +29,14 @@ HISTOGRAM_BINS = 40
 MM = 1000.0  # figures show errors in millimetres
 
 
-def _pyplot():
-    import matplotlib
+def _subplots(nrows: int = 1, ncols: int = 1, figsize: tuple[float, float] = (7, 4)):
+    # pyplot.subplots without pyplot: a Figure on its own Agg canvas (no global backend).
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(nrows, ncols)
 
 
 def make_figures(
@@ -41,12 +46,11 @@ def make_figures(
     history: list[dict[str, float]],
 ) -> dict[str, Any]:
     """``{name: matplotlib Figure}`` (see the module docstring); the caller closes them."""
-    plt = _pyplot()
     figs: dict[str, Any] = {}
     pd = metrics["per_distance"]
     dist = np.array([r["distance"] for r in pd])
 
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = _subplots()
     for key, label, color in (
         ("raw", "without corrector", "tab:red"),
         ("corrected", "with corrector", "tab:blue"),
@@ -82,7 +86,7 @@ def make_figures(
     fig.tight_layout()
     figs["error_vs_distance"] = fig
 
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = _subplots()
     ax.plot(
         dist,
         np.array([r["raw_std"] for r in pd]) * MM,
@@ -108,7 +112,7 @@ def make_figures(
     cor = corrected(model, test)
     key = np.round(test.d, DISTANCE_DECIMALS)
     values = np.unique(key)
-    fig, axes = plt.subplots(1, len(HISTOGRAM_DISTANCES), figsize=(9, 3.5))
+    fig, axes = _subplots(1, len(HISTOGRAM_DISTANCES), figsize=(9, 3.5))
     for ax, target in zip(np.atleast_1d(axes), HISTOGRAM_DISTANCES, strict=True):
         v = values[np.argmin(np.abs(values - target))]
         s = key == v
@@ -123,7 +127,7 @@ def make_figures(
     figs["histograms"] = fig
 
     if history:
-        fig, ax = plt.subplots(figsize=(7, 4))
+        fig, ax = _subplots()
         ep = [h["epoch"] for h in history]
         for k, c in (("train/mse", "k"), ("val/mse", "tab:orange"), ("test/mse", "tab:green")):
             ys = [h.get(k, np.nan) for h in history]
@@ -154,7 +158,6 @@ def save_figures(figs: dict[str, Any], folder: str | Path) -> list[Path]:
 
 
 def close_figures(figs: dict[str, Any]) -> None:
-    """Release the figures' memory."""
-    plt = _pyplot()
+    """Release the figures' memory (pyplot never held them: clearing them is enough)."""
     for fig in figs.values():
-        plt.close(fig)
+        fig.clear()

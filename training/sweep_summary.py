@@ -135,13 +135,14 @@ def _fmt(v: Any) -> str:
 
 
 def _plot(rows: list[dict[str, Any]], best: dict[str, Any], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
+    # A Figure on its own Agg canvas, not pyplot: the process's backend is left as it was.
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     done = [r for r in rows if r["status"] == "finished"]
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig = Figure(figsize=(7, 4))
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
     for optim in sorted({r["optim"] for r in done}):
         rs = sorted((r for r in done if r["optim"] == optim), key=lambda r: r["hidden"])
         hs = sorted({r["hidden"] for r in rs})
@@ -183,7 +184,6 @@ def _plot(rows: list[dict[str, Any]], best: dict[str, Any], path: Path) -> None:
     fig.tight_layout()
     with atomic_path(path, suffix=".png") as tmp:
         fig.savefig(tmp, dpi=100, format="png")
-    plt.close(fig)
 
 
 def summarise(folder: str | Path, select: str = "test") -> dict[str, Any]:

@@ -10,6 +10,7 @@ off before Hydra sees it) or ``HYDRA_FULL_ERROR=1`` shows the traceback as well.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import logging
 import os
@@ -17,7 +18,7 @@ import re
 import sys
 import traceback
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -31,17 +32,29 @@ T = TypeVar("T")
 log = logging.getLogger("slam_ann")
 
 
-def _allow_frozen_schemas() -> None:
-    # Our schemas are frozen dataclasses (immutable once built); OmegaConf makes a node built from
-    # a frozen dataclass read-only, so Hydra could not merge a group option into one that starts
-    # out null (e.g. `world=corridor_loop` with its nested corridor parameters). Composition must
-    # be able to write; immutability is restored when `to_object` builds the dataclasses.
+def _never_frozen(obj: Any) -> bool:
+    return False
+
+
+@contextlib.contextmanager
+def writable_schemas() -> Iterator[None]:
+    """While composing, let Hydra merge into nodes built from our frozen dataclass schemas.
+
+    OmegaConf makes a node built from a frozen dataclass read-only, so Hydra could not merge a
+    group option into one that starts out null (e.g. ``world=corridor_loop`` with its nested
+    corridor parameters). Composition must be able to write; immutability is restored when
+    ``to_object`` builds the dataclasses. OmegaConf has no public switch for this, so its check
+    is replaced for the duration of the ``with`` block only (``cli_entry`` wraps every app in
+    it; a test or script calling Hydra's ``compose`` wraps that call) and restored after.
+    """
     import omegaconf.dictconfig as dictconfig
 
-    dictconfig.is_structured_config_frozen = lambda obj: False
-
-
-_allow_frozen_schemas()
+    saved = dictconfig.is_structured_config_frozen
+    dictconfig.is_structured_config_frozen = _never_frozen
+    try:
+        yield
+    finally:
+        dictconfig.is_structured_config_frozen = saved
 
 
 def _clear_readonly(node: Any) -> Any:
@@ -288,7 +301,8 @@ def cli_entry(entry: Callable[[], Any]) -> Callable[[], None]:
         # unless HYDRA_FULL_ERROR=1, when it re-raises: set it, so every exception comes here.
         os.environ["HYDRA_FULL_ERROR"] = "1"
         try:
-            entry()
+            with writable_schemas():
+                entry()
         except SystemExit:
             raise
         except BaseException as err:

@@ -10,8 +10,9 @@ from importlib import resources
 import pytest
 from hydra import compose, initialize_config_module
 from hydra.core.global_hydra import GlobalHydra
+from omegaconf import open_dict
 
-from slam_ann.cli.common import to_object
+from slam_ann.cli.common import to_object, writable_schemas
 
 # app config -> (module that registers its schema, overrides filling its required values)
 APPS = {
@@ -34,11 +35,13 @@ for _name in (
 ):
     _head = resources.files("slam_ann_configs").joinpath("experiment", f"{_name}.yaml").read_text()
     EXPERIMENT_APPS[_name] = "pipeline" if "slam-ann-pipeline" in _head else "evaluate"
-# Groups whose options need a plugin that may be absent (installed by the `cluster` extra).
+# hydra/launcher options -> the plugin each needs (installed by the `cluster` extra).
 PLUGINS = {
     "slurm": "hydra_plugins.hydra_submitit_launcher",
     "ray_cluster": "hydra_plugins.hydra_ray_launcher",
 }
+#: The apps that fan a sweep out through hydra/launcher.
+LAUNCHER_APPS = ("train",)
 
 
 def group_options(group: str) -> list[str]:
@@ -77,9 +80,20 @@ def hydra_configs():
     for module, _ in APPS.values():
         importlib.import_module(module)
     GlobalHydra.instance().clear()
-    with initialize_config_module(config_module="slam_ann_configs", version_base=None):
+    # Hydra's compose API outside an app entry: the apps compose inside writable_schemas too.
+    with (
+        writable_schemas(),
+        initialize_config_module(config_module="slam_ann_configs", version_base=None),
+    ):
         yield
     GlobalHydra.instance().clear()
+
+
+def _has_plugin(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except ModuleNotFoundError:  # the hydra_plugins namespace itself is absent
+        return False
 
 
 def test_the_matrix_is_not_empty():
@@ -100,15 +114,35 @@ def test_each_app_composes_with_its_defaults(hydra_configs, app):
 
 @pytest.mark.parametrize(("app", "key", "option"), CASES)
 def test_every_group_option_composes(hydra_configs, app, key, option):
-    if option in PLUGINS and importlib.util.find_spec(PLUGINS[option].split(".")[0]) is None:
-        pytest.skip(f"{option} needs the launcher plugin (pip install 'slam-ann[cluster]')")
     _, required = APPS[app]
     if key.startswith("experiment") and EXPERIMENT_APPS.get(option, app) != app:
         pytest.skip(f"experiment {option} is written for slam-ann-{EXPERIMENT_APPS[option]}")
-    if (
-        option == "tune_gmapping"
-        and importlib.util.find_spec("hydra_plugins.hydra_optuna_sweeper") is None
-    ):
+    if option == "tune_gmapping" and not _has_plugin("hydra_plugins.hydra_optuna_sweeper"):
         pytest.skip("tune_gmapping needs the Optuna sweeper (pip install 'slam-ann[tune]')")
     cfg = compose(config_name=app, overrides=[*required, f"{key}={option}"])
+    to_object(cfg)
+
+
+def test_every_launcher_option_is_checked():
+    assert sorted(PLUGINS) == group_options("hydra/launcher")
+
+
+@pytest.mark.parametrize("app", LAUNCHER_APPS)
+@pytest.mark.parametrize("option", sorted(PLUGINS))
+def test_launcher_options_compose_into_their_plugin(hydra_configs, app, option):
+    # groups_of() leaves the hydra/ groups out (Hydra's own config): their options are here.
+    if not _has_plugin(PLUGINS[option]):
+        pytest.skip(f"{option} needs the launcher plugin (pip install 'slam-ann[cluster]')")
+    from hydra.utils import get_class
+
+    _, required = APPS[app]
+    cfg = compose(
+        config_name=app,
+        overrides=[*required, f"hydra/launcher={option}"],
+        return_hydra_config=True,
+    )
+    launcher = get_class(cfg.hydra.launcher._target_)
+    assert launcher.__module__.startswith(PLUGINS[option]), cfg.hydra.launcher._target_
+    with open_dict(cfg):
+        del cfg["hydra"]
     to_object(cfg)
