@@ -7,7 +7,12 @@ import sys
 
 import pytest
 
-MODULES = ("slam_ann.cli.common", "slam_ann_training.sweep_summary", "slam_ann_training.figures")
+MODULES = (
+    "slam_ann.cli.common",
+    "slam_ann_training.sweep",
+    "slam_ann_training.sweep_summary",
+    "slam_ann_training.figures",
+)
 
 PROBE = """
 import json, sys
@@ -51,7 +56,7 @@ def test_sweep_plot_draws_without_pyplot(tmp_path):
     code = f"""
 import matplotlib, sys
 matplotlib.use("svg")
-from slam_ann_training.sweep_summary import _plot
+from slam_ann_training.sweep import _plot
 rows = [dict(status="finished", optim="lm", hidden=h, test_corrected_mse=1e-4 / h,
              heldout_corrected_mse=None, test_raw_mse=1e-3) for h in (1, 2)]
 _plot(rows, rows[1], __import__("pathlib").Path({str(tmp_path / "p.png")!r}))

@@ -6,7 +6,8 @@ import json
 import pytest
 
 from slam_ann.errors import DataError, LogFormatError
-from slam_ann_training.sweep_summary import main, summarise
+from slam_ann_training.sweep import summarise
+from slam_ann_training.sweep_summary import main
 
 
 def _run(folder, hidden, test, heldout, raw=2.8e-4):
