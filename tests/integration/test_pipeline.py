@@ -13,7 +13,7 @@ import pytest
 from hydra import compose, initialize_config_module
 
 from slam_ann.cli.common import to_object
-from slam_ann.eval.report import verify_report
+from slam_ann.eval.verify import verify_report
 from slam_ann_training.pipeline import STAGES, run_pipeline
 
 CONDITIONS = ("without_corrector", "with_corrector")
