@@ -1,7 +1,7 @@
 """Hydra callbacks of ``slam-ann-train`` (Lightning-free: the multirun's main process stays light).
 
 ``SweepSummaryCallback`` is listed under ``hydra.callbacks`` in ``configs/train.yaml``: at the
-end of every multirun it runs ``training.sweep_summary.summarise`` on the sweep folder, so
+end of every multirun it runs ``slam_ann_training.sweep.summarise`` on the sweep folder, so
 ``slam-ann-train -m model.hidden=...`` alone leaves ``summary.csv``, ``mse_vs_hidden.png`` and
 ``best.ckpt`` behind.
 """
@@ -22,7 +22,7 @@ class SweepSummaryCallback(HydraCallback):
     """Hydra callback: summarise the sweep folder when a multirun ends."""
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
-        from slam_ann_training.sweep_summary import summarise
+        from slam_ann_training.sweep import summarise
 
         folder = Path(config.hydra.sweep.dir)
         try:

@@ -361,7 +361,7 @@ def train_width(train: TrainConfig, hidden: int, run_dir: str, threads: int | No
 
 def sweep_stage(cfg: PipelineConfig, out: Path, show_progress: bool) -> dict:
     """Train every width of ``cfg.widths`` (resuming finished ones), then summarise the sweep."""
-    from slam_ann_training.sweep_summary import summarise
+    from slam_ann_training.sweep import summarise
 
     folder = out / "sweep"
     folder.mkdir(parents=True, exist_ok=True)
@@ -558,7 +558,7 @@ class PipelineResult:
 
 def run_pipeline(cfg: PipelineConfig, out_dir: str | Path | None = None) -> PipelineResult:
     """Run (or resume) every stage into ``out_dir`` (default ``cfg.out``); see the module doc."""
-    from slam_ann.eval.markdown import summary_table
+    from slam_ann.eval.markdown import render_markdown, summary_table
     from slam_ann.eval.results import Report
 
     t0 = time.perf_counter()
@@ -578,7 +578,7 @@ def run_pipeline(cfg: PipelineConfig, out_dir: str | Path | None = None) -> Pipe
     finally:
         runner.close()
     total = time.perf_counter() - t0
-    table = summary_table(Report.read(out).render_markdown())
+    table = summary_table(render_markdown(Report.read(out)))
     doc = {
         "out": str(out),
         "total_wall_s": total,

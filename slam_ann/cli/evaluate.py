@@ -93,7 +93,7 @@ def _task(cfg: DictConfig) -> float:
     from hydra.core.hydra_config import HydraConfig
     from hydra.types import RunMode
 
-    from slam_ann.eval.markdown import summary_table
+    from slam_ann.eval.markdown import render_markdown, summary_table
 
     hc = HydraConfig.get()
     multirun = hc.mode == RunMode.MULTIRUN
@@ -115,7 +115,7 @@ def _task(cfg: DictConfig) -> float:
         # One failing job must not stop the others: record it; NaN tells a sweeper it failed.
         record_failure(out, err, hc.overrides.task, log)
         return math.nan
-    print(summary_table(res.report.render_markdown()))
+    print(summary_table(render_markdown(res.report)))
     print(f"objective ({app.objective}): {res.objective:.6g}; wrote {out}/report.md, report.json")
     return res.objective
 

@@ -175,6 +175,7 @@ def run_evaluate(
     import torch
 
     from slam_ann.eval.figures import write_tensorboard
+    from slam_ann.eval.report import write_report
     from slam_ann.eval.results import make_report
     from slam_ann.eval.trial import evaluate_trial
     from slam_ann.io.open import open_log
@@ -262,7 +263,7 @@ def run_evaluate(
         metadata["ground-truth note"] = gt_info["note"]
     t0 = time.perf_counter()
     report = make_report(results, cfg.eval, out / GT_MAP, metadata, ground_truth=gt_info)
-    report.write(out, truth=truth)
+    write_report(report, out, truth=truth)
     if cfg.tensorboard:
         write_tensorboard(report, out / "tensorboard")
     timings["report"] = time.perf_counter() - t0

@@ -18,6 +18,7 @@ from slam_ann.eval.map_score import (
     resample_to_grid,
     truth_values,
 )
+from slam_ann.eval.markdown import render_markdown
 from slam_ann.eval.results import MAPSCORE_KEYS, MapLoader, Report, default_load_map
 from slam_ann.grid.spec import OccupancyMap
 from slam_ann.io.atomic import atomic_path
@@ -133,7 +134,7 @@ def write_tensorboard(report: Report, log_dir) -> Path:
                     writer.add_scalar(f"{name}/ate_rmse", t.ate.rmse, k)
                 if t.occupancy is not None and not math.isnan(t.occupancy.f1):
                     writer.add_scalar(f"{name}/occupied_f1", t.occupancy.f1, k)
-        writer.add_text("report", report.render_markdown())
+        writer.add_text("report", render_markdown(report))
     finally:
         writer.close()
     return Path(log_dir)

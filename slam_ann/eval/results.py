@@ -4,8 +4,8 @@ Every map number of a trial is computed from the map *read back from disk* (the 
 YAML that SLAM saved, through ``slam_ann.io.map_server.read_map``), never from in-memory
 probabilities, so ``slam_ann.eval.verify.verify_report`` can recompute each MapScore from the
 saved maps and the stored alignment and compare it with report.json and report.md (rendered by
-``slam_ann.eval.markdown``; figures: ``slam_ann.eval.figures``; scoring a trial:
-``slam_ann.eval.trial``).
+``slam_ann.eval.markdown``; figures: ``slam_ann.eval.figures``; the folder written by
+``slam_ann.eval.report.write_report``; scoring a trial: ``slam_ann.eval.trial``).
 
 report.json layout (the contract the evaluate CLI and summaries read)::
 
@@ -53,8 +53,6 @@ from slam_ann.eval.map_score import conventions as mapscore_conventions
 from slam_ann.eval.occupancy_metrics import OccupancyMetrics
 from slam_ann.eval.trajectory_metrics import AteResult, RelativeError
 from slam_ann.grid.spec import OccupancyMap
-from slam_ann.io.atomic import write_text_atomic
-from slam_ann.jsonio import dumps
 
 SCHEMA = "slam_ann.eval.report/1"
 GT_NOT_RECORDED = "not recorded"
@@ -351,47 +349,6 @@ class Report:
     def eval_config(self) -> EvalConfig:
         """The ``EvalConfig`` stored in the report (defaults if none was stored)."""
         return EvalConfig.from_dict(self.config) if self.config else EvalConfig()
-
-    # -----------------------------------------------------------------------------------------
-    def render_markdown(
-        self, figures: dict[str, str] | None = None, relative_to: Path | None = None
-    ) -> str:
-        """report.md (``slam_ann.eval.markdown.render_markdown``)."""
-        from slam_ann.eval.markdown import render_markdown
-
-        return render_markdown(self, figures, relative_to)
-
-    def write(
-        self,
-        out_dir,
-        truth: OccupancyMap | None = None,
-        load_map: MapLoader | None = None,
-    ) -> dict[str, Path]:
-        """Write report.json, figures (if enabled) and report.md into ``out_dir``, atomically.
-
-        Figures need the truth map (``truth`` or the stored ``truth_map``) and the saved estimate
-        maps (read with ``load_map``, map_server's reader by default). Returns the written paths.
-        """
-        out_dir = Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        cfg = self.eval_config()
-        paths: dict[str, Path] = {}
-        paths["json"] = write_text_atomic(out_dir / "report.json", dumps(self.to_json(out_dir)))
-        figures: dict[str, str] = {}
-        if cfg.report.figures:
-            load_map = load_map or default_load_map
-            if truth is None and self.truth_map is not None:
-                truth = load_map(Path(self.truth_map))
-            if truth is not None:
-                from slam_ann.eval.figures import write_figures
-
-                for caption, p in write_figures(self, out_dir / "figures", truth, load_map).items():
-                    figures[caption] = os.path.relpath(p, out_dir)
-                    paths[caption] = p
-        paths["md"] = write_text_atomic(
-            out_dir / "report.md", self.render_markdown(figures, relative_to=out_dir)
-        )
-        return paths
 
 
 def make_report(

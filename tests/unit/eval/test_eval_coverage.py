@@ -10,6 +10,8 @@ import numpy as np
 
 from slam_ann.eval.config import EvalConfig, MapScoreConfig, ReportConfig
 from slam_ann.eval.coverage import Coverage, coverage
+from slam_ann.eval.markdown import render_markdown
+from slam_ann.eval.report import write_report
 from slam_ann.eval.results import GT_NOT_RECORDED, Report, make_report
 from slam_ann.eval.trial import evaluate_trial
 from slam_ann.eval.verify import parse_summary_table, parse_trial_tables, verify_report
@@ -71,7 +73,7 @@ def test_every_report_states_its_ground_truth_mode_and_coverage(tmp_path):
         "cells": {"known": 18, "free": 15, "occupied": 3},
     }
     rep = make_report({"without_corrector": [trial]}, cfg, gt_yaml, ground_truth=gt)
-    rep.write(tmp_path, truth=truth())
+    write_report(rep, tmp_path, truth=truth())
     md = (tmp_path / "report.md").read_text()
     raw = json.loads((tmp_path / "report.json").read_text())
     assert "Ground-truth mode: `observed_processed` (18 known cells: 15 free, 3 occupied)" in md
@@ -86,7 +88,7 @@ def test_every_report_states_its_ground_truth_mode_and_coverage(tmp_path):
     assert Report.read(tmp_path).ground_truth_info()["mode"] == "observed_processed"
     # A report made without a ground-truth description still says so, in both files.
     bare = make_report({"without_corrector": [trial]}, cfg, gt_yaml)
-    assert f"Ground-truth mode: `{GT_NOT_RECORDED}`" in bare.render_markdown()
+    assert f"Ground-truth mode: `{GT_NOT_RECORDED}`" in render_markdown(bare)
     assert bare.to_json()["ground_truth"]["mode"] == GT_NOT_RECORDED
 
 
@@ -95,7 +97,7 @@ def test_verify_report_catches_a_wrong_coverage(tmp_path):
     gt_yaml = write_map(truth(), tmp_path / "gt_map.yaml", mode="trinary")
     est_yaml = write_map(estimate(), tmp_path / "est" / "map.yaml", mode="trinary")
     trial = evaluate_trial("trial_0", est_yaml, truth(), cfg, estimate_to_truth=(0, 0, 0))
-    make_report({"without_corrector": [trial]}, cfg, gt_yaml).write(tmp_path, truth=truth())
+    write_report(make_report({"without_corrector": [trial]}, cfg, gt_yaml), tmp_path, truth=truth())
     raw = json.loads((tmp_path / "report.json").read_text())
     raw["conditions"]["without_corrector"]["trials"][0]["coverage"]["known_free"] = 12
     (tmp_path / "report.json").write_text(json.dumps(raw))

@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 
 from slam_ann.eval.config import EvalConfig, ReportConfig
+from slam_ann.eval.markdown import render_markdown
+from slam_ann.eval.report import write_report
 from slam_ann.eval.results import Report, make_report
 from slam_ann.eval.trial import evaluate_trial
 from slam_ann.eval.verify import parse_summary_table, parse_trial_tables, verify_report
@@ -111,7 +113,7 @@ def test_report_md_numbers_equal_json_and_maps(tmp_path):
     truth, conds = _trials(tmp_path, config)
     rep = make_report(conds, config)
     out = tmp_path / "report"
-    paths = rep.write(out, truth=truth, load_map=load_npz)
+    paths = write_report(rep, out, truth=truth, load_map=load_npz)
     for p in paths.values():
         assert p.exists() and p.stat().st_size > 0
     assert (out / "figures" / "maps_with_corrector.png").exists()
@@ -157,7 +159,7 @@ def test_report_single_trial_std_is_na(tmp_path):
     rep = make_report({"with_corrector": conds["with_corrector"][:1]}, config)
     d = rep.to_json()
     assert d["conditions"]["with_corrector"]["mapscore"]["overall"]["std"] is None
-    assert "± n/a" in rep.render_markdown()
+    assert "± n/a" in render_markdown(rep)
     assert math.isfinite(d["conditions"]["with_corrector"]["mapscore"]["overall"]["mean"])
 
 
@@ -172,7 +174,7 @@ def test_report_through_map_server_files(tmp_path):
 
     _, conds = _trials(tmp_path, config, save=save, suffix=".yaml", load=map_server.read_map)
     rep = make_report(conds, config, truth_map=truth_yaml)
-    rep.write(tmp_path / "report")
+    write_report(rep, tmp_path / "report")
     assert verify_report(tmp_path / "report") == []
     del truth
 
@@ -192,7 +194,7 @@ def test_condition_counts_loop_closures():
     )
     assert c.loop_closures() == {"closed": 2, "total": 3, "not_applicable": 1}
     rep = make_report({"with_corrector": list(c.trials)})
-    assert parse_summary_table(rep.render_markdown())["with_corrector"]["loop closures"] == "2/3"
+    assert parse_summary_table(render_markdown(rep))["with_corrector"]["loop closures"] == "2/3"
 
 
 def test_library_import_is_light():
