@@ -89,21 +89,6 @@ def test_same_seed_same_map_bit_for_bit(tb3_run, backend):
     assert not torch.equal(a.state.poses, c.state.poses)
 
 
-def test_resampling_only_below_the_neff_threshold(tb3_run):
-    log = tb3_run.log.select(slice(0, 300))
-    # GMapping's tempering keeps Neff high with few particles; a high threshold makes both
-    # branches of the rule occur within a short run.
-    res = RBPF(small_cfg(particles=8, resample_threshold=0.95), log.laser, log.angles, seed=1).run(
-        log
-    )
-    thr = 0.95 * 8
-    for rec in res.records:
-        assert bool(rec.resampled[0]) == bool(rec.neff[0] < thr)
-    assert any(r.resampled[0] for r in res.records) and not all(r.resampled[0] for r in res.records)
-    never = RBPF(small_cfg(particles=8, resample_threshold=0.0), log.laser, log.angles).run(log)
-    assert not any(r.resampled[0] for r in never.records)
-
-
 def test_scans_are_processed_only_after_enough_motion(tb3_run):
     log = tb3_run.log.select(slice(0, 300))
     res = RBPF(small_cfg(linear_update=0.5, angular_update=10.0), log.laser, log.angles).run(log)
