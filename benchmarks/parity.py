@@ -55,8 +55,15 @@ SIMULATED = {"corridor_loop": 900, "turtlebot3_world": 600}  # world -> duration
 # translation gets sigma = 0.05 d + 0.005 m per axis and a +2 % scale error, the rotation
 # sigma = 0.05 a + 0.02 d + 0.002 rad and a 0.01 rad/m drift: a raw wheel odometry of the class
 # the CARMEN logs were recorded with (GMapping's srr/srt/str/stt are 0.1 of the same terms).
-INTEL_NOISE = {"trans_rel": 0.05, "trans_abs": 0.005, "scale": 0.02,
-               "rot_rel": 0.05, "rot_per_m": 0.02, "rot_abs": 0.002, "drift_per_m": 0.01}  # fmt: skip
+INTEL_NOISE = {
+    "trans_rel": 0.05,
+    "trans_abs": 0.005,
+    "scale": 0.02,
+    "rot_rel": 0.05,
+    "rot_per_m": 0.02,
+    "rot_abs": 0.002,
+    "drift_per_m": 0.01,
+}
 
 
 def noisy_intel(src: Path, dst: Path, truth: Path, seed: int = 0) -> None:
@@ -109,8 +116,16 @@ def simulate(world: str, duration: int, folder: Path) -> Path:
     """A simulated lds01 run of ``world`` (seed 0) in ``folder`` (reused when present)."""
     if not (folder / "gt_trajectory.tum").is_file():
         exe = Path(sys.executable).with_name("slam-ann-simulate")
-        wait4([str(exe), f"world={world}", "sensor=lds01", f"duration_s={duration}", "seed=0",
-               f"out={folder}"])  # fmt: skip
+        wait4(
+            [
+                str(exe),
+                f"world={world}",
+                "sensor=lds01",
+                f"duration_s={duration}",
+                "seed=0",
+                f"out={folder}",
+            ]
+        )
     return folder
 
 
@@ -120,8 +135,16 @@ def cases(names: list[str], work: Path) -> list[dict]:
     for name in names:
         if name in ("csail", "csail_offset0"):
             offset = [] if name == "csail" else ["input_opts.time_offset=0.0"]
-            out.append(dict(name=name, input=CSAIL, truth=CSAIL_REFERENCE, slam="gmapping_carmen",
-                            extra=offset, interpolate=True))  # fmt: skip
+            out.append(
+                dict(
+                    name=name,
+                    input=CSAIL,
+                    truth=CSAIL_REFERENCE,
+                    slam="gmapping_carmen",
+                    extra=offset,
+                    interpolate=True,
+                )
+            )
         elif name == "intel_noisy":
             if not INTEL.is_file():
                 out.append(dict(name=name, skipped=f"{INTEL} absent"))
@@ -129,12 +152,28 @@ def cases(names: list[str], work: Path) -> list[dict]:
             log, truth = work / "intel_noisy.clf", work / "intel_truth.txt"
             if not log.is_file():
                 noisy_intel(INTEL, log, truth)
-            out.append(dict(name=name, input=log, truth=truth, slam="gmapping_carmen",
-                            extra=["input_opts.carmen.out_of_order=drop"], interpolate=True))  # fmt: skip
+            out.append(
+                dict(
+                    name=name,
+                    input=log,
+                    truth=truth,
+                    slam="gmapping_carmen",
+                    extra=["input_opts.carmen.out_of_order=drop"],
+                    interpolate=True,
+                )
+            )
         elif name in SIMULATED:
             folder = simulate(name, SIMULATED[name], work / name)
-            out.append(dict(name=name, input=folder / "bag", truth=folder / "gt_trajectory.tum",
-                            slam="lds01", extra=[], interpolate=False))  # fmt: skip
+            out.append(
+                dict(
+                    name=name,
+                    input=folder / "bag",
+                    truth=folder / "gt_trajectory.tum",
+                    slam="lds01",
+                    extra=[],
+                    interpolate=False,
+                )
+            )
         else:
             raise SystemExit(f"error: --logs: unknown log {name!r}")
     for c in out:
@@ -152,18 +191,31 @@ def ates(case: dict, out_dir: Path, trials: int) -> list[float]:
     ref = read_tum(truth) if truth.suffix == ".tum" else read_reference_trajectory(truth)
     folders = [out_dir] if trials == 1 else [out_dir / f"trial_{k}" for k in range(trials)]
     return [
-        ate(read_tum(f / "trajectory.tum"), ref, max_dt=0.05, align="se2",
-            interpolate_reference=case["interpolate"]).rmse
+        ate(
+            read_tum(f / "trajectory.tum"),
+            ref,
+            max_dt=0.05,
+            align="se2",
+            interpolate_reference=case["interpolate"],
+        ).rmse
         for f in folders
-    ]  # fmt: skip
+    ]
 
 
 def run(case: dict, option: str, trials: int, work: Path) -> dict:
     """One ``slam-ann-slam`` process for ``case`` under ``option``."""
     with tempfile.TemporaryDirectory(dir=work) as tmp:
         sets = [f"slam.{k}={v}" for k, v in OPTIONS[option].items()]
-        cmd = [*slam_command(), f"input={case['input']}", f"out={tmp}/run", f"slam={case['slam']}",
-               f"trials={trials}", "seed=0", *sets, *case["extra"]]  # fmt: skip
+        cmd = [
+            *slam_command(),
+            f"input={case['input']}",
+            f"out={tmp}/run",
+            f"slam={case['slam']}",
+            f"trials={trials}",
+            "seed=0",
+            *sets,
+            *case["extra"],
+        ]
         measured = wait4(cmd)
         errs = ates(case, Path(tmp) / "run", trials)
         summary = json.loads((Path(tmp) / "run" / "slam.json").read_text())
@@ -177,16 +229,20 @@ def run(case: dict, option: str, trials: int, work: Path) -> dict:
         "time_offset_s": ((summary.get("input") or {}).get("time_offset") or {}).get("value_s"),
         **measured,
     }
-    print(f"{case['name']:>16} {option:>15}: ATE mean {res['ate_rmse_m_mean']:.3f} max "
-          f"{res['ate_rmse_m_max']:.3f} m, {measured['cpu_s']:.0f} s CPU", file=sys.stderr)  # fmt: skip
+    print(
+        f"{case['name']:>16} {option:>15}: ATE mean {res['ate_rmse_m_mean']:.3f} max "
+        f"{res['ate_rmse_m_max']:.3f} m, {measured['cpu_s']:.0f} s CPU",
+        file=sys.stderr,
+    )
     return res
 
 
 def main() -> None:
     """Run the grid and print one JSON object."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--logs", nargs="+",
-                    default=["csail", "csail_offset0", "intel_noisy", *SIMULATED])  # fmt: skip
+    ap.add_argument(
+        "--logs", nargs="+", default=["csail", "csail_offset0", "intel_noisy", *SIMULATED]
+    )
     ap.add_argument("--options", nargs="+", default=list(OPTIONS), choices=list(OPTIONS))
     ap.add_argument("--trials", type=int, default=5)
     ap.add_argument("--work", type=Path, default=None, help="folder for generated logs (kept)")
