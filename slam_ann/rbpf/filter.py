@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from slam_ann.device import resolve_device
 from slam_ann.errors import ConfigError, LogFormatError, ShapeError, SlamAnnError
 from slam_ann.geometry import relative
 from slam_ann.grid.cells import TILE, field_table, occupancy
@@ -47,18 +48,6 @@ from slam_ann.rbpf.state import FilterState
 from slam_ann.trajectory import Trajectory
 
 STAGES = ("motion", "prepare", "scan_match", "likelihood", "resample", "map_update")
-
-
-def resolve_device(device: str | torch.device) -> torch.device:
-    """``auto`` -> CUDA when available, else CPU; ``cuda`` without a GPU is a ConfigError."""
-    name = str(device)
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise ConfigError(f"device={name} was asked for, but torch sees no CUDA device")
-    if name not in ("cpu",) and not name.startswith("cuda"):
-        raise ConfigError(f"device must be auto, cpu or cuda[:i], got {name!r}")
-    return torch.device(name)
 
 
 @dataclass
@@ -105,7 +94,7 @@ class RBPF:
         self.angles = np.asarray(angles, dtype=np.float64)
         self.trials = int(trials)
         self.seed = int(seed)
-        self.device = resolve_device(device)
+        self.device = torch.device(resolve_device(device))
         self.grid = grid
         self.table = field_table(config.kernel_size, config.delta, config.sigma, config.lsigma)
         self.kernels, self.backend = make_kernels(backend, config, self.table, self.device)

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from slam_ann.grid.spec import GridSpec, OccupancyMap
-from slam_ann.io.atomic import write_text_atomic
+from slam_ann.jsonio import plain
 from slam_ann.trajectory import Trajectory
 
 
@@ -30,19 +29,6 @@ class ScanRecord:
     match_score: np.ndarray
     accepted: np.ndarray
     rounds: int
-
-
-def _plain(value):
-    """``value`` with numpy scalars/arrays turned into JSON types (for ``summary``)."""
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
 
 
 def gmapping_trinary(occ: OccupancyMap, occ_thresh: float) -> OccupancyMap:
@@ -134,30 +120,13 @@ class SlamResult:
             ],
             "grid": self.grid.to_dict(),
             "memory": self.memory,
-            **({"input": _plain(self.input_meta)} if self.input_meta is not None else {}),
+            **({"input": plain(self.input_meta)} if self.input_meta is not None else {}),
         }
 
     def save(self, out_dir: str | Path, preview: bool = True) -> list[Path]:
         """Write, for trial 0 in ``out_dir`` and for every trial in ``out_dir/trial_<k>/`` when
         K > 1: ``map.pgm`` + ``map.yaml`` (map_server trinary), ``trajectory.tum``, ``scans.csv``,
         and ``map.png`` (with ``preview``); plus ``slam.json`` (the run summary). Atomic writes."""
-        from slam_ann.io.map_server import save_map_png, write_map
-        from slam_ann.io.tum import write_tum
+        from slam_ann.rbpf.output import save_trials
 
-        out = Path(out_dir)
-        written: list[Path] = []
-        targets = [(0, out)]
-        if self.trials > 1:
-            targets += [(k, out / f"trial_{k}") for k in range(self.trials)]
-        for k, folder in targets:
-            folder.mkdir(parents=True, exist_ok=True)
-            trinary = self.trinary_map(k)
-            written.append(write_map(trinary, folder / "map.yaml", mode="trinary"))
-            written.append(write_tum(folder / "trajectory.tum", self.trajectories[k]))
-            written.append(write_text_atomic(folder / "scans.csv", self.scan_log_csv(k)))
-            if preview:
-                written.append(save_map_png(trinary, folder / "map.png", self.trajectories[k]))
-        written.append(
-            write_text_atomic(out / "slam.json", json.dumps(self.summary(), indent=2) + "\n")
-        )
-        return written
+        return save_trials(self, out_dir, preview).written

@@ -88,7 +88,11 @@ def test_wheel_console_scripts_point_into_the_wheel(wheel):
     (eps,) = [n for n in wheel.namelist() if n.endswith(".dist-info/entry_points.txt")]
     shipped = set(wheel.namelist())
     scripts = [line.split("=", 1) for line in wheel.read(eps).decode().splitlines() if "=" in line]
-    assert len(scripts) == 11
+    import tomllib
+    from pathlib import Path
+
+    declared = tomllib.loads((Path(__file__).parents[2] / "pyproject.toml").read_text())
+    assert {k.strip() for k, _ in scripts} == set(declared["project"]["scripts"])
     for script, target in scripts:
         module = target.strip().split(":")[0]
         path = module.replace(".", "/")
