@@ -1,6 +1,6 @@
 """Benchmark the robot-side corrector and the bag corrector; prints one JSON object.
 
-- Median latency of ``RangeCorrector.correct`` (onnxruntime, one thread, I/O binding) for one
+- Median latency of ``OnnxRangeCorrector.correct`` (onnxruntime, one thread, I/O binding) for one
   360-beam scan and for one reading; the same for the torch module (eager, ``torch.no_grad``,
   one thread) and for a plain ``InferenceSession.run`` on the same graph (default session
   options and ours). Target: one scan under 20 us median with onnxruntime on one thread.
@@ -33,7 +33,7 @@ from slam_ann.geometry import wrap_angle
 from slam_ann.io.bag_rewrite import correct_bag
 from slam_ann.io.log import LaserInfo, ScanLog
 from slam_ann.io.rosbag import write_bag
-from slam_ann.runtime import RangeCorrector
+from slam_ann.runtime import OnnxRangeCorrector
 from slam_ann.sensor.corrector import CorrectorInfo, load_corrector
 from slam_ann.sensor.corrector import RangeCorrector as TorchCorrector
 from slam_ann_export.onnx_export import export_corrector
@@ -131,7 +131,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         exported = export_corrector(model, tmp / "model.onnx", fold=a.fold, sidecar=False)
-        rc = RangeCorrector.from_onnx(exported.path, threads=a.threads)
+        rc = OnnxRangeCorrector.from_onnx(exported.path, threads=a.threads)
         plain = ort.InferenceSession(str(exported.path), providers=["CPUExecutionProvider"])
         ours = rc._session
         feed, feed1 = {"ranges": r[:, None]}, {"ranges": one[:, None]}

@@ -17,7 +17,7 @@ chunks are flushed).
 
 NaN / inf readings (ROS REP 117: +inf no return, -inf too close, NaN erroneous) are kept as
 they were by default (``nonfinite="keep"``): a ROS consumer reads their meaning;
-``nonfinite="invalid"`` writes what ``RangeCorrector.correct`` returns for them (0.0).
+``nonfinite="invalid"`` writes what ``OnnxRangeCorrector.correct`` returns for them (0.0).
 """
 
 from __future__ import annotations
@@ -54,47 +54,8 @@ class BagWriteError(SlamAnnError, OSError):
     """Writing the output bag failed (disk full, permissions, a rosbags writer error)."""
 
 
-@dataclass(frozen=True)
-class CorrectBagConfig:
-    """``slam-ann-correct-bag input=<bag> output=<bag> model=<model.onnx>`` (``configs/
-    correct_bag.yaml``).
-
-    ``input``: a ROS 1 ``.bag`` or a ROS 2 bag (folder, ``.db3``, ``.mcap``); ``output``: a
-    ``.bag`` for ROS 1, a bag folder for ROS 2; ``model``: an exported ``.onnx`` corrector.
-    ``scan_topic``: the LaserScan topic to correct; ``keep_raw``: also keep the original scans
-    on ``raw_topic``; ``overwrite``: replace an existing ``output`` (refused otherwise);
-    ``nonfinite``: ``keep`` | ``invalid`` (see the module docstring); ``threads``: onnxruntime
-    intra-op threads; ``providers``: ``cpu`` | ``cuda`` | ``auto``; ``progress``: a progress bar
-    on stderr.
-    """
-
-    input: str = "???"
-    output: str = "???"
-    model: str = "???"
-    scan_topic: str = "/scan"
-    keep_raw: bool = False
-    raw_topic: str = "/scan_raw"
-    overwrite: bool = False
-    nonfinite: str = "keep"
-    threads: int = 1
-    providers: str = "cpu"
-    progress: bool = True
-
-    def __post_init__(self) -> None:
-        if self.nonfinite not in NONFINITE_POLICIES:
-            raise ConfigError(
-                f"nonfinite must be one of {list(NONFINITE_POLICIES)}, got {self.nonfinite!r}"
-            )
-        if self.threads < 1:
-            raise ConfigError(f"threads must be >= 1, got {self.threads}")
-        if self.providers not in ("cpu", "cuda", "auto"):
-            raise ConfigError(f"providers must be cpu, cuda or auto, got {self.providers!r}")
-        if self.keep_raw and self.raw_topic == self.scan_topic:
-            raise ConfigError(f"raw_topic must differ from scan_topic ({self.scan_topic})")
-
-
 class ScanCorrector(Protocol):
-    """What ``correct_bag`` needs: ``slam_ann.runtime.RangeCorrector`` is one."""
+    """What ``correct_bag`` needs: ``slam_ann.runtime.OnnxRangeCorrector`` is one."""
 
     def correct(
         self,

@@ -814,7 +814,7 @@ def _bag_case(id_: str, make, *names: str) -> Case:
     # make(i, w) -> (input, output, model); the line must name ``names``.
     def build(i: Inputs, w: Path):
         src, dst, model = make(i, w)
-        return [f"input={src}", f"output={dst}", f"model={model}", "progress=false"], names
+        return [f"input={src}", f"output={dst}", f"corrector={model}", "progress=false"], names
 
     return Case(id_, "correct-bag", build)
 
@@ -868,7 +868,7 @@ CASES += [
         "correct-bag-bad-nonfinite",
         "correct-bag",
         lambda i, w: (
-            [f"input={i.ros2}", f"output={w / 'o'}", f"model={i.onnx}", "nonfinite=drop"],
+            [f"input={i.ros2}", f"output={w / 'o'}", f"corrector={i.onnx}", "nonfinite=drop"],
             ("nonfinite", "drop"),
         ),
     ),
@@ -1051,7 +1051,7 @@ def _script(i: Inputs, w: Path, which: str) -> tuple[list[str], tuple[str, ...]]
         return ["slam-ann-export", f"checkpoint={i.ckpt}", f"out={target}"], ("out",)
     bag = _edit_scans(i, "sub_junk", lambda k, m: b"\x00\x01")
     return (
-        ["slam-ann-correct-bag", f"input={bag}", f"output={w / 'o'}", f"model={i.onnx}"],
+        ["slam-ann-correct-bag", f"input={bag}", f"output={w / 'o'}", f"corrector={i.onnx}"],
         ("sub_junk", "cannot decode"),
     )
 

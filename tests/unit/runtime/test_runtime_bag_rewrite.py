@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 import torch
 
+from slam_ann.cli.correct_bag import CorrectBagAppConfig
 from slam_ann.errors import ConfigError, DataError, LogFormatError
 from slam_ann.geometry import wrap_angle
-from slam_ann.io.bag_rewrite import CorrectBagConfig, correct_bag
+from slam_ann.io.bag_rewrite import correct_bag
 from slam_ann.io.log import LaserInfo, ScanLog
 from slam_ann.io.rosbag import (
     CUSTOM_DATA_PREFIX,
@@ -260,11 +261,11 @@ def test_refusals_leave_nothing_behind(tmp_path, corrector):
     for bad in (
         {"nonfinite": "x"},
         {"threads": 0},
-        {"providers": "tpu"},
+        {"device": "tpu"},
         {"keep_raw": True, "raw_topic": "/scan"},
     ):
         with pytest.raises(ConfigError):
-            CorrectBagConfig(input="a", output="b", model="m.onnx", **bad)
+            CorrectBagAppConfig(input="a", output="b", corrector="m.onnx", **bad)
 
 
 def test_progress_is_reported(tmp_path, corrector):
