@@ -150,3 +150,21 @@ def test_launcher_options_compose_into_their_plugin(hydra_configs, app, option):
     with open_dict(cfg):
         del cfg["hydra"]
     to_object(cfg)
+
+
+#: The apps that compute (README: "Every app that computes ... takes device=auto|cpu|cuda[:i]").
+COMPUTING_APPS = {
+    **APPS,
+    "calibrate": ("slam_ann.cli.calibrate", []),
+    "correct_bag": ("slam_ann.cli.correct_bag", ["input=a.bag", "output=b.bag", "corrector=m"]),
+}
+COMPUTING_APPS.pop("import_calibration")
+
+
+@pytest.mark.parametrize("app", sorted(COMPUTING_APPS))
+def test_every_computing_app_takes_device(hydra_configs, app):
+    module, required = COMPUTING_APPS[app]
+    importlib.import_module(module)
+    for value in ("auto", "cpu", "cuda:1"):
+        cfg = compose(config_name=app, overrides=[*required, f"device={value}"])
+        assert cfg.device == value
