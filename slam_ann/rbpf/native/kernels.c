@@ -453,6 +453,18 @@ typedef struct {
     size_t rec_cap;
 } Work;
 
+/* A robot-frame sample pt seen from rotation r / shift s: its continuous cell coordinates (u, v),
+ * its cell's low corner (fx, fy), clamped to keep `border` cells free, and the cell's index. */
+static inline int64_t sample_cell(const Geometry *g, const float *r, const float *s,
+                                  const float *pt, int border, float *u, float *v, float *fx,
+                                  float *fy) {
+    *u = pt[0] * r[0] + pt[1] * r[2] + s[0];
+    *v = pt[0] * r[1] + pt[1] * r[3] + s[1];
+    *fx = floor_clamped(*u, (float)border, (float)(g->width - 1 - border));
+    *fy = floor_clamped(*v, (float)border, (float)(g->height - 1 - border));
+    return flat(g, (int64_t)*fx, (int64_t)*fy);
+}
+
 /* count: scan. Visits once per touched cell, then one hit per endpoint cell; returns the cells
  * whose match-field neighbourhood changed in w->dirty (count in *nd), touched cells in *n. */
 static void count_scan(Pool *pool, int32_t *tab, TileCache *tc, const MapView *view,
@@ -463,11 +475,8 @@ static void count_scan(Pool *pool, int32_t *tab, TileCache *tc, const MapView *v
     /* Visit pass: every crossed or endpoint cell gains one visit, once. */
     for (int64_t j = 0; j < F + E; j++) {
         const float *pt = j < F ? free_pts + 2 * j : hit_pts + 2 * (j - F);
-        float u = pt[0] * r[0] + pt[1] * r[2] + s[0];
-        float v = pt[0] * r[1] + pt[1] * r[3] + s[1];
-        float fx = floor_clamped(u, (float)border, (float)(g->width - 1 - border));
-        float fy = floor_clamped(v, (float)border, (float)(g->height - 1 - border));
-        int64_t c = flat(g, (int64_t)fx, (int64_t)fy);
+        float u, v, fx, fy;
+        int64_t c = sample_cell(g, r, s, pt, border, &u, &v, &fx, &fy);
         if (j >= F) { /* this scan's hits: cell and sub-cell position */
             Hit *hp = w->hits + (j - F);
             hp->cell = c;
@@ -552,11 +561,8 @@ static void count_beam(Pool *pool, int32_t *tab, TileCache *tc, const Geometry *
     int64_t n = 0, nd = 0, prev = -1;
     for (int64_t j = 0; j < F + E; j++) {
         const float *pt = j < F ? free_pts + 2 * j : hit_pts + 2 * (j - F);
-        float u = pt[0] * r[0] + pt[1] * r[2] + s[0];
-        float v = pt[0] * r[1] + pt[1] * r[3] + s[1];
-        float fx = floor_clamped(u, (float)border, (float)(g->width - 1 - border));
-        float fy = floor_clamped(v, (float)border, (float)(g->height - 1 - border));
-        int64_t c = flat(g, (int64_t)fx, (int64_t)fy);
+        float u, v, fx, fy;
+        int64_t c = sample_cell(g, r, s, pt, border, &u, &v, &fx, &fy);
         if (j < F) {
             int repeat = j > 0 && c == prev && free_beams[j] == free_beams[j - 1];
             prev = c;
