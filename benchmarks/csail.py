@@ -3,6 +3,7 @@
     python benchmarks/csail.py                                  # seeds 0-4 and K=10, 2 threads
     python benchmarks/csail.py --log ../shared/datasets/mit-csail.clf.gz --seeds 0 1 --no-batch
     python benchmarks/csail.py --threads 1 --device cuda
+    python benchmarks/csail.py --time-offset 0.0 --no-batch      # like for like with GMapping
 
 Every run is a fresh Python process (``--child``), so its CPU time is the whole process's user +
 sys (interpreter start, imports, reading the log, SLAM, writing nothing) and its peak RSS is the
@@ -167,9 +168,10 @@ def main() -> None:
     ap.add_argument("--backend", default="auto")
     ap.add_argument(
         "--time-offset",
-        type=float,
-        default=-0.1,
-        help="odometry lag (s); -0.1 undoes the CSAIL log's (input_opts=mit_csail)",
+        type=lambda v: v if v == "auto" else float(v),
+        default="auto",
+        help="odometry lag (s), or auto (the default for CARMEN logs: estimated from the log, "
+        "-0.127 s here); 0.0 is as GMapping ran; -0.1 is input_opts=mit_csail",
     )
     ap.add_argument("--save-map", default=None, help="folder for the first seed's map and path")
     ap.add_argument(
