@@ -76,6 +76,8 @@ CASES = [
     for app in APPS
     for key, group in groups_of(app)
     for option in group_options(group)
+    # an experiment option is composed with the app it is written for (its header says which)
+    if not (key.startswith("experiment") and EXPERIMENT_APPS.get(option, app) != app)
 ]
 
 
@@ -119,8 +121,6 @@ def test_each_app_composes_with_its_defaults(hydra_configs, app):
 @pytest.mark.parametrize(("app", "key", "option"), CASES)
 def test_every_group_option_composes(hydra_configs, app, key, option):
     _, required = APPS[app]
-    if key.startswith("experiment") and EXPERIMENT_APPS.get(option, app) != app:
-        pytest.skip(f"experiment {option} is written for slam-ann-{EXPERIMENT_APPS[option]}")
     if option == "tune_gmapping" and not _has_plugin("hydra_plugins.hydra_optuna_sweeper"):
         pytest.skip("tune_gmapping needs the Optuna sweeper (pip install 'slam-ann[tune]')")
     cfg = compose(config_name=app, overrides=[*required, f"{key}={option}"])

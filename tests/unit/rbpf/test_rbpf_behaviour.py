@@ -54,7 +54,7 @@ def test_scan_matching_recovers_a_known_offset(count, target):
     truth = run.gt_trajectory.poses[frame]
     scan = prepare_scan(log.ranges[frame], log.angles, log.laser, cfg)
     grid = GridSpec(truth[0] - 5.0, truth[1] - 5.0, cfg.delta, 200, 200)
-    true_pose = torch.tensor([truth], dtype=torch.float64)
+    true_pose = torch.as_tensor(np.asarray(truth, dtype=np.float64)[None, :])
     offset = torch.tensor([[0.03, -0.02, math.radians(1.0)]], dtype=torch.float64)
     med = float(np.median(np.hypot(*scan.match_points.numpy().T)))
     for kern in kernel_pairs(cfg):
