@@ -24,12 +24,13 @@ gt_mode: auto
 gt_resolution: ${slam.delta}   # m, the grid of a world's truth: the SLAM map's cell size
 gt_margin: 0.5         # m around a world's obstacles (as the shipped Turtlebot3 maps)
 corrector: null        # model.onnx (or a training .ckpt); null: only without_corrector
+correctors: []         # more named correctors, e.g. [wall:a.onnx,self:b.onnx]: conditions with_wall, with_self
 trials: 10             # K per condition, one RBPF batch each (the paper ran 10)
 seed: 0                # trial k uses seed + k, in both conditions (paired)
 out: outputs/evaluate/${now:%Y-%m-%d_%H-%M-%S}
 alignment: auto        # auto | poses | identity | automatic
 objective: mapscore    # mapscore | free | occupied | f1 | ate: what the task returns
-objective_condition: null   # null: with_corrector when a corrector is given, else without
+objective_condition: null   # any condition; null: with_corrector (or the first named) when given, else without
 device: auto           # auto | cpu | cuda
 backend: auto          # auto | native | torch | compile
 threads: null          # torch threads; null: torch's default (1 per job under joblib/ray/submitit)

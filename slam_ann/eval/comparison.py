@@ -19,6 +19,7 @@ what a Hydra sweeper tunes against.
 from __future__ import annotations
 
 import math
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +34,7 @@ from slam_ann.rbpf.config import GMappingConfig
 from slam_ann.typed_config import require_choice
 
 WITHOUT, WITH = "without_corrector", "with_corrector"
+CORRECTOR_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")  # correctors=[<name>:<file>]: with_<name>
 GT_MODES = ("auto", "observed", "observed_processed", "raster", "map")
 ALIGNMENTS = ("auto", "poses", "identity", "automatic")
 OBJECTIVES = ("mapscore", "free", "occupied", "f1", "ate")
@@ -52,13 +54,17 @@ class EvaluateAppConfig:
     ``slam_ann.rbpf.gate.processed_frames``), ``raster`` (the world's full raster) or ``map``
     (read the YAML as the truth); ``gt_resolution`` / ``gt_margin`` (m): the grid of a
     world's truth. ``corrector``: ``.onnx`` or ``.ckpt`` applied to every beam for the
-    ``with_corrector`` condition (null: only ``without_corrector``). ``trials``: K per condition,
-    seeds ``seed .. seed+K-1`` in both. ``alignment``: estimate -> truth frame; ``auto``
+    ``with_corrector`` condition (null: only ``without_corrector``); ``correctors``: more named
+    correctors as ``name:path`` entries, one condition each, named ``with_<name>``
+    (``correctors=[wall:a.onnx,self:b.onnx]``: a three-way comparison in one report).
+    ``trials``: K per condition, seeds ``seed .. seed+K-1`` in each. ``alignment``: estimate ->
+    truth frame; ``auto``
     (``poses`` when the log has ground-truth poses, else ``automatic``), ``poses`` (exact from the
     first odometry and true pose), ``identity`` or ``automatic`` (map search). ``objective``: what
     the app returns (``mapscore`` overall / ``free`` / ``occupied`` mean MapScore, ``f1``, ``ate``
-    mean RMSE in m) for ``objective_condition`` (null: ``with_corrector`` if a corrector is given,
-    else ``without_corrector``). ``device`` / ``backend`` / ``threads``: as ``slam-ann-slam``
+    mean RMSE in m) for ``objective_condition`` (any condition's name; null: ``with_corrector`` if
+    a corrector is given, else the first named one, else ``without_corrector``). ``device`` /
+    ``backend`` / ``threads``: as ``slam-ann-slam``
     (threads null: torch's default; 1 per job under a parallel launcher). ``previews``: a
     ``map.png`` per trial; ``tensorboard``: TensorBoard scalars of the scores.
     """
@@ -69,6 +75,7 @@ class EvaluateAppConfig:
     gt_resolution: float = 0.05
     gt_margin: float = 0.5
     corrector: str | None = None
+    correctors: list[str] = field(default_factory=list)
     trials: int = 10
     seed: int = 0
     out: str = "outputs/evaluate/${now:%Y-%m-%d_%H-%M-%S}"
@@ -91,13 +98,15 @@ class EvaluateAppConfig:
         require_choice("gt_mode", self.gt_mode, GT_MODES)
         require_choice("alignment", self.alignment, ALIGNMENTS)
         require_choice("objective", self.objective, OBJECTIVES)
-        if self.objective_condition not in (None, WITHOUT, WITH):
+        self.named_correctors()  # raises on a malformed entry
+        names = self.condition_names()
+        if self.objective_condition is not None and self.objective_condition not in names:
             raise ConfigError(
-                f"objective_condition must be null, {WITHOUT} or {WITH}, got "
+                f"objective_condition must be null or one of {names}, got "
                 f"{self.objective_condition!r}"
-            )
-        if self.objective_condition == WITH and not self.corrector:
-            raise ConfigError(f"objective_condition={WITH} needs corrector=<model.onnx>")
+                + (f" ({WITH} needs corrector=<model.onnx>)" if self.objective_condition == WITH
+                   else "")
+            )  # fmt: skip
         if not (self.gt_resolution > 0 and self.gt_margin >= 0):
             raise ConfigError(
                 f"gt_resolution must be > 0 and gt_margin >= 0, got {self.gt_resolution} / "
@@ -105,6 +114,39 @@ class EvaluateAppConfig:
             )
         if self.threads is not None and self.threads < 1:
             raise ConfigError(f"threads must be >= 1 or null, got {self.threads}")
+
+    def named_correctors(self) -> dict[str, str]:
+        """``correctors`` as name -> model file; raises ``ConfigError`` naming a bad entry."""
+        out: dict[str, str] = {}
+        for entry in self.correctors:
+            name, sep, path = str(entry).partition(":")
+            if not sep or not CORRECTOR_NAME.fullmatch(name) or not path or name in out:
+                raise ConfigError(
+                    "correctors: each entry is name:model.onnx with a unique name of letters, "
+                    f"digits and _ (starting with a letter), got {entry!r}"
+                )
+            if name == "corrector":
+                raise ConfigError("correctors: the name 'corrector' is corrector=<model>'s")
+            out[name] = path
+        return out
+
+    def condition_models(self) -> dict[str, str | None]:
+        """Condition name -> corrector file (None: the raw scans), in report order."""
+        out: dict[str, str | None] = {WITHOUT: None}
+        if self.corrector:
+            out[WITH] = self.corrector
+        for name, path in self.named_correctors().items():
+            out[f"with_{name}"] = path
+        return out
+
+    def condition_names(self) -> list[str]:
+        """The conditions this configuration evaluates (``condition_models``' keys)."""
+        return list(self.condition_models())
+
+    def default_condition(self) -> str:
+        """``objective_condition``, else the first corrected condition, else the raw one."""
+        names = self.condition_names()
+        return self.objective_condition or (names[1] if len(names) > 1 else WITHOUT)
 
 
 def odometry_to_truth(scan_log) -> tuple[float, float, float]:
@@ -200,10 +242,11 @@ def run_evaluate(
     align_kwargs, align_mode = alignment_kwargs(cfg, base)
     reference = None if base.gt_poses is None else Trajectory(base.stamps, base.gt_poses)
 
-    logs = {WITHOUT: base}
-    if cfg.corrector:
-        t0 = time.perf_counter()
-        logs[WITH] = correct_log(base, cfg.corrector)
+    logs = {}
+    t0 = time.perf_counter()
+    for name, model in cfg.condition_models().items():
+        logs[name] = base if model is None else correct_log(base, model)
+    if len(logs) > 1:
         timings["correct"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     truth = write_truth(truth, out / GT_MAP, cfg.eval)
@@ -246,12 +289,13 @@ def run_evaluate(
             "backend": rbpf.backend,
         }
 
-    condition = cfg.objective_condition or (WITH if cfg.corrector else WITHOUT)
+    condition = cfg.default_condition()
     metadata = {
         "input": str(cfg.input) if scan_log is None else scan_log.source,
         "ground truth": f"{gt_info['mode']}: {gt_info['source']}"
         + (f" ({gt_info['scans']} scans)" if "scans" in gt_info else ""),
         "corrector": cfg.corrector or "none",
+        **({"correctors": ", ".join(cfg.correctors)} if cfg.correctors else {}),
         "trials per condition": cfg.trials,
         "seeds": f"{cfg.seed}..{cfg.seed + cfg.trials - 1} (paired across conditions)",
         "particles": cfg.slam.particles,

@@ -265,3 +265,26 @@ def test_missing_ground_truth_is_a_one_line_error(bag, tmp_path):
     r = _cli(f"input={bag}", f"out={tmp_path / 'e'}")
     assert r.returncode == 1
     assert r.stderr.strip().splitlines()[-1].startswith("error: gt is required")
+
+
+def test_named_correctors_make_one_report(bag, corrector, tmp_path):
+    # corrector= plus correctors=[twin:<the same model>]: three conditions in one report, the
+    # twin's trials equal with_corrector's (same model, same paired seeds), and the objective can
+    # name the twin.
+    out = tmp_path / "three"
+    r = _cli(f"input={bag}", "gt=turtlebot3_world", f"corrector={corrector}",
+             f"correctors=[twin:{corrector}]", "objective_condition=with_twin", "trials=1",
+             f"out={out}", *TINY)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    data = json.loads((out / "report.json").read_text())
+    assert list(data["conditions"]) == [*CONDITIONS, "with_twin"]
+    a, b = data["conditions"]["with_corrector"], data["conditions"]["with_twin"]
+    assert a["trials"][0]["mapscore"] == b["trials"][0]["mapscore"]
+    assert (out / "with_twin" / "trial_0" / "map.yaml").is_file()
+    summary = json.loads((out / "evaluate.json").read_text())
+    assert summary["objective"]["condition"] == "with_twin"
+    assert "| with_twin | 1 |" in r.stdout
+    bad = _cli(f"input={bag}", "gt=turtlebot3_world", "correctors=[9lives:x.onnx]", f"out={out}2")
+    assert bad.returncode != 0 and "correctors" in bad.stderr.strip().splitlines()[-1]
+    # nothing beyond Hydra's own files (written before the task runs)
+    assert sorted(p.name for p in (tmp_path / "three2").iterdir()) == [".hydra", "evaluate.log"]
