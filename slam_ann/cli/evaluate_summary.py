@@ -4,7 +4,8 @@ Finds each ``report.json`` below the folder (the jobs of a ``slam-ann-evaluate -
 any set of evaluation folders), and each job that left ``failed.json``, and writes into the folder:
 
 - ``summary.md``: one row per job and condition: trials, mean ± std MapScore overall / free /
-  occupied, loop closures k/K, ATE RMSE, occupied F1 and the job's objective; failed jobs after it;
+  occupied, the ground-truth mode and the mean coverage next to them (MapScore depends on both),
+  loop closures k/K, ATE RMSE, occupied F1 and the job's objective; failed jobs after it;
 - ``summary.csv`` (the same numbers, means and stds in their own columns) and ``summary.json``.
 
 It runs by itself at the end of a multirun (``EvaluateSummaryCallback`` in
@@ -34,7 +35,7 @@ COLUMNS = (
     "job", "input", "condition", "trials",
     "mapscore_overall_mean", "mapscore_overall_std",
     "mapscore_free_mean", "mapscore_free_std",
-    "mapscore_occupied_mean", "mapscore_occupied_std",
+    "mapscore_occupied_mean", "mapscore_occupied_std", "gt_mode", "coverage_overall_mean",
     "loop_closed", "loop_total", "ate_rmse_mean", "ate_rmse_std",
     "occupied_f1_mean", "objective", "status", "error",
 )  # fmt: skip
@@ -63,6 +64,8 @@ def _report_rows(data: dict, base: dict[str, Any], ev: Any) -> list[dict[str, An
         for m in METRICS:
             s = c["mapscore"][m]
             row[f"mapscore_{m}_mean"], row[f"mapscore_{m}_std"] = s["mean"], s["std"]
+        row["gt_mode"] = (data.get("ground_truth") or {}).get("mode")
+        row["coverage_overall_mean"] = ((c.get("coverage") or {}).get("overall") or {}).get("mean")
         lc = c.get("loop_closures") or {}
         row["loop_closed"], row["loop_total"] = lc.get("closed"), lc.get("total")
         ate = c.get("ate_rmse") or {}
@@ -122,8 +125,8 @@ def render_markdown(rows: list[dict[str, Any]], decimals: int = 4) -> str:
     """The summary table (and the failed jobs) as Markdown."""
     out = [
         "| job | condition | trials | MapScore overall | MapScore free | MapScore occupied "
-        "| loop closures | ATE RMSE (m) | occupied F1 | objective |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| ground truth | coverage | loop closures | ATE RMSE (m) | occupied F1 | objective |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         if r["status"] != "finished":
@@ -132,6 +135,7 @@ def render_markdown(rows: list[dict[str, Any]], decimals: int = 4) -> str:
         cells = [
             r["job"], r["condition"], str(r["trials"]),
             *(_pm(r[f"mapscore_{m}_mean"], r[f"mapscore_{m}_std"], decimals) for m in METRICS),
+            r["gt_mode"] or "n/a", _num(r["coverage_overall_mean"], 3) or "n/a",
             loops, _pm(r["ate_rmse_mean"], r["ate_rmse_std"], decimals),
             _num(r["occupied_f1_mean"], decimals) or "n/a", _num(r["objective"], decimals),
         ]  # fmt: skip

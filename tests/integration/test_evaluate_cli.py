@@ -255,6 +255,12 @@ def test_multirun_over_inputs_with_a_failing_job_and_the_summary(bag, tmp_path):
         mean = rep.conditions["without_corrector"].mapscore_stats()["overall"]["mean"]
         assert row["mapscore_overall_mean"] == pytest.approx(mean, abs=1e-12)
         assert row["objective"] == pytest.approx(mean, abs=1e-12)
+        # the ground-truth mode and the coverage stand next to every MapScore
+        assert row["gt_mode"] == rep.ground_truth["mode"]
+        cov = json.loads((out / row["job"] / "report.json").read_text())
+        want = cov["conditions"]["without_corrector"]["coverage"]["overall"]["mean"]
+        assert row["coverage_overall_mean"] == pytest.approx(want, abs=1e-12) and 0 < want <= 1
+    assert "| ground truth | coverage |" in md
     (out / "summary.md").unlink()
     assert summary_main([str(out)]) == 0
     assert (out / "summary.md").read_text() == md
