@@ -212,14 +212,10 @@ def _count_scan(maps: TileMaps, free_idx, hit_idx, q, fullness: float) -> torch.
 def _count_beams(maps: TileMaps, free_idx, free_beams, hit_idx, q, fullness: float):
     """``count: beam`` (GMapping): ``free_idx (P, F)`` logical cells of the free samples,
     ``free_beams (F,)`` their beams; a beam's consecutive samples in one cell are one crossing."""
-    P, F = free_idx.shape
-    if F:
-        beam = free_beams.to(free_idx.device)
-        repeat = torch.zeros_like(free_idx, dtype=torch.bool)
-        repeat[:, 1:] = (free_idx[:, 1:] == free_idx[:, :-1]) & (beam[1:] == beam[:-1])[None, :]
-        crossed = free_idx[~repeat]
-    else:
-        crossed = free_idx.reshape(-1)
+    beam = free_beams.to(free_idx.device)
+    repeat = torch.zeros_like(free_idx, dtype=torch.bool)
+    repeat[:, 1:] = (free_idx[:, 1:] == free_idx[:, :-1]) & (beam[1:] == beam[:-1])[None, :]
+    crossed = free_idx[~repeat]
     every = torch.cat([crossed, hit_idx])
     cells, inv = torch.unique(every, return_inverse=True)
     U = cells.shape[0]

@@ -13,6 +13,7 @@ import torch
 from conftest import simulated
 
 from slam_ann.geometry import wrap_angle
+from slam_ann.grid.cells import field_table
 from slam_ann.grid.pool import TileMaps
 from slam_ann.grid.spec import GridSpec
 from slam_ann.rbpf import filter as filter_module
@@ -30,8 +31,6 @@ def small_cfg(**kw) -> GMappingConfig:
 
 
 def kernel_pairs(cfg: GMappingConfig):
-    from slam_ann.grid.cells import field_table
-
     table = field_table(cfg.kernel_size, cfg.delta, cfg.sigma, cfg.lsigma)
     out = [Kernels(cfg, table, torch.device("cpu"), False)]
     lib = native.load()
