@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -70,9 +71,25 @@ def sidecar_path(path: str | Path) -> Path:
     return Path(path).with_suffix(".json")
 
 
-def write_calibration_table(table: CalibrationTable, path: str | Path) -> Path:
-    """Write ``table`` as CSV or Parquet (by suffix) plus its JSON sidecar, atomically."""
+def write_calibration_table(
+    table: CalibrationTable,
+    path: str | Path,
+    extra: Mapping[str, np.ndarray] | None = None,
+) -> Path:
+    """Write ``table`` as CSV or Parquet (by suffix) plus its JSON sidecar, atomically.
+
+    ``extra``: more numeric columns ``{name: (M,)}`` after ``COLUMNS`` (e.g. a self-calibration's
+    incidence angle); ``read_calibration_table`` reads tables by column name and skips them.
+    """
     path = Path(path)
+    extra = {k: np.asarray(v, dtype=np.float64) for k, v in (extra or {}).items()}
+    for name, col in extra.items():
+        if name in COLUMNS or col.shape != (len(table),):
+            raise ShapeError(
+                f"{path}: extra column {name!r} must be a new name with {len(table)} rows, "
+                f"got shape {col.shape}"
+            )
+    columns = [*COLUMNS, *extra]
     if path.suffix == ".parquet":
         pa, pq = _pyarrow()
         data = pa.table(
@@ -82,6 +99,7 @@ def write_calibration_table(table: CalibrationTable, path: str | Path) -> Path:
                 "beam_angle": table.beam_angle,
                 "profile": [table.profile] * len(table),
                 "unit": np.full(len(table), table.unit, dtype=np.int64),
+                **extra,
             }
         )
         with atomic_path(path) as tmp:
@@ -89,12 +107,19 @@ def write_calibration_table(table: CalibrationTable, path: str | Path) -> Path:
     else:
         with atomic_path(path) as tmp:
             with open(tmp, "w", newline="") as f:
-                f.write(",".join(COLUMNS) + "\n")
-                tail = f",{table.profile},{table.unit}\n"
+                f.write(",".join(columns) + "\n")
+                tail = f",{table.profile},{table.unit}"
                 rows = np.stack([table.true_distance, table.reading, table.beam_angle], axis=1)
-                f.writelines(f"{d:.6f},{r:.6f},{a:.6f}{tail}" for d, r, a in rows)
+                if not extra:
+                    f.writelines(f"{d:.6f},{r:.6f},{a:.6f}{tail}\n" for d, r, a in rows)
+                else:
+                    more = np.stack(list(extra.values()), axis=1)
+                    f.writelines(
+                        f"{d:.6f},{r:.6f},{a:.6f}{tail},{','.join(f'{v:.6g}' for v in m)}\n"
+                        for (d, r, a), m in zip(rows, more, strict=True)
+                    )
     meta = {
-        "columns": list(COLUMNS),
+        "columns": columns,
         "rows": len(table),
         "profile": table.profile,
         "unit": table.unit,
