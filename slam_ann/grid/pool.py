@@ -263,16 +263,28 @@ class TileMaps:
     def recount(self) -> None:
         """Rebuild reference counts from the tables and the free stack from rows nobody holds."""
         nf = self.next_fresh
-        ones = torch.ones(self.table.numel(), dtype=torch.int32, device=self.device)
-        counts = torch.zeros(self.capacity + 1, dtype=torch.int32, device=self.device)
-        counts.scatter_add_(0, self.table.view(-1).to(torch.int64) + 1, ones)
-        self.refcount[:nf] = counts[1 : nf + 1]
+        # bincount over rows ever used (entry + 1, so NEVER_WRITTEN lands in bin 0): no
+        # table-sized or pool-sized temporaries beyond the int64 entries themselves.
+        counts = torch.bincount(self.table.view(-1).to(torch.int64) + 1, minlength=nf + 1)
+        self.refcount[:nf] = counts[1 : nf + 1].to(torch.int32)
         unused = torch.nonzero(counts[1 : nf + 1] == 0).flatten()
         self.header[FREE_COUNT] = 0
         self._release(unused)
         self._note_peak()
         if self.free_count > max(TRIM_MIN_ROWS, TRIM_FREE_SHARE * nf):
             self.trim()
+
+    def retain(self, keep: torch.Tensor) -> None:
+        """Keep only the maps ``keep (R,)`` (int64 map indices): every other map becomes empty
+        (its table entries NEVER_WRITTEN), the rows no kept map holds go to the free stack, and
+        their pages back to the OS. For the end of a run, when only the best particle of each
+        trial is read: its maps are then built next to K maps' tiles, not next to the K * N
+        maps' pool (MIT CSAIL, K = 10: 63k live tiles, 248 MiB, down to the best maps')."""
+        drop = torch.ones(self.maps, dtype=torch.bool, device=self.device)
+        drop[keep.to(self.device)] = False
+        self.table[drop] = NEVER_WRITTEN
+        self.recount()
+        self.trim()
 
     def trim(self) -> int:
         """Give the pages of the rows on the free stack back to the OS (CPU pool only; they read
@@ -284,8 +296,13 @@ class TileMaps:
         rows = np.sort(self.free[:fc].numpy().astype(np.int64))
         # contiguous runs of rows: one madvise call each
         breaks = np.nonzero(np.diff(rows) != 1)[0] + 1
+        page = mmap.PAGESIZE
         for run in np.split(rows, breaks):
-            buf.madvise(mmap.MADV_DONTNEED, int(run[0]) * TILE_BYTES, len(run) * TILE_BYTES)
+            # madvise takes whole pages: only the pages a run of free rows covers entirely
+            start = -(-int(run[0]) * TILE_BYTES // page) * page
+            end = (int(run[-1]) + 1) * TILE_BYTES // page * page
+            if end > start:
+                buf.madvise(mmap.MADV_DONTNEED, start, end - start)
         return fc
 
     def regrid(self, grid: GridSpec, left: int, bottom: int) -> None:

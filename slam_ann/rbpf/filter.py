@@ -112,6 +112,7 @@ class RBPF:
         self._linear = 0.0
         self._angular = 0.0
         self._count = 0
+        self._finished = False  # run() ended: only the best particles' maps are left
 
     # ------------------------------------------------------------------ timing
     @contextmanager
@@ -141,6 +142,10 @@ class RBPF:
     ) -> ScanRecord | None:
         """Feed one reading: ``ranges (B,)`` metres, ``odom (3,)`` odometry pose of the robot base
         at ``stamp`` (s). Returns the scan's record when it was processed, else None."""
+        if self._finished:
+            raise SlamAnnError(
+                "the filter finished its run (run() returns the result); build a new one"
+            )
         ranges = np.asarray(ranges)
         if ranges.shape != self.angles.shape:
             raise ShapeError(
@@ -419,16 +424,26 @@ class RBPF:
                 bar.set_postfix(processed=self._count, neff=f"{float(rec.neff.mean()):.1f}")
         if bar is not None:
             bar.close()
-        if self.state is not None:
-            self.state.maps.trim()  # free rows' pages back to the OS before the maps are read
-        return self.result(time.perf_counter() - t0, log.num_scans)
+        return self.result(time.perf_counter() - t0, log.num_scans, finish=True)
 
-    def result(self, wall_time: float = 0.0, readings: int | None = None) -> SlamResult:
-        """Collect the best particle of each trial into a ``SlamResult``."""
+    def result(
+        self, wall_time: float = 0.0, readings: int | None = None, finish: bool = False
+    ) -> SlamResult:
+        """Collect the best particle of each trial into a ``SlamResult``. With ``finish`` (what
+        ``run`` does at the end of the log) every other particle's map is dropped before the
+        maps are read, so the K dense maps are built next to the best maps' tiles only, not
+        next to the whole pool; the filter cannot be stepped after that."""
         if self.state is None:
             raise SlamAnnError("the filter has processed no scan yet")
+        if self._finished:
+            raise SlamAnnError("the filter finished its run: its other particles' maps are gone")
         best = self.best_particles()
+        memory = self.state.maps.stats()  # the run's accounting, before anything is dropped
         trajs = [self.trajectory(k, int(best[k])) for k in range(self.trials)]
+        if finish:
+            rows = torch.arange(self.trials) * self.state.particles + torch.as_tensor(best)
+            self.state.maps.retain(rows)
+            self._finished = True
         maps = [self.occupancy_map(k, int(best[k])) for k in range(self.trials)]
         return SlamResult(
             grid=self.state.grid,
@@ -442,5 +457,5 @@ class RBPF:
             wall_time=wall_time,
             occ_thresh=self.cfg.occ_thresh,
             seeds=[self.seed + k for k in range(self.trials)],
-            memory=self.state.maps.stats(),
+            memory=memory,
         )

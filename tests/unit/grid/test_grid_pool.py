@@ -254,3 +254,25 @@ def test_trimming_free_rows_keeps_every_map_and_their_reuse(kern):
         assert torch.equal(maps.map_tiles(p), ref.map_tiles(p))
     maps.recount()
     assert_invariants(maps)
+
+
+@pytest.mark.parametrize("kern", BACKENDS, ids=IDS)
+def test_retain_keeps_the_chosen_maps_and_frees_every_other_tile(kern):
+    P = 4
+    maps = TileMaps(P, GRID, CPU)
+    integrate(kern, maps, poses_at(P, jitter=0.05), scan(11))
+    maps.gather(torch.tensor([[0, 0, 2, 3]]))  # 0 and 1 share; 2 and 3 own theirs
+    kept = [grid_of(maps, p).clone() for p in (1, 3)]
+    held = set(maps.table[1][maps.table[1] >= 0].tolist()) | set(
+        maps.table[3][maps.table[3] >= 0].tolist()
+    )
+    maps.retain(torch.tensor([1, 3]))
+    assert torch.equal(grid_of(maps, 1), kept[0]) and torch.equal(grid_of(maps, 3), kept[1])
+    for p in (0, 2):  # dropped maps read as empty and hold no tile
+        assert bool((maps.table[p] == NEVER_WRITTEN).all())
+        assert int(grid_of(maps, p).abs().sum()) == 0
+    # Exactly the kept maps' rows stay referenced (map 0's shared rows now have one holder).
+    live = set(torch.nonzero(maps.refcount[: maps.next_fresh] > 0).flatten().tolist())
+    assert live == held
+    assert maps.free_count == maps.next_fresh - len(held)
+    assert_invariants(maps)

@@ -222,3 +222,21 @@ def test_best_particle_and_its_ancestry():
         # Where no resampling happened the slot is its own parent.
         still = ~resampled[:, k]
         assert np.all(parents[still, k] == np.arange(6))
+
+
+def test_run_keeps_only_the_best_maps_and_refuses_more_readings():
+    """``run`` ends the log: it reads each trial's best map after dropping every other particle's
+    tiles (the run's memory accounting is taken before), and a further reading is an error."""
+    from slam_ann.errors import SlamAnnError
+
+    log = simulated("gazebo", 60.0, 0, True).log.select(slice(0, 150))
+    rbpf = RBPF(small_cfg(particles=5, resample_threshold=0.98), log.laser, log.angles, trials=2)
+    result = rbpf.run(log)
+    maps = rbpf.state.maps
+    best = rbpf.best_particles()
+    rows = {int(k * 5 + best[k]) for k in range(2)}
+    for p in range(maps.maps):
+        assert bool((maps.table[p] >= 0).any()) == (p in rows)
+    assert result.memory["live_tiles"] > maps.stats()["live_tiles"]
+    with pytest.raises(SlamAnnError, match="finished its run"):
+        rbpf.step(log.ranges[0], log.odom[0], float(log.stamps[-1]) + 1.0)
