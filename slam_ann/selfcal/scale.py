@@ -1,0 +1,70 @@
+"""The SLAM solution's length scale against odometry: the one reference a range scale lacks.
+
+A range error ``b(d) = s d`` scales every scan about its origin; a map and a path both scaled by
+``1 + s`` explain such scans perfectly, so the map cannot tell it (issue 12: "a pure range scale
+factor trades against an odometry scale error"). Wheel odometry measures length independently:
+the ratio of the SLAM path's length to the odometry's over the same stretches is the scale the
+map carries, ``lambda``, and ``expected / lambda`` is the range in odometry's metres. This trades
+the range scale for the odometry's own scale error (on a Turtlebot3 the wheel radius, ~0.1-1 %),
+which is the better known of the two; ``scale=map`` keeps the map's scale instead.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from slam_ann.errors import DataError, ShapeError
+
+
+@dataclass(frozen=True)
+class PathScale:
+    """``ratio``: SLAM path length / odometry path length over ``stretches`` stretches of
+    ``baseline`` processed scans each (``odometry_m`` metres of odometry in all); ``spread``:
+    the std of the ratio over the run's ``blocks`` consecutive parts, divided by sqrt(blocks)
+    (a standard error)."""
+
+    ratio: float
+    spread: float
+    stretches: int
+    odometry_m: float
+    baseline: int
+    blocks: int
+
+    def to_dict(self) -> dict:
+        """Plain types."""
+        return asdict(self)
+
+
+def path_scale(
+    slam_poses: np.ndarray,
+    odom_poses: np.ndarray,
+    baseline: int = 3,
+    min_step: float = 0.05,
+    blocks: int = 4,
+) -> PathScale:
+    """The scale of ``slam_poses (F, 3)`` against ``odom_poses (F, 3)`` (the same frames, e.g.
+    the processed scans), from the translations between frames ``baseline`` apart where the
+    odometry moved at least ``min_step * baseline`` m (turning in place says nothing about
+    length, and short stretches let scan-matching jitter lengthen the SLAM path). Raises
+    ``DataError`` when no stretch qualifies."""
+    s = np.asarray(slam_poses, dtype=np.float64)
+    o = np.asarray(odom_poses, dtype=np.float64)
+    if s.shape != o.shape or s.ndim != 2 or s.shape[1] != 3:
+        raise ShapeError(f"need slam and odometry poses (F, 3) alike, got {s.shape}, {o.shape}")
+    k = int(baseline)
+    if s.shape[0] <= k:
+        raise DataError(f"path scale: {s.shape[0]} poses, need more than the baseline {k}")
+    ls = np.linalg.norm(s[k:, :2] - s[:-k, :2], axis=1)
+    lo = np.linalg.norm(o[k:, :2] - o[:-k, :2], axis=1)
+    use = lo >= min_step * k
+    if not use.any():
+        raise DataError(
+            f"path scale: the odometry never moved {min_step * k:g} m over {k} processed scans"
+        )
+    ratio = float(ls[use].sum() / lo[use].sum())
+    parts = [p for p in np.array_split(np.flatnonzero(use), blocks) if p.size]
+    per = np.array([ls[p].sum() / lo[p].sum() for p in parts])
+    spread = float(per.std(ddof=1) / np.sqrt(len(per))) if len(per) > 1 else float("nan")
+    return PathScale(ratio, spread, int(use.sum()), float(lo[use].sum()), k, len(parts))
