@@ -33,6 +33,7 @@ pairs:                 # slam_ann/selfcal/pairs.py (PairConfig) says why each te
   tail_k: 3.5          # residual tails: outside median +- k * 1.4826 MAD per range bin
   tail_bin: 0.1        # m
   tail_min_rows: 20
+  tail_floor: 0.001    # m: the robust std is never taken below it
   leave_one_out: true  # the beam's own endpoint is left out of its wall line
   occ_thresh: null     # null: slam.occ_thresh
 train:

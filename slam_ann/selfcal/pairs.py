@@ -62,7 +62,9 @@ class PairConfig:
 
     ``occ_thresh``: a map cell is occupied above this probability (None: the SLAM config's
     ``occ_thresh``, slam_gmapping's 0.25). ``window``: radius in cells of the local line fit.
-    ``tail_min_rows``: a range bin with fewer pairs is judged by the median and MAD of all bins.
+    ``tail_min_rows``: a range bin with fewer pairs is judged by the median and MAD of all bins;
+    ``tail_floor``: the robust std is never taken below it (1 mm: a noiseless bin would cut
+    float rounding).
     ``leave_one_out``: drop the beam's own endpoint from its line fit.
     """
 
@@ -76,6 +78,7 @@ class PairConfig:
     tail_k: float = 3.5
     tail_bin: float = 0.1
     tail_min_rows: int = 20
+    tail_floor: float = 0.001
     leave_one_out: bool = True
     occ_thresh: float | None = None
 
@@ -92,6 +95,8 @@ class PairConfig:
         for key in ("max_flatness", "max_residual", "tail_k", "tail_bin"):
             if not getattr(self, key) > 0:
                 raise ConfigError(f"pairs.{key} must be > 0, got {getattr(self, key)}")
+        if self.tail_floor < 0:
+            raise ConfigError(f"pairs.tail_floor must be >= 0 m, got {self.tail_floor}")
         if self.occ_thresh is not None and not 0 < self.occ_thresh < 1:
             raise ConfigError(f"pairs.occ_thresh must be in (0, 1) or null, got {self.occ_thresh}")
 
@@ -105,7 +110,9 @@ class PairSet:
     (M,)`` the range to the map's wall (m), ``beam_angle (M,)`` rad in the laser frame,
     ``incidence (M,)`` rad between beam and wall normal, ``frame (M,)`` scan index in the log,
     ``beam (M,)`` beam index, ``scans_seen (M,)`` scans with endpoints in the hit cell.
-    ``counts``: beams per outcome, ``REASONS`` order then ``kept``; ``beams`` all beams looked at.
+    ``counts``: beams per outcome, ``REASONS`` order then ``kept``; ``beams`` all beams looked at;
+    ``reason (F, B)`` int8 per beam of the scans looked at: the index in ``REASONS`` of its
+    rejection, ``KEPT`` (-1) for a kept pair.
     """
 
     reading: np.ndarray
@@ -118,6 +125,7 @@ class PairSet:
     scans_seen: np.ndarray
     counts: dict[str, int] = field(default_factory=dict)
     beams: int = 0
+    reason: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.expected.shape[0])
@@ -150,10 +158,16 @@ def beam_laser_poses(
 
 
 def mad_tails(
-    expected: np.ndarray, residual: np.ndarray, bin_width: float, k: float, min_rows: int
+    expected: np.ndarray,
+    residual: np.ndarray,
+    bin_width: float,
+    k: float,
+    min_rows: int,
+    floor: float = 0.0,
 ) -> np.ndarray:
-    """``(M,)`` bool: residuals outside median ± k * 1.4826 MAD of their ``bin_width`` bin of
-    ``expected (M,)`` (bins with fewer than ``min_rows`` use all rows' median and MAD)."""
+    """``(M,)`` bool: residuals outside median ± k * max(1.4826 MAD, floor) of their
+    ``bin_width`` bin of ``expected (M,)`` (bins with fewer than ``min_rows`` use all rows'
+    median and MAD; ``floor`` (m) keeps a near-noiseless bin from cutting rounding errors)."""
     out = np.zeros(expected.shape[0], dtype=bool)
     if not expected.size:
         return out
@@ -166,7 +180,7 @@ def mad_tails(
         if s.sum() >= min_rows:
             med = np.median(residual[s])
             mad = np.median(np.abs(residual[s] - med))
-        out[s] = np.abs(residual[s] - med) > k * MAD_TO_STD * mad
+        out[s] = np.abs(residual[s] - med) > k * max(MAD_TO_STD * mad, floor)
     return out
 
 
@@ -279,7 +293,12 @@ def select_pairs(
     still = reason[idx] == len(REASONS)
     tails = np.zeros(idx.size, dtype=bool)
     tails[still] = mad_tails(
-        expected[still], residual[still], cfg.tail_bin, cfg.tail_k, cfg.tail_min_rows
+        expected[still],
+        residual[still],
+        cfg.tail_bin,
+        cfg.tail_k,
+        cfg.tail_min_rows,
+        cfg.tail_floor,
     )
     reject(tails, "tail")
     keep_local = reason[idx] == len(REASONS)
@@ -300,6 +319,7 @@ def select_pairs(
         scans_seen=stats.scans[hy, hx][keep_local].astype(np.int64),
         counts=counts,
         beams=int(F * B),
+        reason=reason.reshape(F, B).astype(np.int8),
     )
 
 
