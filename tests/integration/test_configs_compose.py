@@ -24,6 +24,7 @@ APPS = {
     "evaluate": ("slam_ann.cli.evaluate", ["input=x.bag", "gt=turtlebot3_world"]),
     "pipeline": ("slam_ann_training.pipeline", []),
     "groundtruth": ("slam_ann.cli.groundtruth", ["input=x.bag"]),
+    "selfcal": ("slam_ann_training.selfcal", ["input=x.bag"]),
     "import_calibration": (
         "slam_ann.cli.import_calibration",
         ["bag=x.bag", "spans=s.csv", "out=o"],
