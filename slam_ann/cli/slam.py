@@ -106,32 +106,30 @@ def run_slam(cfg: SlamAppConfig):
     return result
 
 
-# TensorBoard turns an image into float32 RGB before encoding it (12 bytes per pixel), and shows
-# it a few hundred pixels wide: 1024 pixels keep that under 13 MiB for any map.
+# TensorBoard shows a map image a few hundred pixels wide: 1024 pixels keep the PNG small (and
+# the figure light) for any map.
 TENSORBOARD_MAP_PIXELS = 1024
 
 
-def write_tensorboard(result, log_dir: Path) -> None:
+def write_tensorboard(result, log_dir: Path) -> Path:
     """Per-scan Neff, best weight, match score and resampling of trial 0, and every trial's map
     (as the map preview's uint8 pixels: a float image of a building-sized map held over 100 MiB
-    in TensorBoard's conversion)."""
-    from torch.utils.tensorboard import SummaryWriter
-
+    in TensorBoard's conversion). Written by ``slam_ann.io.tensorboard_events``, so the command
+    does not import TensorBoard (about a second of CPU per run); returns the event file."""
     from slam_ann.io.map_server import preview_pixels
+    from slam_ann.io.tensorboard_events import EventWriter
 
-    writer = SummaryWriter(str(log_dir))
-    try:
-        for i, rec in enumerate(result.records):
-            writer.add_scalar("slam/neff", float(rec.neff[0]), i)
-            writer.add_scalar("slam/best_weight", float(rec.best_weight[0]), i)
-            writer.add_scalar("slam/match_score", float(rec.match_score[0]), i)
-            writer.add_scalar("slam/resampled", float(rec.resampled[0]), i)
-            writer.add_scalar("slam/hill_climb_rounds", rec.rounds, i)
-        for k in range(result.trials):
-            img, _ = preview_pixels(result.trinary_map(k).occupancy, TENSORBOARD_MAP_PIXELS)
-            writer.add_image(f"map/trial_{k}", img[::-1].copy(), 0, dataformats="HW")
-    finally:
-        writer.close()
+    writer = EventWriter(log_dir)
+    for i, rec in enumerate(result.records):
+        writer.add_scalar("slam/neff", float(rec.neff[0]), i)
+        writer.add_scalar("slam/best_weight", float(rec.best_weight[0]), i)
+        writer.add_scalar("slam/match_score", float(rec.match_score[0]), i)
+        writer.add_scalar("slam/resampled", float(rec.resampled[0]), i)
+        writer.add_scalar("slam/hill_climb_rounds", rec.rounds, i)
+    for k in range(result.trials):
+        img, _ = preview_pixels(result.trinary_map(k).occupancy, TENSORBOARD_MAP_PIXELS)
+        writer.add_gray_image(f"map/trial_{k}", img[::-1], 0)
+    return writer.close()
 
 
 @cli_entry

@@ -56,8 +56,14 @@ def test_slam_cli_writes_every_output_and_memory_accounting(bag, tmp_path):
     for folder in (out, out / "trial_0", out / "trial_1"):
         for name in ("map.pgm", "map.yaml", "map.png", "trajectory.tum", "scans.csv"):
             assert (folder / name).is_file(), folder / name
-    assert any((out / "tensorboard").iterdir())
+    (events,) = (out / "tensorboard").iterdir()
     summary = json.loads((out / "slam.json").read_text())
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(events), size_guidance={"scalars": 0, "images": 0})
+    acc.Reload()
+    assert len(acc.Scalars("slam/neff")) == summary["processed"]
+    assert {t for t in acc.Tags()["images"]} == {"map/trial_0", "map/trial_1"}
     mem = summary["memory"]
     assert mem["maps"] == 12 and summary["processed"] > 5
     assert 0 < mem["live_tiles"] <= mem["pool_tiles_used"] <= mem["pool_capacity_tiles"]
