@@ -8,7 +8,8 @@ Every run is one ``slam-ann-slam`` process (``trials=K seed=0``: K independent t
 batch, each its own random streams), measured from outside with ``os.wait4`` (CPU, wall, peak
 RSS); ATE is the RMSE after SE(2) alignment of each trial's ``trajectory.tum``.
 
-Logs (options differ only in ``slam.count`` / ``slam.match_target``; every other value is the
+Options: ``slam.count`` (scan | beam) x ``slam.match_target`` (centres | mean_hits |
+gmapping_mean). Logs (options differ only in those two; every other value is the
 preset's, the same for every option):
 
 - ``csail``: ``../shared/datasets/mit-csail.clf.gz``, ``slam=gmapping_carmen``, twice: with the
@@ -49,6 +50,9 @@ OPTIONS = {  # name -> slam overrides
     "beam_centres": {"count": "beam", "match_target": "centres"},
     "scan_mean_hits": {"count": "scan", "match_target": "mean_hits"},
     "beam_mean_hits": {"count": "beam", "match_target": "mean_hits"},
+    # GMapping's own mean: an exact per-cell sum of hit points over an uncapped count
+    "scan_gmapping_mean": {"count": "scan", "match_target": "gmapping_mean"},
+    "beam_gmapping_mean": {"count": "beam", "match_target": "gmapping_mean"},
 }
 SIMULATED = {"corridor_loop": 900, "turtlebot3_world": 600}  # world -> duration_s
 # Intel odometry noise, per scan-to-scan increment (d = translation m, a = |rotation| rad): the
@@ -230,7 +234,7 @@ def run(case: dict, option: str, trials: int, work: Path) -> dict:
         **measured,
     }
     print(
-        f"{case['name']:>16} {option:>15}: ATE mean {res['ate_rmse_m_mean']:.3f} max "
+        f"{case['name']:>16} {option:>18}: ATE mean {res['ate_rmse_m_mean']:.3f} max "
         f"{res['ate_rmse_m_max']:.3f} m, {measured['cpu_s']:.0f} s CPU",
         file=sys.stderr,
     )

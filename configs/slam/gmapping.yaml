@@ -36,7 +36,9 @@ lasamplestep: 0.005
 fullness_threshold: 0.1   # GMapping's hard-coded occupied test for matching (hits/visits > 0.1)
 occ_thresh: 0.25          # slam_gmapping's occ_thresh for the published (saved) map
 max_rounds: 40            # cap on hill-climb rounds (GMapping: none)
-match_target: centres     # centres | mean_hits (GMapping): what an endpoint's distance is to
+match_target: centres     # centres | mean_hits | gmapping_mean: what an endpoint's distance is to
+                          # (cell centres; a 1/32-cell mean in the cell word, capped at 15 hits;
+                          # GMapping's exact mean, sum of hits / uncapped count: 4x map memory)
 count: scan               # beam (GMapping: a visit per beam crossing, a hit per beam end) | scan (each cell once per scan)
 deskew: true              # undo a spinning head's motion skew from per-beam times
 map_margin: 20.0          # m around the computed extent (lazily allocated on CPU)

@@ -23,6 +23,17 @@ occupied cell in its ``(2k+1)^2`` window nearest to its centre, or no target. A 
 ``p`` then scores ``exp(-|p - target|^2 / sigma)`` with one lookup, and the mean hit points give
 the sub-cell precision GMapping gets from them.
 
+GMapping's own mean (``match_target: gmapping_mean``): its ``PointAccumulator`` keeps per cell a
+float sum of hit points and an uncapped hit count, the mean being sum / n. That mode adds to every
+pool row an accumulator plane ``acc (1024, 3)`` int32 per tile: ``(sum x, sum y, n)``, each hit's
+position taken from the cell's centre in 1/2^ACC_SHIFT cell (``acc_units``), n counting every hit
+(halved with the sums only past ``ACC_MAX``, which keeps the mean). Integer sums are exact and add
+in any order, so both backends agree bit for bit on any device; against GMapping's float sum the
+only loss is rounding each hit to 1/65536 cell (< 0.4 um at 5 cm cells), far below the float32
+rounding of its own sums of absolute world coordinates (about 1e-7 x the distance from the origin
+per hit). The word's target bit and tx/ty still pick the cell (``acc_target`` quantises the mean);
+scoring reads the point from the accumulator of the occupied cell they name.
+
 Tiles (32x32 cells, 4 KiB: one memory page): an empty cell is the all-zero word, so a tile a map
 never wrote needs no storage at all (it reads as empty), and the pool is lazily zeroed memory on
 CPU. Memory follows the area mapped and what particles changed since they diverged, not the map's
@@ -55,6 +66,12 @@ SUBCELL = 1 << SUBCELL_SHIFT  # target units per cell
 # would read as the next cell over (1/64 of a cell per axis, a +x/+y bias).
 Q_MIN, Q_MAX = -(SUBCELL // 2), SUBCELL // 2 - 1
 EMPTY_WORD = 0
+# Accumulator plane (match_target: gmapping_mean): (sum x, sum y, n) int32 per cell.
+ACC_FIELDS = 3
+ACC_SHIFT = 16  # hit positions in 1/2^16 cell from the cell's centre: [-2^15, 2^15 - 1]
+ACC_HALF = 1 << (ACC_SHIFT - 1)
+# Hits a cell keeps before sums and count halve together: |sum| <= n * 2^15 < 2^31 stays int32.
+ACC_MAX = (1 << 16) - 1
 
 
 def signed_byte(b: torch.Tensor) -> torch.Tensor:
@@ -200,3 +217,27 @@ def quantize(frac: torch.Tensor) -> torch.Tensor:
     top half unit, which would round to +SUBCELL/2 and read as the next cell, folds to Q_MAX)."""
     q = torch.floor((frac - 0.5) * SUBCELL + 0.5).to(torch.int32)
     return q.clamp(Q_MIN, Q_MAX)
+
+
+def acc_units(frac: torch.Tensor) -> torch.Tensor:
+    """Sub-cell position ``frac`` (float32, cell units from the cell's low corner) -> its offset
+    from the centre in 1/2^ACC_SHIFT cell, int32 in ``[-ACC_HALF, ACC_HALF - 1]`` (round half up;
+    exact float32 steps: a power-of-two scale, a half added)."""
+    x = ((frac - 0.5) * float(1 << ACC_SHIFT) + 0.5).clamp(-ACC_HALF, ACC_HALF - 1)
+    return torch.floor(x).to(torch.int32)
+
+
+def acc_target(sums: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
+    """The target offset ``[Q_MIN, Q_MAX]`` (1/SUBCELL cell, int32) of the mean ``sums / n`` of
+    accumulated ``acc_units`` (int tensors; ``n >= 1``): rounded half up, as ``quantize``."""
+    step = 1 << (ACC_SHIFT - SUBCELL_SHIFT)
+    s, d = sums.to(torch.int64), n.to(torch.int64).clamp(min=1)
+    q = torch.div(s + d * (step // 2), d * step, rounding_mode="floor")
+    return q.clamp(Q_MIN, Q_MAX).to(torch.int32)
+
+
+def acc_offset(sums: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
+    """The mean ``sums / n`` as a float32 offset from the cell's centre in cells (``n`` 0 reads
+    as 1): ``float(sum) / float(n)``, then the exact power-of-two scale, as kernels.c computes."""
+    mean = sums.to(torch.float32) / n.clamp(min=1).to(torch.float32)
+    return mean * (1.0 / (1 << ACC_SHIFT))

@@ -18,7 +18,11 @@ Two counting rules (``slam.count``):
 
 Either way only beams shorter than ``max_urange`` have an endpoint, and an occupied cell moves its
 mean hit point toward the mean of this scan's hits in it with weight ``min(hits this scan,
-hits) / hits``. Reads happen before writes and duplicate indices write identical values, so the
+hits) / hits``. With GMapping's mean (``match_target: gmapping_mean``, the pool's ``acc`` plane)
+every hit instead adds its exact sub-cell position to the cell's sums and one to its count
+(``count: beam``: per beam, as ``PointAccumulator::update``; ``count: scan``: one hit per scan
+at the mean of the scan's hits in the cell), and an occupied cell's word target is that mean,
+quantised. Reads happen before writes and duplicate indices write identical values, so the
 result is deterministic on any device.
 """
 
@@ -29,6 +33,7 @@ from dataclasses import dataclass
 import torch
 
 from slam_ann.grid.cells import (
+    ACC_MAX,
     MAX_HITS,
     MAX_VISITS,
     SUBCELL,
@@ -36,6 +41,8 @@ from slam_ann.grid.cells import (
     TILE_CELLS,
     TILE_SHIFT,
     FieldTable,
+    acc_target,
+    acc_units,
     flat_index,
     is_occupied,
     pack,
@@ -127,6 +134,24 @@ def moved_mean(t: torch.Tensor, mean: torch.Tensor, weight: torch.Tensor, hits: 
     return t + torch.div((mean - t) * weight, hits, rounding_mode="trunc")
 
 
+def accumulate(maps: TileMaps, phys: torch.Tensor, sums: torch.Tensor, n: torch.Tensor):
+    """Add ``sums (U, 2)`` (``acc_units``) and ``n (U,)`` hits to the accumulators of the cells
+    at pool word indices ``phys (U,)`` (owned tiles, unique); past ``ACC_MAX`` hits the sums and
+    the count halve together (count rounding up, sums down, as kernels.c). Returns the new
+    ``(sums (U, 2), n (U,))`` int64."""
+    flat = maps.acc.view(-1)
+    base = phys[:, None] * 3 + torch.arange(3, device=phys.device)
+    a = flat[base].to(torch.int64)
+    s = a[:, :2] + sums.to(torch.int64)
+    c = a[:, 2] + n.to(torch.int64)
+    for _ in range(16):  # 16 halvings cover any int32 count
+        over = c > ACC_MAX
+        c = torch.where(over, (c + 1) >> 1, c)
+        s = torch.where(over[:, None], s >> 1, s)
+    flat[base] = torch.cat([s, c[:, None]], dim=1).to(torch.int32)
+    return s, c
+
+
 def integrate_scan(
     maps: TileMaps,
     poses: torch.Tensor,
@@ -148,14 +173,17 @@ def integrate_scan(
     ``max_urange``). ``free_beams (F,)`` int, the beam of each free sample (samples of a beam
     consecutive), selects GMapping's per-beam counting; None counts once per scan. ``by_centres``:
     the match field picks targets by cell-centre distance (``match_target: centres``), else by
-    mean-hit distance. Every tile a map writes is first made its own (copy on write).
+    mean-hit distance. With ``maps.acc`` (``match_target: gmapping_mean``) hits go to the
+    accumulators and occupied cells' targets are their quantised means. Every tile a map writes
+    is first made its own (copy on write).
     """
     geom = MapGeometry(maps.grid.width, maps.grid.height)
     _, fcell = cell_coords(poses, free_points, origin, resolution, geom, border)
     huv, hcell = cell_coords(poses, hit_points, origin, resolution, geom, border)
     free_idx = word_indices(fcell, geom, first_map)
     hit_idx = word_indices(hcell, geom, first_map).reshape(-1)
-    q = quantize(huv - hcell).reshape(-1, 2)
+    frac = huv - hcell
+    q = (acc_units(frac) if maps.acc is not None else quantize(frac)).reshape(-1, 2)
     if free_beams is not None:
         dirty_idx = _count_beams(maps, free_idx, free_beams, hit_idx, q, fullness)
     else:
@@ -200,9 +228,14 @@ def _count_scan(maps: TileMaps, free_idx, hit_idx, q, fullness: float) -> torch.
         hh = torch.where(sat, (hh + 1) >> 1, hh)
         vv = torch.where(sat, (v + 1) >> 1, v)
         occ = is_occupied(vv, hh, fullness)
-        one = torch.ones_like(hh)
-        ntx = torch.where(before, moved_mean(tx, mean[:, 0], one, hh), mean[:, 0])
-        nty = torch.where(before, moved_mean(ty, mean[:, 1], one, hh), mean[:, 1])
+        if maps.acc is not None:  # one hit at the scan's mean position (rounded half up)
+            mean = torch.div(2 * sums + count[:, None], 2 * count[:, None], rounding_mode="floor")
+            acc_s, acc_n = accumulate(maps, phys, mean, torch.ones_like(count))
+            ntx, nty = acc_target(acc_s[:, 0], acc_n), acc_target(acc_s[:, 1], acc_n)
+        else:
+            one = torch.ones_like(hh)
+            ntx = torch.where(before, moved_mean(tx, mean[:, 0], one, hh), mean[:, 0])
+            nty = torch.where(before, moved_mean(ty, mean[:, 1], one, hh), mean[:, 1])
         flat[phys] = pack(vv, hh, has | occ, torch.where(occ, ntx, tx), torch.where(occ, nty, ty))
         moved = occ & (~before | (ntx != tx) | (nty != ty))
         dirty.append(cells[moved | (~occ & before)])
@@ -235,12 +268,19 @@ def _count_beams(maps: TileMaps, free_idx, free_beams, hit_idx, q, fullness: flo
     vv, hh = saturate(v + n_visit, h + n_hit)
     occ = is_occupied(vv, hh, fullness)
     hit = n_hit > 0
-    mean = torch.div(sums, n_hit.clamp(min=1)[:, None], rounding_mode="trunc")
-    weight = torch.minimum(n_hit, hh)
-    safe = hh.clamp(min=1)
-    ntx = torch.where(before, moved_mean(tx, mean[:, 0], weight, safe), mean[:, 0])
-    nty = torch.where(before, moved_mean(ty, mean[:, 1], weight, safe), mean[:, 1])
-    take = occ & hit  # an occupied cell hit this scan moves its mean
+    if maps.acc is not None:
+        # GMapping's PointAccumulator: every beam's hit adds its position and one to the count;
+        # any occupied cell (it has hits, so a count) targets its own mean.
+        acc_s, acc_n = accumulate(maps, phys, sums, n_hit)
+        ntx, nty = acc_target(acc_s[:, 0], acc_n), acc_target(acc_s[:, 1], acc_n)
+        take = occ
+    else:
+        mean = torch.div(sums, n_hit.clamp(min=1)[:, None], rounding_mode="trunc")
+        weight = torch.minimum(n_hit, hh)
+        safe = hh.clamp(min=1)
+        ntx = torch.where(before, moved_mean(tx, mean[:, 0], weight, safe), mean[:, 0])
+        nty = torch.where(before, moved_mean(ty, mean[:, 1], weight, safe), mean[:, 1])
+        take = occ & hit  # an occupied cell hit this scan moves its mean
     ntx, nty = torch.where(take, ntx, tx), torch.where(take, nty, ty)
     flat[phys] = pack(vv, hh, has | take, ntx, nty)
     moved = take & (~before | (ntx != tx) | (nty != ty))

@@ -10,6 +10,9 @@ does the same for a whole batch of K trials x N particles (``P = K * N`` maps):
 - ``table (P, TT)`` int32: per map and tile position (``TT = TH * TW``, row-major), the pool row
   holding it, ``NEVER_WRITTEN`` (-1) for a tile the map never wrote (it reads as empty cells);
 - ``refcount (C,)`` int32: how many table entries point at each pool tile;
+- ``acc (C, 1024 * 3)`` int32, only with ``accumulators`` (``match_target: gmapping_mean``):
+  per pool row the cells' hit accumulators ``(sum x, sum y, n)`` (``slam_ann.grid.cells``), which
+  travel with their row: copied on write, grown and trimmed with it (no other mode allocates it);
 - ``free (C,)`` int32: a stack of released pool rows, and ``header`` (CPU int64): its depth, the
   first never-used row, the capacity and an error flag (shared with the C kernels).
 
@@ -32,11 +35,12 @@ import numpy as np
 import torch
 
 from slam_ann.errors import SlamAnnError
-from slam_ann.grid.cells import TILE_CELLS, TILE_SHIFT, tiles_for
+from slam_ann.grid.cells import ACC_FIELDS, TILE_CELLS, TILE_SHIFT, tiles_for
 from slam_ann.grid.spec import GridSpec
 
 NEVER_WRITTEN = -1
 TILE_BYTES = TILE_CELLS * 4
+ACC_ROW = TILE_CELLS * ACC_FIELDS  # int32 per pool row of the accumulator plane
 # header slots (int64, CPU), read and written by slam_ann/rbpf/native/kernels.c too
 FREE_COUNT, NEXT_FRESH, CAPACITY, ERROR = range(4)
 CELL_BITS = 2 * TILE_SHIFT  # logical index -> (table entry, word in tile)
@@ -76,10 +80,17 @@ class TileMaps:
 
     ``capacity`` (pool rows) defaults to ``maps * TT`` on CPU (the address space per-particle
     maps would take; RAM follows the rows used) and to ``CUDA_INITIAL_TILES`` on CUDA.
+    ``accumulators``: also keep the hit accumulator plane ``acc`` (``match_target:
+    gmapping_mean``); otherwise ``acc`` is None and costs nothing.
     """
 
     def __init__(
-        self, maps: int, grid: GridSpec, device: torch.device, capacity: int | None = None
+        self,
+        maps: int,
+        grid: GridSpec,
+        device: torch.device,
+        capacity: int | None = None,
+        accumulators: bool = False,
     ):
         self.device = torch.device(device)
         self.grid = grid
@@ -90,6 +101,8 @@ class TileMaps:
         capacity = max(int(capacity), 64)
         self.tiles = zero_words((capacity, TILE_CELLS), self.device)
         self._tiles_buffer = _mapping(self.tiles)
+        self.acc = zero_words((capacity, ACC_ROW), self.device) if accumulators else None
+        self._acc_buffer = None if self.acc is None else _mapping(self.acc)
         self.refcount = zero_words((capacity,), self.device)
         self.free = zero_words((capacity,), self.device)
         self.header = torch.zeros(4, dtype=torch.int64)
@@ -145,6 +158,23 @@ class TileMaps:
         w = self.tiles.view(-1)[(t.clamp(min=0) << CELL_BITS) | (logical & (TILE_CELLS - 1))]
         return torch.where(t >= 0, w, torch.zeros_like(w))
 
+    def read_acc(self, logical: torch.Tensor) -> torch.Tensor:
+        """Accumulators ``(..., 3)`` int32 ``(sum x, sum y, n)`` of ``logical`` cells (needs
+        ``accumulators``); never-written tiles read as 0."""
+        t = self.table.view(-1)[logical >> CELL_BITS].to(torch.int64)
+        base = ((t.clamp(min=0) << CELL_BITS) | (logical & (TILE_CELLS - 1))) * ACC_FIELDS
+        k = torch.arange(ACC_FIELDS, device=logical.device)
+        a = self.acc.view(-1)[base[..., None] + k]
+        return torch.where(t[..., None] >= 0, a, torch.zeros_like(a))
+
+    def map_acc(self, p: int) -> torch.Tensor:
+        """Map ``p``'s accumulators ``(TT * 1024, 3)`` in per-map tile order (empty tiles 0)."""
+        tab = self.table[p].to(torch.int64)
+        out = torch.zeros(tab.shape[0], ACC_ROW, dtype=torch.int32, device=self.device)
+        sel = torch.nonzero(tab >= 0).flatten()
+        out[sel] = self.acc[tab[sel]]
+        return out.view(-1, ACC_FIELDS)
+
     def physical(self, logical: torch.Tensor) -> torch.Tensor:
         """Pool word indices of ``logical`` cells whose tiles this map owns (after
         ``make_private``)."""
@@ -196,6 +226,9 @@ class TileMaps:
         had = old >= 0
         rows = self.tiles[old.clamp(min=0)]
         self.tiles[new] = torch.where(had[:, None], rows, torch.zeros_like(rows))
+        if self.acc is not None:
+            arows = self.acc[old.clamp(min=0)]
+            self.acc[new] = torch.where(had[:, None], arows, torch.zeros_like(arows))
         tf[sel] = new.to(torch.int32)
         self.refcount[new] = 1
         dropped = old[had]
@@ -231,15 +264,20 @@ class TileMaps:
         tiles = zero_words((capacity, TILE_CELLS), self.device)
         refcount = zero_words((capacity,), self.device)
         free = zero_words((capacity,), self.device)
+        acc = None if self.acc is None else zero_words((capacity, ACC_ROW), self.device)
         # Chunked, so a CPU copy never holds a second full copy of a large intermediate.
         chunk = 1 << 14
         for a in range(0, nf, chunk):
             b = min(nf, a + chunk)
             tiles[a:b] = self.tiles[a:b]
+            if acc is not None:
+                acc[a:b] = self.acc[a:b]
         refcount[:nf] = self.refcount[:nf]
         free[:fc] = self.free[:fc]
         self.tiles, self.refcount, self.free = tiles, refcount, free
         self._tiles_buffer = _mapping(self.tiles)
+        if acc is not None:
+            self.acc, self._acc_buffer = acc, _mapping(acc)
         self.header[CAPACITY] = capacity
 
     def check(self) -> None:
@@ -297,12 +335,16 @@ class TileMaps:
         # contiguous runs of rows: one madvise call each
         breaks = np.nonzero(np.diff(rows) != 1)[0] + 1
         page = mmap.PAGESIZE
+        planes = [(buf, TILE_BYTES)]
+        if self._acc_buffer is not None:
+            planes.append((self._acc_buffer, ACC_ROW * 4))
         for run in np.split(rows, breaks):
-            # madvise takes whole pages: only the pages a run of free rows covers entirely
-            start = -(-int(run[0]) * TILE_BYTES // page) * page
-            end = (int(run[-1]) + 1) * TILE_BYTES // page * page
-            if end > start:
-                buf.madvise(mmap.MADV_DONTNEED, start, end - start)
+            for plane, row_bytes in planes:
+                # madvise takes whole pages: only the pages a run of free rows covers entirely
+                start = -(-int(run[0]) * row_bytes // page) * page
+                end = (int(run[-1]) + 1) * row_bytes // page * page
+                if end > start:
+                    plane.madvise(mmap.MADV_DONTNEED, start, end - start)
         return fc
 
     def regrid(self, grid: GridSpec, left: int, bottom: int) -> None:
@@ -329,6 +371,7 @@ class TileMaps:
         rc = self.refcount[:nf]
         written = int((self.table >= 0).sum())
         table_bytes = self.table.numel() * 4
+        row_bytes = TILE_BYTES + (0 if self.acc is None else ACC_ROW * 4)
         return {
             "maps": self.maps,
             "tiles_per_map": self.tiles_per_map,
@@ -338,13 +381,13 @@ class TileMaps:
             "shared_tiles": int((rc > 1).sum()),
             "free_tiles": self.free_count,
             "table_entries_written": written,
-            "tile_bytes": TILE_BYTES,
+            "tile_bytes": row_bytes,
             "table_bytes": table_bytes,
             "peak_tiles": self.peak_tiles,
             "peak_live_tiles": self.peak_live,
-            "peak_bytes": self.peak_tiles * TILE_BYTES + table_bytes,
+            "peak_bytes": self.peak_tiles * row_bytes + table_bytes,
             # what the same maps take when every particle owns the tiles it has written
-            "owned_equivalent_bytes": written * TILE_BYTES,
+            "owned_equivalent_bytes": written * row_bytes,
         }
 
 

@@ -19,6 +19,7 @@ class MatchTarget(Enum):
 
     centres = "centres"
     mean_hits = "mean_hits"
+    gmapping_mean = "gmapping_mean"
 
 
 class CountMode(Enum):
@@ -56,13 +57,15 @@ class GMappingConfig:
     Ours: ``fullness_threshold`` (GMapping's hard-coded 0.1: a cell is occupied for matching when
     hits/visits exceed it), ``occ_thresh`` (slam_gmapping's threshold for the published map),
     ``max_rounds`` (cap on batched hill-climb rounds), ``match_target`` (``centres``: score
-    endpoints by the distance between cell centres; ``mean_hits``: to the mean hit point, as
-    GMapping), ``count`` (``beam``: GMapping's per-beam visits and hits; ``scan``: each cell
-    at most once per scan), ``deskew`` (undo a spinning head's motion skew from
-    per-beam times), ``map_margin`` (m added around the computed extent: on CPU the maps are
-    zeroed lazily, so a generous extent costs address space, not RAM), ``on_outside``
-    (``grow``/``error`` when data leave the map), ``chunk_samples`` (ray samples per map-update
-    chunk, bounds temporary memory).
+    endpoints by the distance between cell centres; ``mean_hits``: to a mean hit point kept in the
+    cell word, 1/32 cell, at most 15 hits, moved by integer steps; ``gmapping_mean``: to GMapping's
+    own mean, an exact per-cell sum of hit points over an uncapped count, in an accumulator plane
+    beside the tiles: 4x the map memory), ``count`` (``beam``: GMapping's per-beam visits and hits;
+    ``scan``: each cell at most once per scan), ``deskew`` (undo a spinning head's motion skew from
+    per-beam times), ``map_margin`` (m added around the computed extent: on CPU the maps are zeroed
+    lazily, so a generous extent costs address space, not RAM), ``on_outside`` (``grow``/``error``
+    when data leave the map), ``chunk_samples`` (ray samples per map-update chunk, bounds temporary
+    memory).
     """
 
     particles: int = 30

@@ -31,7 +31,7 @@ from slam_ann.grid.pool import TileMaps, tile_box_count
 from slam_ann.grid.spec import GridSpec, OccupancyMap
 from slam_ann.io.log import LaserInfo, ScanLog
 from slam_ann.rbpf import gate
-from slam_ann.rbpf.config import GMappingConfig, OnOutside
+from slam_ann.rbpf.config import GMappingConfig, MatchTarget, OnOutside
 from slam_ann.rbpf.extent import BORDER_CELLS, extent_around, extent_from_log
 from slam_ann.rbpf.kernels import make_kernels
 from slam_ann.rbpf.motion import sample_motion
@@ -132,7 +132,8 @@ class RBPF:
         dev = self.device
         poses = torch.as_tensor(pose, dtype=torch.float64, device=dev).expand(K, N, 3).clone()
         zeros = torch.zeros(K, N, dtype=torch.float64, device=dev)
-        maps = TileMaps(K * N, grid, dev)
+        accumulators = self.cfg.match_target is MatchTarget.gmapping_mean
+        maps = TileMaps(K * N, grid, dev, accumulators=accumulators)
         self.state = FilterState(poses, zeros.clone(), zeros.clone(), maps)
         self.grid = grid
 

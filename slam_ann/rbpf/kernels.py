@@ -59,6 +59,7 @@ class Kernels:
         self.compiled = bool(use_compile)
         self.compact = device.type == "cpu" if compact is None else bool(compact)
         self.mean_hits = cfg.match_target is MatchTarget.mean_hits
+        self.accumulate = cfg.match_target is MatchTarget.gmapping_mean
         wrap = self._compile if use_compile else (lambda f: f)
         self._scores = wrap(pose_scores)
         self._round = wrap(climb_round)
@@ -94,6 +95,9 @@ class Kernels:
             maps.tiles_per_map,
         )
 
+    def _acc(self, maps: TileMaps):
+        return _acc_of(self.cfg, maps, flat=True)
+
     def score(self, maps: TileMaps, map_ids, poses, points, loglik: bool = False):
         """``(R,)`` score (or log-likelihood) of ``poses (R, 3)`` against maps ``map_ids (R,)``."""
         t = self.table
@@ -109,6 +113,7 @@ class Kernels:
             not loglik,
             none,
             self.mean_hits,
+            self._acc(maps),
         )
 
     def scan_match(self, maps: TileMaps, poses, points):
@@ -122,23 +127,28 @@ class Kernels:
         geo = (*self._geo(maps), self.table.score_scale)
         ids = torch.arange(P, device=dev)
         cur = poses.clone()
-        cur_score = self._scores(tiles, table, ids, cur, points, *geo, True, 0.0, self.mean_hits)
+        acc = self._acc(maps)
+        cur_score = self._scores(
+            tiles, table, ids, cur, points, *geo, True, 0.0, self.mean_hits, acc
+        )
         best = torch.full_like(cur_score, -1.0)
         steps = torch.tensor([cfg.lstep, cfg.lstep, cfg.astep], dtype=poses.dtype, device=dev)
         steps = steps.expand(P, 3).clone()
         refinements = torch.zeros(P, dtype=torch.int64, device=dev)
         if self.compact:
             out_pose, out_score, rounds = self._climb_compact(
-                tiles, table, geo, ids, cur, cur_score, best, steps, refinements, points
+                tiles, table, geo, ids, cur, cur_score, best, steps, refinements, points, acc
             )
         else:
             out_pose, out_score, rounds = self._climb_masked(
-                tiles, table, geo, ids, cur, cur_score, best, steps, refinements, points
+                tiles, table, geo, ids, cur, cur_score, best, steps, refinements, points, acc
             )
         out_pose[:, 2] = torch.remainder(out_pose[:, 2] + torch.pi, 2 * torch.pi) - torch.pi
         return out_pose, out_score, rounds
 
-    def _climb_compact(self, tiles, table, geo, ids, cur, cur_score, best, steps, ref, points):
+    def _climb_compact(
+        self, tiles, table, geo, ids, cur, cur_score, best, steps, ref, points, acc=None
+    ):
         """Rounds until every particle stops; converged particles leave the batch."""
         cfg = self.cfg
         out_pose, out_score = cur.clone(), cur_score.clone()
@@ -150,7 +160,7 @@ class Kernels:
                 best, steps, ref = best.repeat(2), steps.repeat(2, 1), ref.repeat(2)
             cur, cur_score, best, steps, ref, keep = self._round(
                 tiles, table, ids, cur, cur_score, best, steps, ref, points, *geo,
-                cfg.iterations, self.mean_hits,
+                cfg.iterations, self.mean_hits, acc,
             )  # fmt: skip
             if not bool(keep.all()):
                 done = ~keep
@@ -163,7 +173,9 @@ class Kernels:
             out_score[ids] = cur_score
         return out_pose, out_score, torch.tensor(rounds, dtype=torch.int64)
 
-    def _climb_masked(self, tiles, table, geo, ids, cur, cur_score, best, steps, ref, points):
+    def _climb_masked(
+        self, tiles, table, geo, ids, cur, cur_score, best, steps, ref, points, acc=None
+    ):
         """``max_rounds`` rounds for everyone; a particle that stopped keeps its pose (the same
         result as ``_climb_compact``, with no host synchronisation)."""
         cfg = self.cfg
@@ -172,7 +184,7 @@ class Kernels:
         for _ in range(cfg.max_rounds):
             n_cur, n_score, n_best, n_steps, n_ref, keep = self._round(
                 tiles, table, ids, cur, cur_score, best, steps, ref, points, *geo,
-                cfg.iterations, self.mean_hits,
+                cfg.iterations, self.mean_hits, acc,
             )  # fmt: skip
             a = active[:, None]
             cur = torch.where(a, n_cur, cur)
@@ -192,6 +204,7 @@ class Kernels:
         ``count: beam``)."""
         cfg = self.cfg
         beams = _beams_for(cfg, free_beams, free_points)
+        _acc_of(cfg, maps)  # checks the pool has the accumulators this mode needs
         g = maps.grid
         origin = _origin(g, self.device)
         P = poses.shape[0]
@@ -210,12 +223,22 @@ class Kernels:
                 border,
                 first_map=p0,
                 free_beams=beams,
-                by_centres=not self.mean_hits,
+                by_centres=cfg.match_target is MatchTarget.centres,
             )
 
 
 def _ptr(t: torch.Tensor) -> int:
     return t.data_ptr()
+
+
+def _acc_of(cfg: GMappingConfig, maps: TileMaps, flat: bool = False):
+    """The pool's accumulators when ``cfg`` needs them (``match_target: gmapping_mean``), else
+    None; raises when that mode meets a pool built without them (``TileMaps(accumulators=)``)."""
+    if cfg.match_target is not MatchTarget.gmapping_mean:
+        return None
+    if maps.acc is None:
+        raise ValueError("match_target: gmapping_mean needs TileMaps(..., accumulators=True)")
+    return maps.acc.view(-1) if flat else maps.acc
 
 
 def _beams_for(cfg: GMappingConfig, free_beams, free_points):
@@ -239,7 +262,9 @@ class NativeKernels:
         self.lib = lib
         self.device = torch.device("cpu")
         self.offsets = table.offsets.to(torch.int32).contiguous()
-        self.mean_hits = int(cfg.match_target is MatchTarget.mean_hits)
+        # kernels.c's target modes: 0 centres, 1 mean_hits (the word's point), 2 gmapping_mean
+        modes = {MatchTarget.centres: 0, MatchTarget.mean_hits: 1, MatchTarget.gmapping_mean: 2}
+        self.mode = modes[cfg.match_target]
 
     @staticmethod
     def _threads() -> int:
@@ -249,11 +274,12 @@ class NativeKernels:
         rot, shift = grid_transform(poses, _origin(grid, "cpu"), grid.resolution)
         return rot.reshape(-1, 4).contiguous(), shift.reshape(-1, 2).contiguous()
 
-    @staticmethod
-    def _geo(maps: TileMaps):
+    def _geo(self, maps: TileMaps):
         g = maps.grid
+        acc = _acc_of(self.cfg, maps)
         return (
             _ptr(maps.tiles),
+            None if acc is None else _ptr(acc),
             _ptr(maps.table),
             maps.tiles_per_map,
             g.width,
@@ -280,7 +306,7 @@ class NativeKernels:
             scale,
             int(not loglik),
             none,
-            self.mean_hits,
+            self.mode,
             _ptr(out),
             self._threads(),
         )
@@ -304,7 +330,7 @@ class NativeKernels:
             _ptr(pts),
             pts.shape[0],
             self.table.score_scale,
-            self.mean_hits,
+            self.mode,
             cfg.lstep,
             cfg.astep,
             cfg.iterations,
@@ -341,7 +367,7 @@ class NativeKernels:
             self.offsets.shape[0],
             self.cfg.fullness_threshold,
             border,
-            int(not self.mean_hits),
+            int(self.mode == 0),
             self._threads(),
         )
         maps.check()

@@ -44,13 +44,15 @@ def climb_round(
     scale: float,
     iterations: int,
     mean_hits: bool = False,
+    acc: torch.Tensor | None = None,
 ):
     """One round of the batched hill climb for ``A`` active particles (pure: returns new state).
 
     ``tiles``/``table``: the map pool and tile tables (``slam_ann.grid.pool``);
     ``ids (A,)`` map of each particle, ``cur (A, 3)`` float64 pose, ``cur_score (A,)`` its score,
     ``best (A,)`` the score at the start of the previous round, ``steps (A, 3)`` current
-    (ldelta, ldelta, adelta), ``refinements (A,)`` int64. Returns
+    (ldelta, ldelta, adelta), ``refinements (A,)`` int64; ``acc`` the pool's accumulators
+    (``match_target: gmapping_mean``) or None. Returns
     ``(cur, cur_score, best, steps, refinements, keep)`` with ``keep (A,)`` bool: still climbing.
     """
     A = cur.shape[0]
@@ -76,6 +78,7 @@ def climb_round(
         True,
         0.0,
         mean_hits,
+        acc,
     ).reshape(A, 6)
     top, arg = scores.max(dim=1)
     gain = top > cur_score

@@ -104,7 +104,7 @@ def isa_flags() -> list[str]:
 # The word and pool layout the C source is compiled with, in the order its layout() reports it.
 LAYOUT_NAMES = (
     "TILE_SHIFT VISITS_SHIFT HITS_SHIFT TARGET_SHIFT TX_SHIFT MAX_VISITS MAX_HITS SUBCELL_SHIFT "
-    "Q_MIN Q_MAX H_FREE H_FRESH H_CAP H_ERROR KEY_SHIFT"
+    "Q_MIN Q_MAX H_FREE H_FRESH H_CAP H_ERROR KEY_SHIFT ACC_SHIFT ACC_MAX"
 ).split()
 
 
@@ -117,7 +117,7 @@ def layout_values() -> list[int]:
         cells.TILE_SHIFT, cells.VISITS_SHIFT, cells.HITS_SHIFT, cells.TARGET_SHIFT,
         cells.TX_SHIFT, cells.MAX_VISITS, cells.MAX_HITS, cells.SUBCELL_SHIFT, cells.Q_MIN,
         cells.Q_MAX, pool.FREE_COUNT, pool.NEXT_FRESH, pool.CAPACITY, pool.ERROR,
-        occupancy.KEY_SHIFT,
+        occupancy.KEY_SHIFT, cells.ACC_SHIFT, cells.ACC_MAX,
     ]  # fmt: skip
 
 
@@ -235,8 +235,9 @@ def _declare(lib: ctypes.CDLL) -> None:
         ctypes.c_float,
         ctypes.c_double,
     )
-    # tiles, table, tiles_per_map, width, height, tiles_x (slam_ann/grid/pool.py)
-    geo = [p, p, i64, i64, i64, i64]
+    # (slam_ann/grid/pool.py)
+    # tiles, accumulators (or NULL), table, tiles_per_map, width, height, tiles_x
+    geo = [p, p, p, i64, i64, i64, i64]
     lib.score_poses.argtypes = [*geo, p, p, p, i64, p, i64, f32, i32, f32, i32, p, i32]
     lib.score_poses.restype = None
     lib.climb.argtypes = [*geo, i64, p, p, f64, p, i64, f32, i32, f64, f64, i32, i32, p, p, i32]

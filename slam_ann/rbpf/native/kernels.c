@@ -12,6 +12,8 @@
  * entries name rows of one shared pool of 32x32-cell tiles (-1: never written, reads as empty);
  * a map writes only tiles it owns alone (refcount 1) and copies a shared tile first (copy on
  * write). Word bits: slam_ann/grid/cells.py (visits:8 | hits:4 | - | target:1 | tx:8 | ty:8).
+ * match_target: gmapping_mean adds a parallel pool plane acc of (sum x, sum y, n) int32 per cell
+ * (GMapping's PointAccumulator in fixed point), copied with its tile; NULL in the other modes.
  * Endpoints are computed in float32 in the same operation order as the torch code, without FMA contraction (-ffp-contract=off), so cells and
  * integer map contents agree bit for bit; score sums differ only in summation order.
  */
@@ -28,7 +30,8 @@
 #if !defined(TILE_SHIFT) || !defined(VISITS_SHIFT) || !defined(HITS_SHIFT) ||                 \
     !defined(TARGET_SHIFT) || !defined(TX_SHIFT) || !defined(MAX_VISITS) || !defined(MAX_HITS) || \
     !defined(SUBCELL_SHIFT) || !defined(Q_MIN) || !defined(Q_MAX) || !defined(H_FREE) ||        \
-    !defined(H_FRESH) || !defined(H_CAP) || !defined(H_ERROR) || !defined(KEY_SHIFT)
+    !defined(H_FRESH) || !defined(H_CAP) || !defined(H_ERROR) || !defined(KEY_SHIFT) ||        \
+    !defined(ACC_SHIFT) || !defined(ACC_MAX)
 #error "build through slam_ann.rbpf.native.load(): the layout comes as -D flags"
 #endif
 #define TILE_MASK ((1 << TILE_SHIFT) - 1)
@@ -37,12 +40,15 @@
 #define CELL_BITS (2 * TILE_SHIFT) /* logical cell index -> (tile position, word in tile) */
 #define CELL_MASK ((1 << CELL_BITS) - 1)
 #define TILE_WORDS (1 << CELL_BITS)
+#define ACC_FIELDS 3 /* sum x, sum y, n (slam_ann.grid.cells.ACC_FIELDS) */
+#define ACC_HALF (1 << (ACC_SHIFT - 1))
 
 /* The layout this library was built with, in slam_ann.rbpf.native.layout_values() order. */
 void layout(int64_t *out) {
     const int64_t v[] = {TILE_SHIFT, VISITS_SHIFT, HITS_SHIFT, TARGET_SHIFT, TX_SHIFT,
                          MAX_VISITS, MAX_HITS,     SUBCELL_SHIFT, Q_MIN,      Q_MAX,
-                         H_FREE,     H_FRESH,      H_CAP,      H_ERROR,     KEY_SHIFT};
+                         H_FREE,     H_FRESH,      H_CAP,      H_ERROR,     KEY_SHIFT,
+                         ACC_SHIFT,  ACC_MAX};
     for (size_t i = 0; i < sizeof v / sizeof v[0]; i++) out[i] = v[i];
 }
 
@@ -56,9 +62,10 @@ typedef struct {
     int64_t width, height, tiles_x, tiles_per_map;
 } Geometry;
 
-/* One map's view: the pool and this map's row of the tile table. */
+/* One map's view: the pool (its accumulators or NULL) and this map's row of the tile table. */
 typedef struct {
     const int32_t *tiles;
+    const int32_t *acc;
     const int32_t *tab;
 } MapView;
 
@@ -105,6 +112,48 @@ static inline int32_t make_word(int32_t v, int32_t h, int has, int32_t tx, int32
 /* The cell (offset per axis) a target offset t in 1/SUBCELL units lies in (cells.target_cell). */
 static inline int32_t target_cell(int32_t t) { return (t + SUBCELL / 2) >> SUBCELL_SHIFT; }
 
+/* Floor division by b > 0. */
+static inline int64_t floor_div(int64_t a, int64_t b) {
+    int64_t q = a / b;
+    return (a % b != 0 && a < 0) ? q - 1 : q;
+}
+
+/* A hit's sub-cell position frac (cell units from the low corner) in 1/2^ACC_SHIFT cell from the
+ * centre, rounded half up (cells.acc_units). */
+static inline int32_t acc_units(float frac) {
+    float x = clampf((frac - 0.5f) * (float)(1 << ACC_SHIFT) + 0.5f, -(float)ACC_HALF,
+                     (float)(ACC_HALF - 1));
+    return (int32_t)floor_small(x);
+}
+
+/* The word target (1/SUBCELL units, [Q_MIN, Q_MAX]) of the accumulated mean s / n
+ * (cells.acc_target). */
+static inline int32_t acc_target(int32_t s, int32_t n) {
+    const int64_t step = 1 << (ACC_SHIFT - SUBCELL_SHIFT);
+    int64_t d = n > 0 ? n : 1;
+    int64_t q = floor_div((int64_t)s + d * (step / 2), d * step);
+    return (int32_t)(q < Q_MIN ? Q_MIN : (q > Q_MAX ? Q_MAX : q));
+}
+
+/* The mean s / n as a float offset from the centre in cells (cells.acc_offset). */
+static inline float acc_offset(int32_t s, int32_t n) {
+    return ((float)s / (float)(n > 0 ? n : 1)) * (1.0f / (float)(1 << ACC_SHIFT));
+}
+
+/* Add (sx, sy, n) to an accumulator; past ACC_MAX hits sums and count halve together
+ * (occupancy.accumulate). */
+static inline void accumulate(int32_t *a, int32_t sx, int32_t sy, int32_t n) {
+    int64_t x = (int64_t)a[0] + sx, y = (int64_t)a[1] + sy, c = (int64_t)a[2] + n;
+    while (c > ACC_MAX) {
+        c = (c + 1) >> 1;
+        x >>= 1;
+        y >>= 1;
+    }
+    a[0] = (int32_t)x;
+    a[1] = (int32_t)y;
+    a[2] = (int32_t)c;
+}
+
 static inline int is_occupied(int32_t w, float fullness) {
     int32_t v = w_visits(w), h = w_hits(w);
     return v > 0 && (float)h > fullness * (float)v;
@@ -129,26 +178,50 @@ static inline float target_d2(float u, float v, float cx, float cy, int32_t w, i
  * (a cell without a target contributes `none`): continuous in the endpoint. */
 #define LUT_SIZE 32 /* squared cell offsets of a window up to k = 3: at most 18 */
 
+/* Target modes: 0 centres, 1 mean_hits (the point in the word), 2 gmapping_mean (the point in the
+ * accumulators of the cell the word names). */
 typedef struct {
     float scale, none;
-    int is_score, mean_hits;
+    int is_score, mode;
     float lut[LUT_SIZE]; /* centres mode: value by integer squared offset */
 } Scoring;
 
-static Scoring make_scoring(float scale, int is_score, float none, int mean_hits) {
-    Scoring sc = {scale, none, is_score, mean_hits, {0}};
+static Scoring make_scoring(float scale, int is_score, float none, int mode) {
+    Scoring sc = {scale, none, is_score, mode, {0}};
     for (int i = 0; i < LUT_SIZE; i++) sc.lut[i] = is_score ? expf(scale * (float)i) : scale * (float)i;
     return sc;
 }
 
-static inline float corner_value(int32_t w, float u, float v, float cx, float cy,
-                                 const Scoring *sc) {
+/* gmapping_mean: the squared distance from (u, v) to the accumulated mean hit point of the
+ * occupied cell the word w of cell (cx, cy) names (likelihood.accumulated_d2, same operation
+ * order). */
+static inline float accumulated_d2(const MapView *m, const Geometry *g, float u, float v,
+                                   float cx, float cy, int32_t w) {
+    int32_t ox = target_cell(w_tx(w)), oy = target_cell(w_ty(w));
+    float fx = cx + (float)ox, fy = cy + (float)oy;
+    int64_t c = flat(g, (int64_t)fx, (int64_t)fy);
+    int32_t t = m->tab[c >> CELL_BITS];
+    int32_t sx = 0, sy = 0, n = 0;
+    if (t >= 0) {
+        const int32_t *a = m->acc + ((((int64_t)t << CELL_BITS) | (c & CELL_MASK)) * ACC_FIELDS);
+        sx = a[0];
+        sy = a[1];
+        n = a[2];
+    }
+    float dx = u - ((fx + 0.5f) + acc_offset(sx, n));
+    float dy = v - ((fy + 0.5f) + acc_offset(sy, n));
+    return dx * dx + dy * dy;
+}
+
+static inline float corner_value(const MapView *m, const Geometry *g, int32_t w, float u,
+                                 float v, float cx, float cy, const Scoring *sc) {
     if (!w_has(w)) return sc->none;
-    if (!sc->mean_hits) {
+    if (!sc->mode) {
         int32_t ox = target_cell(w_tx(w)), oy = target_cell(w_ty(w));
         return sc->lut[ox * ox + oy * oy];
     }
-    float d2 = target_d2(u, v, cx, cy, w, 1);
+    float d2 = sc->mode == 2 ? accumulated_d2(m, g, u, v, cx, cy, w)
+                             : target_d2(u, v, cx, cy, w, 1);
     return sc->is_score ? expf(sc->scale * d2) : sc->scale * d2;
 }
 
@@ -183,10 +256,10 @@ static inline float endpoint_value(const MapView *map, const Geometry *g, float 
         w01 = read_cell(map, flat(g, ix, iy + 1));
         w11 = read_cell(map, flat(g, ix + 1, iy + 1));
     }
-    float v00 = corner_value(w00, u, v, x0, y0, sc);
-    float v10 = corner_value(w10, u, v, x0 + 1.0f, y0, sc);
-    float v01 = corner_value(w01, u, v, x0, y0 + 1.0f, sc);
-    float v11 = corner_value(w11, u, v, x0 + 1.0f, y0 + 1.0f, sc);
+    float v00 = corner_value(map, g, w00, u, v, x0, y0, sc);
+    float v10 = corner_value(map, g, w10, u, v, x0 + 1.0f, y0, sc);
+    float v01 = corner_value(map, g, w01, u, v, x0, y0 + 1.0f, sc);
+    float v11 = corner_value(map, g, w11, u, v, x0 + 1.0f, y0 + 1.0f, sc);
     float bottom = v00 + fx * (v10 - v00);
     float top = v01 + fx * (v11 - v01);
     return bottom + fy * (top - bottom);
@@ -250,15 +323,16 @@ static float *ruv_scratch(int64_t B) {
 }
 
 /* rot (R, 4) = [r00, r01, r10, r11] and shift (R, 2), as slam_ann.grid.frame.grid_transform. */
-void score_poses(const int32_t *tiles, const int32_t *table, int64_t tiles_per_map,
-                 int64_t width, int64_t height, int64_t tiles_x, const int64_t *map_ids,
-                 const float *rot, const float *shift, int64_t R, const float *pts, int64_t B,
-                 float scale, int is_score, float none, int mean_hits, float *out, int nthreads) {
+void score_poses(const int32_t *tiles, const int32_t *acc, const int32_t *table,
+                 int64_t tiles_per_map, int64_t width, int64_t height, int64_t tiles_x,
+                 const int64_t *map_ids, const float *rot, const float *shift, int64_t R,
+                 const float *pts, int64_t B, float scale, int is_score, float none, int mode,
+                 float *out, int nthreads) {
     Geometry g = {width, height, tiles_x, tiles_per_map};
-    Scoring sc = make_scoring(scale, is_score, none, mean_hits);
+    Scoring sc = make_scoring(scale, is_score, none, mode);
 #pragma omp parallel for schedule(dynamic, 4) num_threads(nthreads)
     for (int64_t r = 0; r < R; r++) {
-        MapView m = {tiles, table + map_ids[r] * tiles_per_map};
+        MapView m = {tiles, acc, table + map_ids[r] * tiles_per_map};
         out[r] = score_one(&m, &g, rot + 4 * r, shift + 2 * r, pts, B, &sc);
     }
 }
@@ -278,16 +352,16 @@ static void pose_frame(const double pose[3], const double origin[2], double res,
 static const double MOVES[6][3] = {{1, 0, 0}, {-1, 0, 0}, {0, -1, 0},
                                    {0, 1, 0}, {0, 0, 1},  {0, 0, -1}};
 
-void climb(const int32_t *tiles, const int32_t *table, int64_t tiles_per_map, int64_t width,
-           int64_t height, int64_t tiles_x, int64_t P, double *poses, const double *origin,
-           double res, const float *pts, int64_t B, float scale, int mean_hits, double lstep,
-           double astep, int iterations, int max_rounds, float *out_score, int32_t *out_rounds,
-           int nthreads) {
+void climb(const int32_t *tiles, const int32_t *acc, const int32_t *table,
+           int64_t tiles_per_map, int64_t width, int64_t height, int64_t tiles_x, int64_t P,
+           double *poses, const double *origin, double res, const float *pts, int64_t B,
+           float scale, int mode, double lstep, double astep, int iterations, int max_rounds,
+           float *out_score, int32_t *out_rounds, int nthreads) {
     Geometry g = {width, height, tiles_x, tiles_per_map};
-    Scoring sc = make_scoring(scale, 1, 0.0f, mean_hits);
+    Scoring sc = make_scoring(scale, 1, 0.0f, mode);
 #pragma omp parallel for schedule(dynamic, 1) num_threads(nthreads)
     for (int64_t p = 0; p < P; p++) {
-        MapView mv = {tiles, table + p * tiles_per_map};
+        MapView mv = {tiles, acc, table + p * tiles_per_map};
         const MapView *map = &mv;
         float *ruv = ruv_scratch(B);
         double cur[3] = {poses[3 * p], poses[3 * p + 1], poses[3 * p + 2]};
@@ -437,7 +511,7 @@ static int hit_order(const void *a, const void *b) {
  * section; reference counts are atomics, so two maps dropping the same shared tile at once agree
  * on which of them releases it. The caller reserved enough rows: C never moves the pool. */
 typedef struct {
-    int32_t *tiles, *refcount, *free_stack;
+    int32_t *tiles, *acc, *refcount, *free_stack; /* acc: NULL unless gmapping_mean */
     int64_t *header;
 } Pool;
 
@@ -461,41 +535,59 @@ static void pool_give(Pool *pl, int32_t t) {
     { pl->free_stack[pl->header[H_FREE]++] = t; }
 }
 
-/* A tile this map owns alone, copied (shared) or zeroed (never written) first. A tile with
- * refcount 1 is never shared again during a map update (sharing only grows in resampling), so
- * the caller may keep the pointer for the rest of this map's update. */
-static int32_t *own_tile(Pool *pl, int32_t *tab, int64_t tile, int32_t *spare) {
+#define ACC_ROW (TILE_WORDS * ACC_FIELDS)
+
+/* A tile this map owns alone, copied (shared) or zeroed (never written) first, with its
+ * accumulator row (*acc_out; NULL without accumulators). A tile with refcount 1 is never shared
+ * again during a map update (sharing only grows in resampling), so the caller may keep the
+ * pointers for the rest of this map's update. */
+static int32_t *own_tile(Pool *pl, int32_t *tab, int64_t tile, int32_t *spare,
+                         int32_t *spare_acc, int32_t **acc_out) {
     int32_t t = tab[tile];
     if (t >= 0 && __atomic_load_n(&pl->refcount[t], __ATOMIC_ACQUIRE) == 1) {
+        *acc_out = pl->acc ? pl->acc + (int64_t)t * ACC_ROW : NULL;
         return pl->tiles + ((int64_t)t << CELL_BITS);
     }
     int32_t u = pool_take(pl);
-    if (u < 0) return spare; /* flagged in the header; Python raises after the call */
+    if (u < 0) { /* flagged in the header; Python raises after the call */
+        *acc_out = pl->acc ? spare_acc : NULL;
+        return spare;
+    }
     int32_t *dst = pl->tiles + ((int64_t)u << CELL_BITS);
+    int32_t *adst = pl->acc ? pl->acc + (int64_t)u * ACC_ROW : NULL;
     if (t >= 0) {
         memcpy(dst, pl->tiles + ((int64_t)t << CELL_BITS), sizeof(int32_t) * TILE_WORDS);
+        if (adst) memcpy(adst, pl->acc + (int64_t)t * ACC_ROW, sizeof(int32_t) * ACC_ROW);
         if (__atomic_sub_fetch(&pl->refcount[t], 1, __ATOMIC_ACQ_REL) == 0) pool_give(pl, t);
     } else {
         memset(dst, 0, sizeof(int32_t) * TILE_WORDS);
+        if (adst) memset(adst, 0, sizeof(int32_t) * ACC_ROW);
     }
     __atomic_store_n(&pl->refcount[u], 1, __ATOMIC_RELEASE);
     tab[tile] = u;
+    *acc_out = adst;
     return dst;
 }
 
 /* The last tile written, so consecutive cells of a beam skip the table and the refcount. */
 typedef struct {
     int64_t tile;
-    int32_t *ptr;
+    int32_t *ptr, *acc;
+    int32_t *spare, *spare_acc; /* written when the pool ran out (flagged, see own_tile) */
 } TileCache;
 
-static inline int32_t *cell_ptr(Pool *pl, int32_t *tab, TileCache *tc, int64_t c, int32_t *spare) {
+static inline int32_t *cell_ptr(Pool *pl, int32_t *tab, TileCache *tc, int64_t c) {
     int64_t tile = c >> CELL_BITS;
     if (tile != tc->tile) {
-        tc->ptr = own_tile(pl, tab, tile, spare);
+        tc->ptr = own_tile(pl, tab, tile, tc->spare, tc->spare_acc, &tc->acc);
         tc->tile = tile;
     }
     return tc->ptr + (c & CELL_MASK);
+}
+
+/* The accumulator of cell c; cell_ptr(c) must be the last cell_ptr call. */
+static inline int32_t *cell_acc(const TileCache *tc, int64_t c) {
+    return tc->acc + (c & CELL_MASK) * ACC_FIELDS;
 }
 
 /* Counts halved together (rounding up) until both fit (occupancy.saturate). */
@@ -515,7 +607,7 @@ static inline int32_t moved_mean(int32_t t, int32_t mean, int32_t weight, int32_
 typedef struct {
     int64_t *touched, *hcell, *dirty, *recomputed;
     Hit *hits;
-    int32_t *hsum, *acc, *spare;
+    int32_t *hsum, *acc, *spare, *spare_acc;
     size_t rec_cap;
 } Work;
 
@@ -546,13 +638,13 @@ static void count_scan(Pool *pool, int32_t *tab, TileCache *tc, const MapView *v
         if (j >= F) { /* this scan's hits: cell and sub-cell position */
             Hit *hp = w->hits + (j - F);
             hp->cell = c;
-            hp->qx = quantize(u - fx);
-            hp->qy = quantize(v - fy);
+            hp->qx = pool->acc ? acc_units(u - fx) : quantize(u - fx);
+            hp->qy = pool->acc ? acc_units(v - fy) : quantize(v - fy);
             mark[c] |= M_HIT;
         }
         if (mark[c] & M_VISITED) continue;
         mark[c] |= M_VISITED;
-        int32_t *wp = cell_ptr(pool, tab, tc, c, w->spare);
+        int32_t *wp = cell_ptr(pool, tab, tc, c);
         int32_t word = *wp;
         if (is_occupied(word, fullness)) mark[c] |= M_BEFORE;
         w->touched[n++] = c;
@@ -578,7 +670,7 @@ static void count_scan(Pool *pool, int32_t *tab, TileCache *tc, const MapView *v
     /* Hit pass: one hit per endpoint cell; occupied cells keep their mean hit point. */
     for (int64_t q = 0; q < nh; q++) {
         int64_t c = w->hcell[q];
-        int32_t *wp = cell_ptr(pool, tab, tc, c, w->spare);
+        int32_t *wp = cell_ptr(pool, tab, tc, c);
         int32_t word = *wp;
         int32_t vv = w_visits(word), hh = w_hits(word) + 1;
         if (hh > MAX_HITS) {
@@ -589,10 +681,20 @@ static void count_scan(Pool *pool, int32_t *tab, TileCache *tc, const MapView *v
         int32_t mx = w->hsum[3 * q] / cnt, my = w->hsum[3 * q + 1] / cnt; /* trunc */
         int before = (mark[c] & M_BEFORE) != 0;
         int32_t probe = make_word(vv, hh, 0, 0, 0);
-        int32_t nw;
+        int32_t nw, ax = 0, ay = 0;
+        if (pool->acc) { /* one hit at the scan's mean position, rounded half up */
+            int32_t *a = cell_acc(tc, c);
+            accumulate(a, (int32_t)floor_div(2 * (int64_t)w->hsum[3 * q] + cnt, 2 * cnt),
+                       (int32_t)floor_div(2 * (int64_t)w->hsum[3 * q + 1] + cnt, 2 * cnt), 1);
+            ax = acc_target(a[0], a[2]);
+            ay = acc_target(a[1], a[2]);
+        }
         if (is_occupied(probe, fullness)) {
             int32_t tx = mx, ty = my;
-            if (before) {
+            if (pool->acc) {
+                tx = ax;
+                ty = ay;
+            } else if (before) {
                 tx = moved_mean(w_tx(word), mx, 1, hh);
                 ty = moved_mean(w_ty(word), my, 1, hh);
             }
@@ -645,14 +747,14 @@ static void count_beam(Pool *pool, int32_t *tab, TileCache *tc, const Geometry *
         a[0] += 1; /* visits */
         if (j >= F) {
             a[1] += 1; /* hits and their sub-cell offsets */
-            a[2] += quantize(u - fx);
-            a[3] += quantize(v - fy);
+            a[2] += pool->acc ? acc_units(u - fx) : quantize(u - fx);
+            a[3] += pool->acc ? acc_units(v - fy) : quantize(v - fy);
         }
     }
     for (int64_t i = 0; i < n; i++) {
         int64_t c = w->touched[i];
         const int32_t *a = w->acc + 4 * i;
-        int32_t *wp = cell_ptr(pool, tab, tc, c, w->spare);
+        int32_t *wp = cell_ptr(pool, tab, tc, c);
         int32_t word = *wp;
         int before = is_occupied(word, fullness);
         int32_t vv = w_visits(word) + a[0], hh = w_hits(word) + a[1];
@@ -660,8 +762,18 @@ static void count_beam(Pool *pool, int32_t *tab, TileCache *tc, const Geometry *
         int32_t probe = make_word(vv, hh, 0, 0, 0);
         int occ = is_occupied(probe, fullness);
         int32_t tx = w_tx(word), ty = w_ty(word);
-        int take = occ && a[1] > 0; /* an occupied cell hit this scan moves its mean */
-        if (take) {
+        int take;
+        if (pool->acc) {
+            /* GMapping's PointAccumulator: every beam's hit adds its position and one to the
+             * count; any occupied cell (it has hits, so a count) targets its own mean. */
+            int32_t *ac = cell_acc(tc, c);
+            accumulate(ac, a[2], a[3], a[1]);
+            take = occ;
+            if (take) {
+                tx = acc_target(ac[0], ac[2]);
+                ty = acc_target(ac[1], ac[2]);
+            }
+        } else if ((take = occ && a[1] > 0)) { /* an occupied cell hit this scan moves its mean */
             int32_t mx = a[2] / a[1], my = a[3] / a[1]; /* trunc */
             int32_t weight = a[1] < hh ? a[1] : hh;
             tx = before ? moved_mean(w_tx(word), mx, weight, hh) : mx;
@@ -680,14 +792,15 @@ static void count_beam(Pool *pool, int32_t *tab, TileCache *tc, const Geometry *
  * robot-frame points; free_beams (F,) the beam of each free sample, or NULL for count: scan;
  * offs (O, 2) the window; by_centres: the match field ranks targets by cell-centre distance.
  * Cells are logical indices within a map. */
-void integrate(int32_t *tiles, int32_t *table, int64_t tiles_per_map, int64_t width,
-               int64_t height, int64_t tiles_x, int32_t *refcount, int32_t *free_stack,
+void integrate(int32_t *tiles, int32_t *acc, int32_t *table, int64_t tiles_per_map,
+               int64_t width, int64_t height, int64_t tiles_x, int32_t *refcount,
+               int32_t *free_stack,
                int64_t *header, int64_t P, const float *rot, const float *shift,
                const float *free_pts, int64_t F, const int32_t *free_beams, const float *hit_pts,
                int64_t E, const int32_t *offs, int O, float fullness, int border, int by_centres,
                int nthreads) {
     Geometry g = {width, height, tiles_x, tiles_per_map};
-    Pool pool = {tiles, refcount, free_stack, header};
+    Pool pool = {tiles, acc, refcount, free_stack, header};
     const int64_t map_words = tiles_per_map << CELL_BITS;
 #pragma omp parallel num_threads(nthreads)
     {
@@ -701,11 +814,12 @@ void integrate(int32_t *tiles, int32_t *table, int64_t tiles_per_map, int64_t wi
         w.acc = free_beams ? (int32_t *)malloc(sizeof(int32_t) * 4 * (size_t)(F + E + 1)) : NULL;
         w.dirty = (int64_t *)malloc(sizeof(int64_t) * (size_t)(F + E + 1));
         w.spare = (int32_t *)malloc(sizeof(int32_t) * TILE_WORDS);
+        w.spare_acc = acc ? (int32_t *)malloc(sizeof(int32_t) * ACC_ROW) : NULL;
 #pragma omp for schedule(dynamic, 1)
         for (int64_t p = 0; p < P; p++) {
             int32_t *tab = table + p * tiles_per_map;
-            MapView view = {tiles, tab};
-            TileCache tc = {-1, NULL};
+            MapView view = {tiles, acc, tab};
+            TileCache tc = {-1, NULL, NULL, w.spare, w.spare_acc};
             const float *r = rot + 4 * p, *s = shift + 2 * p;
             int64_t n = 0, nd = 0, nrec = 0;
             if (free_beams) {
@@ -729,7 +843,7 @@ void integrate(int32_t *tiles, int32_t *table, int64_t tiles_per_map, int64_t wi
                     if (is_occupied(read_cell(&view, cc), fullness)) continue;
                     int32_t nw =
                         recompute_target(&view, &g, cx, cy, offs, O, fullness, by_centres);
-                    *cell_ptr(&pool, tab, &tc, cc, w.spare) = nw;
+                    *cell_ptr(&pool, tab, &tc, cc) = nw;
                     mark[cc] |= M_RECOMPUTED;
                     if ((size_t)nrec >= w.rec_cap) {
                         w.rec_cap = w.rec_cap ? 2 * w.rec_cap : 4096;
@@ -749,6 +863,7 @@ void integrate(int32_t *tiles, int32_t *table, int64_t tiles_per_map, int64_t wi
         free(w.acc);
         free(w.dirty);
         free(w.spare);
+        free(w.spare_acc);
         free(w.recomputed);
     }
 }

@@ -3,10 +3,15 @@ import pytest
 import torch
 
 from slam_ann.grid.cells import (
+    ACC_MAX,
+    ACC_SHIFT,
     Q_MAX,
     Q_MIN,
     SUBCELL,
     TILE_CELLS,
+    acc_offset,
+    acc_target,
+    acc_units,
     dense,
     field_table,
     flat_index,
@@ -51,8 +56,9 @@ def integrate(kern, maps, poses, scan):
     kern.integrate(maps, poses, scan.free_points, scan.hit_points, BORDER, scan.free_beams)
 
 
-def empty_maps(P: int) -> TileMaps:
-    return TileMaps(P, GRID, torch.device("cpu"))
+def empty_maps(P: int, cfg: GMappingConfig = CFG) -> TileMaps:
+    acc = cfg.match_target is MatchTarget.gmapping_mean
+    return TileMaps(P, GRID, torch.device("cpu"), accumulators=acc)
 
 
 def words_of(maps: TileMaps, p: int = 0) -> torch.Tensor:
@@ -143,13 +149,22 @@ def test_native_and_tensor_kernels_agree_bit_for_bit(count, target):
     P = 3
     cfg = GMappingConfig(max_range=10.0, max_urange=10.0, count=count, match_target=target)
     kt, kn = kernels(cfg)
-    wt, wn = empty_maps(P), empty_maps(P)
+    wt, wn = empty_maps(P, cfg), empty_maps(P, cfg)
     for poses, scan in random_scans(P, 25, 11):
         integrate(kt, wt, poses, scan)
         integrate(kn, wn, poses, scan)
     for p in range(P):
         assert torch.equal(wt.map_tiles(p), wn.map_tiles(p))
         assert torch.equal(wt.written(p), wn.written(p))
+        if target is MatchTarget.gmapping_mean:
+            acc = wt.map_acc(p)
+            assert torch.equal(acc, wn.map_acc(p))
+            # every occupied cell has hits accumulated; its word target is their mean
+            v, h, has, tx, ty = unpack(wt.map_tiles(p))
+            occ = is_occupied(v, h, cfg.fullness_threshold)
+            assert int(occ.sum()) > 50 and bool((acc[occ, 2] >= h[occ]).all())
+            assert torch.equal(tx[occ], acc_target(acc[occ, 0], acc[occ, 2]))
+            assert torch.equal(ty[occ], acc_target(acc[occ, 1], acc[occ, 2]))
     ids = torch.arange(P)
     pts = scan.match_points
     assert torch.allclose(kt.score(wt, ids, poses, pts), kn.score(wn, ids, poses, pts), rtol=1e-5)
@@ -255,6 +270,7 @@ def test_the_match_field_picks_by_the_distance_it_scores_with(target):
     # distance the orthogonal one (1 < 2). Centres mode must choose what it scores by.
     cfg = GMappingConfig(max_range=10.0, max_urange=10.0, match_target=target)
     d = torch.zeros(GRID.height, GRID.width, dtype=torch.int32)
+    # (gmapping_mean picks as mean_hits: the word's quantised mean names the cell)
 
     def put(ix, iy, tx, ty):
         d[iy, ix] = pack(*(torch.tensor(x) for x in (4, 4, True, tx, ty)))
@@ -279,3 +295,92 @@ def test_the_match_field_picks_by_the_distance_it_scores_with(target):
     recompute_targets(maps, geom, changed, TABLE, cfg.fullness_threshold, by_centres)
     _, _, h2, x2, y2 = unpack(words_of(maps))
     assert bool(h2[30, 30]) and (int(x2[30, 30]), int(y2[30, 30])) == got
+
+
+@pytest.mark.parametrize("count", list(CountMode))
+def test_gmapping_mean_is_the_exact_average_of_the_hits(count):
+    # Eight beams end in cell (40, 30), one per scan: one at 0.05 cell past its low edge, seven
+    # at 0.30. GMapping's mean is their average, offset -0.23125 cell from the centre, and the
+    # score peaks there. The quantised mean_hits cannot hold it: its first hit sets the mean
+    # (-14/32), each later one moves it by (hit - mean) / n truncated (-6 - -10 = 4 units, n=3:
+    # 1 unit; then 3/4 -> 0), so it stalls at -9/32 = -0.28 cell.
+    fracs = [0.05] + [0.30] * 7
+    want = sum(f - 0.5 for f in fracs) / len(fracs)
+    ids = torch.zeros(1, dtype=torch.int64)
+    pose = torch.tensor([[20.5 * 0.05, 30.5 * 0.05, 0.0]], dtype=torch.float64)
+    laser = LaserInfo(range_min=0.0, range_max=10.0)
+    got = {}
+    for target in (MatchTarget.gmapping_mean, MatchTarget.mean_hits):
+        cfg = GMappingConfig(max_range=10.0, max_urange=10.0, count=count, match_target=target)
+        for kern in kernels(cfg):
+            maps = empty_maps(1, cfg)
+            ranges = [(20 + f - 0.5) * 0.05 for f in fracs]  # from the centre of cell 20
+            scans = [prepare_scan(np.array([r]), np.zeros(1), laser, cfg) for r in ranges]
+            for s in scans:
+                integrate(kern, maps, pose, s)
+            v, h, has, tx, _ = unpack(words_of(maps))
+            assert int(h[30, 40]) == len(fracs) and bool(has[30, 40])
+            cell = flat_index(torch.tensor(40), torch.tensor(30), maps.tiles_x)
+            # where the score peaks: an endpoint swept along the beam through the cell
+            xs = torch.linspace(39.6, 40.9, 1301, dtype=torch.float64)
+            sweep = torch.zeros(xs.shape[0], 3, dtype=torch.float64)
+            sweep[:, 0] = (xs - 20.0) * 0.05
+            sweep[:, 1] = 30.5 * 0.05
+            far = scans[0].match_points * 0 + torch.tensor([[1.0, 0.0]])
+            peak = float(xs[kern.score(maps, ids.repeat(xs.shape[0]), sweep, far).argmax()])
+            if target is MatchTarget.gmapping_mean:
+                acc = maps.read_acc(cell)
+                assert int(acc[2]) == len(fracs)
+                mean = float(acc_offset(acc[0], acc[2]))
+                assert mean == pytest.approx(want, abs=2.0**-ACC_SHIFT)
+                assert int(tx[30, 40]) == round(want * SUBCELL)
+            else:
+                mean = int(tx[30, 40]) / SUBCELL
+            got[target] = (mean, peak - 40.5)
+    assert got[MatchTarget.gmapping_mean][0] == pytest.approx(want, abs=1e-4)
+    assert got[MatchTarget.gmapping_mean][1] == pytest.approx(want, abs=2e-3)
+    assert got[MatchTarget.mean_hits][0] == -9 / SUBCELL  # the quantised mean stalls
+
+
+def test_accumulator_arithmetic_matches_its_definition():
+    # Positions round half up to 1/2^16 cell from the centre; the word target rounds the mean
+    # half up to 1/32 within [Q_MIN, Q_MAX]; the float mean is sum / n scaled exactly.
+    frac = torch.tensor([0.0, 0.5, 0.75, 1.0 - 2.0**-20, 0.5 + 2.0**-17], dtype=torch.float32)
+    assert acc_units(frac).tolist() == [-(1 << 15), 0, 1 << 14, (1 << 15) - 1, 1]
+    s = torch.tensor([0, 3 * 1024, 3 * 1023, -3 * 1025, 5 * 32767], dtype=torch.int32)
+    n = torch.tensor([1, 3, 3, 3, 5], dtype=torch.int32)
+    assert acc_target(s, n).tolist() == [0, 1, 0, -1, Q_MAX]
+    assert float(acc_offset(torch.tensor(-3 * 8192), torch.tensor(3))) == -0.125
+    # Past ACC_MAX hits, sums and count halve together (the mean survives): both backends.
+    for kern in kernels(GMappingConfig(max_range=10.0, max_urange=10.0,
+                                       match_target=MatchTarget.gmapping_mean)):  # fmt: skip
+        cfg = kern.cfg
+        maps = empty_maps(1, cfg)
+        pose = torch.tensor([[20.5 * 0.05, 30.5 * 0.05, 0.0]], dtype=torch.float64)
+        integrate(kern, maps, pose, one_beam(1.0125))
+        cell = flat_index(torch.tensor(40), torch.tensor(30), maps.tiles_x)
+        phys = maps.physical(cell)
+        maps.acc.view(-1, 3)[phys] = torch.tensor([ACC_MAX * 8192, 0, ACC_MAX], dtype=torch.int32)
+        integrate(kern, maps, pose, one_beam(1.0125))
+        acc = maps.read_acc(cell)
+        assert int(acc[2]) == (ACC_MAX + 2) // 2
+        assert float(acc_offset(acc[0], acc[2])) == pytest.approx(0.125, abs=1e-4)
+
+
+def test_gmapping_mean_counts_every_beam_or_one_hit_per_scan():
+    # Three beams of one scan end in cell (40, 30) at 0.1, 0.2 and 0.6 cell past its low edge:
+    # count: beam adds all three (n = 3, GMapping's per-beam update), count: scan one hit at the
+    # scan's mean (n = 1); the mean is the same, (-0.4 - 0.3 + 0.1) / 3 = -0.2 cell.
+    laser = LaserInfo(range_min=0.0, range_max=10.0)
+    ranges = np.array([(20 + f - 0.5) * 0.05 for f in (0.1, 0.2, 0.6)])
+    pose = torch.tensor([[20.5 * 0.05, 30.5 * 0.05, 0.0]], dtype=torch.float64)
+    for count, n in ((CountMode.beam, 3), (CountMode.scan, 1)):
+        cfg = GMappingConfig(max_range=10.0, max_urange=10.0, count=count,
+                             match_target=MatchTarget.gmapping_mean)  # fmt: skip
+        scan = prepare_scan(ranges, np.zeros(3), laser, cfg)
+        for kern in kernels(cfg):
+            maps = empty_maps(1, cfg)
+            integrate(kern, maps, pose, scan)
+            acc = maps.read_acc(flat_index(torch.tensor(40), torch.tensor(30), maps.tiles_x))
+            assert int(acc[2]) == n and int(acc[1]) == 0
+            assert float(acc_offset(acc[0], acc[2])) == pytest.approx(-0.2, abs=2.0**-15)

@@ -10,7 +10,7 @@ from slam_ann.grid.pool import NEVER_WRITTEN, TileMaps
 from slam_ann.grid.spec import GridSpec
 from slam_ann.io.log import LaserInfo
 from slam_ann.rbpf import native
-from slam_ann.rbpf.config import GMappingConfig
+from slam_ann.rbpf.config import GMappingConfig, MatchTarget
 from slam_ann.rbpf.kernels import Kernels, NativeKernels
 from slam_ann.rbpf.scan import prepare_scan
 
@@ -21,11 +21,14 @@ BORDER = 8
 CPU = torch.device("cpu")
 
 
-def backends():
-    out = [Kernels(CFG, TABLE, CPU, False)]
+MEAN = GMappingConfig(max_range=10.0, max_urange=10.0, match_target=MatchTarget.gmapping_mean)
+
+
+def backends(cfg: GMappingConfig = CFG):
+    out = [Kernels(cfg, TABLE, CPU, False)]
     lib = native.load()
     if lib is not None:
-        out.append(NativeKernels(CFG, TABLE, lib))
+        out.append(NativeKernels(cfg, TABLE, lib))
     return out
 
 
@@ -155,10 +158,12 @@ def test_growth_preserves_content_and_touches_no_tile(kern):
 
 
 @pytest.mark.skipif(len(BACKENDS) < 2, reason="no C compiler for the native kernels")
-def test_native_and_tensor_agree_through_sharing_resampling_and_growth():
+@pytest.mark.parametrize("cfg", [CFG, MEAN], ids=["centres", "gmapping_mean"])
+def test_native_and_tensor_agree_through_sharing_resampling_and_growth(cfg):
     P = 5
-    kt, kn = BACKENDS
-    mt, mn = TileMaps(P, GRID, CPU), TileMaps(P, GRID, CPU)
+    kt, kn = backends(cfg)
+    acc = cfg is MEAN
+    mt, mn = (TileMaps(P, GRID, CPU, accumulators=acc) for _ in range(2))
     g = torch.Generator().manual_seed(7)
     for step in range(12):
         poses = poses_at(P, x=3.0 + 0.05 * step, jitter=0.04, seed=step)
@@ -176,6 +181,9 @@ def test_native_and_tensor_agree_through_sharing_resampling_and_growth():
     for p in range(P):
         assert torch.equal(mt.map_tiles(p), mn.map_tiles(p))
         assert torch.equal(mt.written(p), mn.written(p))
+        if acc:
+            assert torch.equal(mt.map_acc(p), mn.map_acc(p))
+            assert int(mt.map_acc(p)[:, 2].sum()) > 0
     for maps in (mt, mn):
         maps.recount()
         assert_invariants(maps)
@@ -275,4 +283,50 @@ def test_retain_keeps_the_chosen_maps_and_frees_every_other_tile(kern):
     live = set(torch.nonzero(maps.refcount[: maps.next_fresh] > 0).flatten().tolist())
     assert live == held
     assert maps.free_count == maps.next_fresh - len(held)
+    assert_invariants(maps)
+
+
+@pytest.mark.parametrize("kern", backends(MEAN), ids=IDS)
+def test_accumulators_travel_with_their_tiles(kern):
+    # gmapping_mean: copy on write copies a tile's accumulators with it, a particle's new scan
+    # leaves the others' sums alone, growth and trimming keep them, and reuse of trimmed rows
+    # gives the accumulators a fresh pool computes.
+    P = 3
+    maps = TileMaps(P, GRID, CPU, capacity=64, accumulators=True)
+    integrate(kern, maps, poses_at(P, jitter=0.05), scan(30))
+    maps.gather(torch.zeros(1, P, dtype=torch.int64))  # all share map 0's tiles
+    shared = maps.map_acc(0).clone()
+    assert int(shared[:, 2].sum()) > 0 and maps.acc.shape == (maps.capacity, TILE_CELLS * 3)
+    one = TileMaps(1, GRID, CPU, accumulators=True)
+    one.table, one.tiles, one.acc, one.refcount, one.free, one.header = (
+        maps.table[1:2], maps.tiles, maps.acc, maps.refcount, maps.free, maps.header,
+    )  # fmt: skip
+    integrate(kern, one, poses_at(1, x=3.3), scan(31))
+    maps.table[1:2] = one.table
+    assert torch.equal(maps.map_acc(0), shared) and torch.equal(maps.map_acc(2), shared)
+    assert int(maps.map_acc(1)[:, 2].sum()) > int(shared[:, 2].sum())
+    maps.recount()
+    mine = maps.map_acc(1).clone()
+    maps.reserve(maps.capacity * 2)  # the pool moves: accumulators move with the tiles
+    assert torch.equal(maps.map_acc(1), mine) and maps.acc.shape[0] == maps.capacity
+    maps.gather(torch.tensor([[1, 1, 1]]))  # map 0's private rows go free
+    assert maps.trim() > 0
+    free = maps.free[: maps.free_count].long()
+    assert int(maps.acc[free].abs().sum()) == 0
+    assert torch.equal(maps.map_acc(0), mine)
+    ref = TileMaps(P, GRID, CPU, accumulators=True)
+    ref.table, ref.tiles, ref.acc = maps.table.clone(), maps.tiles.clone(), maps.acc.clone()
+    ref.refcount, ref.free, ref.header = (
+        maps.refcount.clone(),
+        maps.free.clone(),
+        maps.header.clone(),
+    )
+    for step in range(2):
+        poses = poses_at(P, x=3.2 + 0.1 * step, jitter=0.04, seed=step)
+        integrate(kern, maps, poses, scan(40 + step))
+        integrate(backends(MEAN)[0], ref, poses, scan(40 + step))
+    for p in range(P):
+        assert torch.equal(maps.map_tiles(p), ref.map_tiles(p))
+        assert torch.equal(maps.map_acc(p), ref.map_acc(p))
+    maps.recount()
     assert_invariants(maps)

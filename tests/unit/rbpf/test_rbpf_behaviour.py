@@ -56,18 +56,23 @@ def test_scan_matching_recovers_a_known_offset(count, target):
     true_pose = torch.as_tensor(np.asarray(truth, dtype=np.float64)[None, :])
     offset = torch.tensor([[0.03, -0.02, math.radians(1.0)]], dtype=torch.float64)
     med = float(np.median(np.hypot(*scan.match_points.numpy().T)))
+    found = []
     for kern in kernel_pairs(cfg):
-        maps = TileMaps(1, grid, torch.device("cpu"))
+        acc = target is MatchTarget.gmapping_mean
+        maps = TileMaps(1, grid, torch.device("cpu"), accumulators=acc)
         for _ in range(3):
             maps.reserve(maps.tiles_per_map)
             kern.integrate(maps, true_pose, scan.free_points, scan.hit_points, 8, scan.free_beams)
         matched, score, _ = kern.scan_match(maps, true_pose + offset, scan.match_points)
+        found.append(matched)
         err = (matched - true_pose)[0].numpy()
         assert math.hypot(err[0], err[1]) < 0.5 * cfg.delta, (type(kern).__name__, err)
         assert abs(wrap_angle(err[2])) < math.atan2(0.5 * cfg.delta, med), (type(kern), err)
         start = kern.score(maps, torch.zeros(1, dtype=torch.int64), true_pose + offset,
                            scan.match_points)  # fmt: skip
         assert float(score[0]) > float(start[0])
+    # the C climb and the tensor program take the same moves
+    assert all(torch.allclose(m, found[0], atol=1e-9) for m in found)
 
 
 def test_lskip_matches_every_lskip_plus_one_th_beam_and_maps_them_all():
