@@ -55,7 +55,7 @@ def run(cmd: list[str], log: Path, what: str) -> float:
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         tail = log.read_text()[-1500:]
-        raise RuntimeError(f"{what} failed ({log}):\n{tail}")
+        raise RuntimeError(f"{what} failed with exit status {proc.returncode} ({log}):\n{tail}")
     print(f"[reach] {what}: {wall:.1f} s", file=sys.stderr, flush=True)
     return wall
 
