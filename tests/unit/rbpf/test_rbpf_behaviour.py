@@ -245,3 +245,31 @@ def test_run_keeps_only_the_best_maps_and_refuses_more_readings():
     assert result.memory["live_tiles"] > maps.stats()["live_tiles"]
     with pytest.raises(SlamAnnError, match="finished its run"):
         rbpf.step(log.ranges[0], log.odom[0], float(log.stamps[-1]) + 1.0)
+
+
+@pytest.mark.parametrize("backend", ["native", "torch"])
+def test_gmapping_mean_keeps_accumulators_through_a_run(backend):
+    # The filter allocates the accumulator plane only for match_target: gmapping_mean, and after
+    # scan matching, resampling and map updates every occupied cell's word target is the
+    # quantised mean of its accumulated hits (which count at least its capped hits).
+    from slam_ann.grid.cells import acc_target, is_occupied, unpack
+
+    if backend == "native" and native.load() is None:
+        pytest.skip("no C compiler for the native kernels")
+    log = simulated("gazebo", 30.0, 0, True).log.select(slice(0, 150))
+    cfg = small_cfg(match_target=MatchTarget.gmapping_mean, count=CountMode.beam)
+    rbpf = RBPF(cfg, log.laser, log.angles, seed=2, backend=backend)
+    for frame in range(len(log.stamps)):
+        rbpf.step(log.ranges[frame], log.odom[frame], float(log.stamps[frame]))
+    maps = rbpf.state.maps
+    assert maps.acc is not None
+    for p in range(maps.maps):
+        v, h, _, tx, ty = unpack(maps.map_tiles(p))
+        acc = maps.map_acc(p)
+        occ = is_occupied(v, h, cfg.fullness_threshold)
+        assert int(occ.sum()) > 100 and bool((acc[occ, 2] >= h[occ]).all())
+        assert torch.equal(tx[occ], acc_target(acc[occ, 0], acc[occ, 2]))
+        assert torch.equal(ty[occ], acc_target(acc[occ, 1], acc[occ, 2]))
+    plain = RBPF(small_cfg(), log.laser, log.angles, seed=2, backend=backend)
+    plain.step(log.ranges[0], log.odom[0], float(log.stamps[0]))
+    assert plain.state.maps.acc is None
