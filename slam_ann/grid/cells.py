@@ -28,12 +28,13 @@ float sum of hit points and an uncapped hit count, the mean being sum / n. That 
 pool row an accumulator plane ``acc (1024, 3)`` int32 per tile: ``(sum x, sum y, n)``, each hit's
 position taken from the cell's centre in 1/2^ACC_SHIFT cell (``acc_units``), n counting every hit
 (halved with the sums only past ``ACC_MAX``, which keeps the mean). Integer sums are exact and add
-in any order, so both backends agree bit for bit on any device. Equivalent to GMapping's float
-mean within 2^-17 cell: each hit is rounded to the nearest 1/65536 cell (< 0.4 um at 5 cm cells)
-and nothing else rounds, while GMapping sums absolute world coordinates in float32, each addition
-rounding by up to 6e-8 of the running sum (n hits at d m from the origin: n * d), so its own mean
-drifts by up to ~3e-8 * n * d (0.15 mm for 100 hits at 50 m). The word's target bit and tx/ty
-still pick the cell (``acc_target`` quantises the mean); scoring reads the point from the
+in any order, so both backends agree bit for bit on any device. Equivalent to GMapping's float mean
+within 2^-17 cell: each hit (under ``count: scan`` each scan's mean) is rounded to the nearest
+1/65536 cell (< 0.4 um at 5 cm cells), the sums add exactly, and only the float32 sum / n that reads
+the mean rounds again (relative 6e-8), while GMapping sums absolute world coordinates in float32,
+each addition rounding by up to 6e-8 of the running sum (n hits at d m from the origin: n * d), so
+its own mean drifts by up to ~3e-8 * n * d (0.15 mm for 100 hits at 50 m). The word's target bit and
+tx/ty still pick the cell (``acc_target`` quantises the mean); scoring reads the point from the
 accumulator of the occupied cell they name.
 
 Tiles (32x32 cells, 4 KiB: one memory page): an empty cell is the all-zero word, so a tile a map
