@@ -57,3 +57,23 @@ class ExportConfig:
             )
         if not str(self.out).endswith(".onnx"):
             raise ConfigError(f"out must be an .onnx file, got {self.out!r}")
+
+
+@dataclass(frozen=True)
+class ExportOptions:
+    """An app's ONNX export step (``export.onnx_export.export_corrector``; the pipeline's best
+    corrector, each self-calibration iteration): ``opset``, ``fold``, parity ``tolerance`` (m)
+    over ``parity_readings`` readings spanning ``(1 + parity_margin)`` times the valid band."""
+
+    opset: int = 17
+    fold: str = "output"
+    tolerance: float = 1e-5
+    parity_readings: int = 100_000
+    parity_margin: float = 0.25
+
+    def __post_init__(self) -> None:
+        if not self.tolerance >= 0 or self.parity_readings < 2 or not self.parity_margin > 0:
+            raise ConfigError(
+                "export: need tolerance >= 0, parity_readings >= 2, parity_margin > 0; got "
+                f"{self.tolerance}, {self.parity_readings}, {self.parity_margin}"
+            )

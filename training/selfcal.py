@@ -48,6 +48,7 @@ from slam_ann.rbpf.config import GMappingConfig
 from slam_ann.selfcal.pairs import REASONS, PairConfig
 from slam_ann.sensor.spec import SensorConfig
 from slam_ann.typed_config import require_choice
+from slam_ann_export.config import ExportOptions
 from slam_ann_training.config import TrainConfig, register_schemas
 
 log = logging.getLogger("slam_ann_training.selfcal")
@@ -57,26 +58,6 @@ MODEL_SUFFIXES = (".onnx", ".ckpt", ".pt")
 #: The extra columns of a self-calibration table (numeric; the reader skips them).
 EXTRA_COLUMNS = ("used_reading", "incidence", "frame", "beam", "scans_seen")
 SCALES = ("odometry", "map")
-
-
-@dataclass(frozen=True)
-class ExportOptions:
-    """The ONNX export (``slam_ann_export.onnx_export.export_corrector``): ``opset``, ``fold``,
-    parity ``tolerance`` (m) over ``parity_readings`` readings spanning ``(1 + parity_margin)``
-    times the valid band."""
-
-    opset: int = 17
-    fold: str = "output"
-    tolerance: float = 1e-5
-    parity_readings: int = 100_000
-    parity_margin: float = 0.25
-
-    def __post_init__(self) -> None:
-        if not self.tolerance >= 0 or self.parity_readings < 2 or not self.parity_margin > 0:
-            raise ConfigError(
-                "export: need tolerance >= 0, parity_readings >= 2, parity_margin > 0; got "
-                f"{self.tolerance}, {self.parity_readings}, {self.parity_margin}"
-            )
 
 
 @dataclass(frozen=True)
