@@ -15,8 +15,7 @@ the datasheet envelope are clipped by the sensor model itself):
 3. per world (``corridor_loop``, ``turtlebot3_house``): the evaluation drive (seed 0, the world's
    whole default route) and ``slam-ann-evaluate`` with ``correctors=[wall:..,self:..]``: three
    conditions (``without_corrector``, ``with_wall``, ``with_self``) of ``--trials`` paired trials
-   each (``slam=lds01``, 30 particles, ground truth ``observed_processed``); the worlds'
-   evaluations run at the same time, one thread each (``--no-parallel``: one after the other).
+   each (``slam=lds01``, 30 particles, ground truth ``observed_processed``).
 
 Every step is a console command, as a user runs it; a step whose output exists is skipped on a
 re-run (``--force`` redoes all). Output: ``<root>/reach.json`` (every figure, per step wall
@@ -74,33 +73,6 @@ class Steps:
         else:
             self.times[name] = 0.0
         return done
-
-    def together(self, jobs: list[tuple[str, Path, list[str], Path]]) -> None:
-        """Run the pending ``jobs`` (name, done, cmd, log) at the same time, one process each;
-        their common wall time is recorded under each name joined by `` + ``."""
-        todo = [j for j in jobs if self.force or not j[1].exists()]
-        if not todo:
-            return
-        t0 = time.perf_counter()
-        procs = []
-        for name, _, cmd, log in todo:
-            log.parent.mkdir(parents=True, exist_ok=True)
-            fh = open(log, "w")
-            procs.append(
-                (name, log, fh, subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT))
-            )
-        failed = []
-        for name, log, fh, proc in procs:
-            proc.wait()
-            fh.close()
-            if proc.returncode != 0:
-                failed.append(f"{name} failed with exit status {proc.returncode} ({log})")
-        wall = time.perf_counter() - t0
-        key = " + ".join(name for name, *_ in procs)
-        self.times[key] = wall
-        print(f"[reach] {key}: {wall:.1f} s", file=sys.stderr, flush=True)
-        if failed:
-            raise RuntimeError("; ".join(failed))
 
 
 def sensor_args(gain: float, unit: int) -> list[str]:
@@ -171,9 +143,8 @@ def correctors(steps: Steps, root: Path, gain: float, args) -> dict[str, Path]:
     return {"wall": wall / "model.onnx", "self": selfcal / "model.onnx"}
 
 
-def evaluation(steps: Steps, root: Path, gain: float, world: str, models: dict, args) -> tuple:
-    """Drive ``world`` (run now) and the evaluate job of its three conditions (run by the
-    caller, with the other world's): ``(name, report.json, cmd, log)``."""
+def evaluate(steps: Steps, root: Path, gain: float, world: str, models: dict, args) -> dict:
+    """The three conditions on ``world``'s evaluation drive; returns report.json."""
     g = gain_dir(root, gain) / world
     steps(
         f"g{gain:g}/{world}/drive",
@@ -188,23 +159,24 @@ def evaluation(steps: Steps, root: Path, gain: float, world: str, models: dict, 
         ],
         g / "simulate.log",
     )
-    cmd = [
-        "slam-ann-evaluate",
-        f"input={g / 'sim' / 'bag'}",
-        f"gt={world}",
-        "slam=lds01",
-        f"correctors=[wall:{models['wall']},self:{models['self']}]",
-        f"trials={args.trials}",
-        f"out={g / 'eval'}",
-        "progress=false",
-        "previews=false",
-        "tensorboard=false",
-        # Both worlds run at once, one thread each: on 2 cores two single-threaded batches get
-        # through more trials than one two-threaded batch after the other (the filter's
-        # hill climb and map update scale ~1.3x from 1 to 2 threads here).
-        f"threads={args.eval_threads}",
-    ]
-    return (f"g{gain:g}/{world}/evaluate", g / "eval" / "report.json", cmd, g / "evaluate.log")
+    steps(
+        f"g{gain:g}/{world}/evaluate",
+        g / "eval" / "report.json",
+        [
+            "slam-ann-evaluate",
+            f"input={g / 'sim' / 'bag'}",
+            f"gt={world}",
+            "slam=lds01",
+            f"correctors=[wall:{models['wall']},self:{models['self']}]",
+            f"trials={args.trials}",
+            f"out={g / 'eval'}",
+            "progress=false",
+            "previews=false",
+            "tensorboard=false",
+        ],
+        g / "evaluate.log",
+    )
+    return json.loads((g / "eval" / "report.json").read_text())
 
 
 def row(report: dict, condition: str) -> dict:
@@ -297,13 +269,6 @@ def main() -> None:
         "--selfcal-duration", type=float, default=None, help="s; default: the whole route"
     )
     ap.add_argument("--selfcal-iterations", type=int, default=2)
-    ap.add_argument(
-        "--parallel",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="evaluate the worlds at the same time (default)",
-    )
-    ap.add_argument("--eval-threads", type=int, default=1, help="torch threads per evaluate")
     ap.add_argument("--force", action="store_true")
     ap.add_argument("--publish", action="store_true", help="copy results into benchmarks/")
     args = ap.parse_args()
@@ -317,14 +282,8 @@ def main() -> None:
     results = []
     for gain in args.gains:
         models = correctors(steps, root, gain, args)
-        jobs = [evaluation(steps, root, gain, world, models, args) for world in args.worlds]
-        if args.parallel:
-            steps.together(jobs)
-        else:
-            for job in jobs:
-                steps(*job)
-        for world, (_, report_path, _, _) in zip(args.worlds, jobs, strict=True):
-            report = json.loads(report_path.read_text())
+        for world in args.worlds:
+            report = evaluate(steps, root, gain, world, models, args)
             results.append(
                 {
                     "world": world,
@@ -346,7 +305,6 @@ def main() -> None:
             "iterations": args.selfcal_iterations,
         },
         "results": results,
-        "parallel_evaluations": args.parallel,
         "step_wall_s": steps.times,
         "total_wall_s": total,
         "cpu_count": os.cpu_count(),
