@@ -5,4 +5,13 @@ Layers, one direction: ``slam_ann`` (this library) never imports ``training/`` o
 onnxruntime at import time, and ``slam_ann.runtime`` imports no torch.
 """
 
+import os
+
+# libgomp reads OMP_WAIT_POLICY once, when it loads, and torch loads it (the C kernels then bind
+# to torch's copy): set here, before anything imports torch. Idle OpenMP threads then sleep
+# instead of spinning between parallel regions. Measured on MIT CSAIL, whole `slam-ann-slam`
+# process, 2 threads: 35.0 s CPU spinning vs 30.4 s passive, wall 20.4 vs 19.6 s (same map). A
+# value the user sets wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 __version__ = "0.1.0"

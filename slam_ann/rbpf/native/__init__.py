@@ -199,9 +199,6 @@ def load() -> ctypes.CDLL | None:
             if why is not None:
                 reasons.append(why)
                 continue
-        # libgomp reads this when it loads: idle threads sleep instead of spinning, which on a
-        # busy 2-core machine otherwise burns CPU time for nothing.
-        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
         try:
             lib = ctypes.CDLL(str(target))
             _declare(lib)
