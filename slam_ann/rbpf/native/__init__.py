@@ -36,6 +36,9 @@ FLAGS = [
     "-std=c11",
     "-ffp-contract=off",
     "-fno-math-errno",
+    # FP operations never trap here, so the compiler may turn the hill climb's selects and
+    # float-int conversions into vector code; it changes no value computed.
+    "-fno-trapping-math",
 ]
 OPENMP = ["-fopenmp"]
 # x86-64-v3 (AVX2 generation, 2013 on) when this CPU has every feature of the level: the whole

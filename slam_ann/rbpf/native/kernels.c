@@ -74,8 +74,11 @@ static inline int32_t read_cell(const MapView *m, int64_t c) {
     return t < 0 ? 0 : m->tiles[((int64_t)t << CELL_BITS) | (c & CELL_MASK)];
 }
 
+/* Two selects rather than nested ones (the same value whenever lo <= hi, as at every call), so
+ * loops over clampf vectorise. */
 static inline float clampf(float x, float lo, float hi) {
-    return x < lo ? lo : (x > hi ? hi : x);
+    float a = x < lo ? lo : x;
+    return a > hi ? hi : a;
 }
 
 /* floorf for |x| < 2^31 without a libm call: x86-64's baseline (SSE2) has no rounding
@@ -83,8 +86,15 @@ static inline float clampf(float x, float lo, float hi) {
  * (measured: the hill climb 30 % slower than with -march=native). Bit-identical to floorf here;
  * floor_clamped clamps first, so any finite input is in range. */
 static inline float floor_small(float x) {
+#ifdef __SSE4_1__
+    /* with a rounding instruction (the x86-64-v3 build), floorf is one instruction and, unlike
+     * the conversion below, vectorises; equal values (floorf keeps the sign of -0, which no
+     * result reads: a zero offset or cell index is the same either way) */
+    return floorf(x);
+#else
     float t = (float)(int32_t)x;
     return t - (float)(t > x);
+#endif
 }
 
 static inline float floor_clamped(float x, float lo, float hi) {
@@ -225,6 +235,16 @@ static inline float corner_value(const MapView *m, const Geometry *g, int32_t w,
     return sc->is_score ? expf(sc->scale * d2) : sc->scale * d2;
 }
 
+/* corner_value in centres mode, from the word alone: a select instead of a branch, so the
+ * block loop in centre_values vectorises (a word without target reads `none`; its target bits
+ * are read anyway, masked into the table). lut and none come as plain values: the compiler does
+ * not gather through a struct member. */
+static inline float centre_value(int32_t w, const float *lut, float none) {
+    int32_t ox = target_cell(w_tx(w)), oy = target_cell(w_ty(w));
+    float lv = lut[(ox * ox + oy * oy) & (LUT_SIZE - 1)]; /* < 19 with a target */
+    return w_has(w) ? lv : none;
+}
+
 /* Read by a never-written tile: one shared page of empty cells, so a read needs no branch on
  * the cell itself. */
 static const int32_t ZERO_TILE[TILE_WORDS];
@@ -277,6 +297,54 @@ static float score_one(const MapView *map, const Geometry *g, const float rot[4]
     return (float)acc;
 }
 
+/* Centres mode, endpoints in blocks of BLOCK: the values of n <= BLOCK endpoints, in val. The
+ * same float operations as endpoint_value, per endpoint and in the same order (fp-contract is off,
+ * so a vectorised lane rounds as the scalar code), but split into passes: pass 1 (cell and
+ * fractions) and pass 3 (look-up and bilinear mix) are loops over the block the compiler
+ * vectorises, and only pass 2 (reading the four words) stays scalar. Measured on MIT CSAIL: the
+ * hill climb's per-endpoint work was the whole process's largest cost (43 % of its CPU). */
+#define BLOCK 32
+
+static void centre_values(const MapView *map, const Geometry *g, const float *ruv,
+                          const float shift[2], int n, const Scoring *sc, float *val) {
+    float fxv[BLOCK], fyv[BLOCK];
+    int32_t ixv[BLOCK], iyv[BLOCK];
+    int32_t w00[BLOCK], w10[BLOCK], w01[BLOCK], w11[BLOCK];
+    const float xmax = (float)(g->width - 2), ymax = (float)(g->height - 2);
+    for (int i = 0; i < n; i++) {
+        float uu = (ruv[2 * i] + shift[0]) - 0.5f, vv = (ruv[2 * i + 1] + shift[1]) - 0.5f;
+        float x0 = floor_clamped(uu, 0.0f, xmax), y0 = floor_clamped(vv, 0.0f, ymax);
+        fxv[i] = clampf(uu - x0, 0.0f, 1.0f);
+        fyv[i] = clampf(vv - y0, 0.0f, 1.0f);
+        ixv[i] = (int32_t)x0;
+        iyv[i] = (int32_t)y0;
+    }
+    for (int i = 0; i < n; i++) {
+        int64_t ix = ixv[i], iy = iyv[i];
+        if ((ix & TILE_MASK) != TILE_MASK && (iy & TILE_MASK) != TILE_MASK) {
+            const int32_t *tw = tile_words(map, flat(g, ix, iy) >> CELL_BITS);
+            int64_t in = ((iy & TILE_MASK) << TILE_SHIFT) | (ix & TILE_MASK);
+            w00[i] = tw[in];
+            w10[i] = tw[in + 1];
+            w01[i] = tw[in + (1 << TILE_SHIFT)];
+            w11[i] = tw[in + (1 << TILE_SHIFT) + 1];
+        } else {
+            w00[i] = read_cell(map, flat(g, ix, iy));
+            w10[i] = read_cell(map, flat(g, ix + 1, iy));
+            w01[i] = read_cell(map, flat(g, ix, iy + 1));
+            w11[i] = read_cell(map, flat(g, ix + 1, iy + 1));
+        }
+    }
+    const float *lut = sc->lut, none = sc->none;
+    for (int i = 0; i < n; i++) {
+        float v00 = centre_value(w00[i], lut, none), v10 = centre_value(w10[i], lut, none);
+        float v01 = centre_value(w01[i], lut, none), v11 = centre_value(w11[i], lut, none);
+        float bottom = v00 + fxv[i] * (v10 - v00);
+        float top = v01 + fxv[i] * (v11 - v01);
+        val[i] = bottom + fyv[i] * (top - bottom);
+    }
+}
+
 /* score_one for a hill-climb candidate that only counts if it beats `bar`: every endpoint's
  * score lies in [0, 1] (exp(-d^2/sigma) and its bilinear mixes; a cell without target scores 0),
  * so once the sum so far plus one per endpoint left cannot exceed `bar`, the final sum cannot
@@ -284,10 +352,21 @@ static float score_one(const MapView *map, const Geometry *g, const float rot[4]
  * strictly above both the other candidates' and the current pose's, so giving up such a
  * candidate never changes the pose it picks: results equal scoring every candidate in full
  * (the tensor programs), with 10-20 % fewer endpoints read on MIT CSAIL. Checked every 32
- * endpoints. */
+ * endpoints (BLOCK). */
 static float score_above(const MapView *map, const Geometry *g, const float *ruv,
                          const float shift[2], int64_t B, const Scoring *sc, float bar) {
     double acc = 0.0;
+    if (!sc->mode) {
+        float val[BLOCK];
+        for (int64_t b0 = 0; b0 < B; b0 += BLOCK) {
+            int n = B - b0 < BLOCK ? (int)(B - b0) : BLOCK;
+            centre_values(map, g, ruv + 2 * b0, shift, n, sc, val);
+            /* summed one endpoint after another, in double: the order of the scalar loop */
+            for (int i = 0; i < n; i++) acc += val[i];
+            if (n == BLOCK && acc + (double)(B - b0 - BLOCK) < (double)bar) return -INFINITY;
+        }
+        return (float)acc;
+    }
     for (int64_t b = 0; b < B; b++) {
         /* ruv holds (px r00 + py r10, px r01 + py r11): adding the shift last is the operation
          * order of score_one, so the endpoint is the same float */
