@@ -690,16 +690,59 @@ typedef struct {
     size_t rec_cap;
 } Work;
 
-/* A robot-frame sample pt seen from rotation r / shift s: its continuous cell coordinates (u, v),
- * its cell's low corner (fx, fy), clamped to keep `border` cells free, and the cell's index. */
-static inline int64_t sample_cell(const Geometry *g, const float *r, const float *s,
-                                  const float *pt, int border, float *u, float *v, float *fx,
-                                  float *fy) {
-    *u = pt[0] * r[0] + pt[1] * r[2] + s[0];
-    *v = pt[0] * r[1] + pt[1] * r[3] + s[1];
-    *fx = floor_clamped(*u, (float)border, (float)(g->width - 1 - border));
-    *fy = floor_clamped(*v, (float)border, (float)(g->height - 1 - border));
-    return flat(g, (int64_t)*fx, (int64_t)*fy);
+/* Robot-frame samples seen from one particle's rotation r / shift s, BLOCK at a time: per sample
+ * its cell's low corner (ix, iy), clamped to keep `border` cells free, and its offset inside the
+ * cell (du, dv) = (u - fx, v - fy) from its continuous cell coordinates (u, v). The float work is a
+ * loop the compiler vectorises (per sample the same operations, in the same order, as one at a
+ * time); the map updates that read the block stay scalar. Samples j of a scan run over the free
+ * points [0, F) and then the hit points [F, F + E); the readers take them in order. */
+typedef struct {
+    int64_t base, end; /* samples [base, end) are in the block */
+    int32_t ix[BLOCK], iy[BLOCK];
+    float du[BLOCK], dv[BLOCK];
+} Samples;
+
+typedef struct {
+    const Geometry *g;
+    const float *r, *s, *free_pts, *hit_pts;
+    int64_t F, E;
+    int border;
+} Sampler;
+
+static void sample_range(const Sampler *sp, const float *restrict pts, int n, int at,
+                         Samples *restrict sm) {
+    const float r0 = sp->r[0], r1 = sp->r[1], r2 = sp->r[2], r3 = sp->r[3];
+    const float s0 = sp->s[0], s1 = sp->s[1], lo = (float)sp->border;
+    const float xhi = (float)(sp->g->width - 1 - sp->border);
+    const float yhi = (float)(sp->g->height - 1 - sp->border);
+    for (int i = 0; i < n; i++) {
+        float px = pts[2 * i], py = pts[2 * i + 1];
+        float u = px * r0 + py * r2 + s0;
+        float v = px * r1 + py * r3 + s1;
+        float fx = floor_clamped(u, lo, xhi), fy = floor_clamped(v, lo, yhi);
+        sm->ix[at + i] = (int32_t)fx;
+        sm->iy[at + i] = (int32_t)fy;
+        sm->du[at + i] = u - fx;
+        sm->dv[at + i] = v - fy;
+    }
+}
+
+/* Sample j's cell index and in-cell offset; j must not decrease between calls. */
+static inline int64_t sample_cell(const Sampler *sp, Samples *sm, int64_t j, float *du,
+                                  float *dv) {
+    if (j >= sm->end) {
+        int64_t left = sp->F + sp->E - j;
+        int n = left < BLOCK ? (int)left : BLOCK;
+        int nf = j < sp->F ? (sp->F - j < n ? (int)(sp->F - j) : n) : 0;
+        if (nf > 0) sample_range(sp, sp->free_pts + 2 * j, nf, 0, sm);
+        if (n > nf) sample_range(sp, sp->hit_pts + 2 * (j + nf - sp->F), n - nf, nf, sm);
+        sm->base = j;
+        sm->end = j + n;
+    }
+    int64_t i = j - sm->base;
+    *du = sm->du[i];
+    *dv = sm->dv[i];
+    return flat(sp->g, sm->ix[i], sm->iy[i]);
 }
 
 /* count: scan. Visits once per touched cell, then one hit per endpoint cell; returns the cells
@@ -709,16 +752,18 @@ static void count_scan(Pool *pool, int32_t *tab, TileCache *tc, const MapView *v
                        const float *free_pts, int64_t F, const float *hit_pts, int64_t E,
                        float fullness, int border, int64_t *n_out, int64_t *nd_out) {
     int64_t n = 0, nh = 0, nd = 0;
+    Sampler sp = {g, r, s, free_pts, hit_pts, F, E, border};
+    Samples sm;
+    sm.base = sm.end = 0;
     /* Visit pass: every crossed or endpoint cell gains one visit, once. */
     for (int64_t j = 0; j < F + E; j++) {
-        const float *pt = j < F ? free_pts + 2 * j : hit_pts + 2 * (j - F);
-        float u, v, fx, fy;
-        int64_t c = sample_cell(g, r, s, pt, border, &u, &v, &fx, &fy);
+        float du, dv;
+        int64_t c = sample_cell(&sp, &sm, j, &du, &dv);
         if (j >= F) { /* this scan's hits: cell and sub-cell position */
             Hit *hp = w->hits + (j - F);
             hp->cell = c;
-            hp->qx = pool->acc ? acc_units(u - fx) : quantize(u - fx);
-            hp->qy = pool->acc ? acc_units(v - fy) : quantize(v - fy);
+            hp->qx = pool->acc ? acc_units(du) : quantize(du);
+            hp->qy = pool->acc ? acc_units(dv) : quantize(dv);
             mark[c] |= M_HIT;
         }
         if (mark[c] & M_VISITED) continue;
@@ -806,10 +851,12 @@ static void count_beam(Pool *pool, int32_t *tab, TileCache *tc, const Geometry *
                        const float *hit_pts, int64_t E, float fullness, int border,
                        int64_t *n_out, int64_t *nd_out) {
     int64_t n = 0, nd = 0, prev = -1;
+    Sampler sp = {g, r, s, free_pts, hit_pts, F, E, border};
+    Samples sm;
+    sm.base = sm.end = 0;
     for (int64_t j = 0; j < F + E; j++) {
-        const float *pt = j < F ? free_pts + 2 * j : hit_pts + 2 * (j - F);
-        float u, v, fx, fy;
-        int64_t c = sample_cell(g, r, s, pt, border, &u, &v, &fx, &fy);
+        float du, dv;
+        int64_t c = sample_cell(&sp, &sm, j, &du, &dv);
         if (j < F) {
             int repeat = j > 0 && c == prev && free_beams[j] == free_beams[j - 1];
             prev = c;
@@ -826,8 +873,8 @@ static void count_beam(Pool *pool, int32_t *tab, TileCache *tc, const Geometry *
         a[0] += 1; /* visits */
         if (j >= F) {
             a[1] += 1; /* hits and their sub-cell offsets */
-            a[2] += pool->acc ? acc_units(u - fx) : quantize(u - fx);
-            a[3] += pool->acc ? acc_units(v - fy) : quantize(v - fy);
+            a[2] += pool->acc ? acc_units(du) : quantize(du);
+            a[3] += pool->acc ? acc_units(dv) : quantize(dv);
         }
     }
     for (int64_t i = 0; i < n; i++) {
