@@ -93,7 +93,12 @@ def run_slam(cfg: SlamAppConfig):
     if cfg.corrector:
         scan_log = correct_log(scan_log, cfg.corrector)
     rbpf = build_rbpf(cfg, scan_log, cfg.input)
+    # Everything alive now (torch's and Hydra's modules, the log) lives to the end: the
+    # permanent generation keeps the collector's full passes during the run from walking it
+    # (on MIT CSAIL those passes were ~2 % of the whole process's CPU).
+    gc.freeze()
     result = rbpf.run(scan_log, progress=cfg.progress)
+    gc.unfreeze()  # the filter (built before the freeze) must be collectable below
     result.input_meta = scan_log.meta  # lands in slam.json as "input" (time offset etc.)
     # The filter's tile pool and the log are done with: release them before the outputs load
     # matplotlib and render maps, so the process peak is the filter's, not filter + outputs.

@@ -18,6 +18,7 @@ what a Hydra sweeper tunes against.
 
 from __future__ import annotations
 
+import gc
 import math
 import re
 import time
@@ -242,6 +243,8 @@ def run_evaluate(
     align_kwargs, align_mode = alignment_kwargs(cfg, base)
     reference = None if base.gt_poses is None else Trajectory(base.stamps, base.gt_poses)
 
+    # What is alive now lives to the end (see slam_ann.cli.slam.run_slam).
+    gc.freeze()
     logs = {}
     t0 = time.perf_counter()
     for name, model in cfg.condition_models().items():
