@@ -1,7 +1,7 @@
 """Where a range corrector starts to matter: raw vs wall-calibrated vs self-calibrated, against
 the size of the sensor's bias (issue 12's study); prints JSON, writes a table and a plot.
 
-    python benchmarks/reach.py --root runs/reach           # the study (~30 min on 2 cores)
+    python benchmarks/reach.py --root runs/reach           # the study (~20 min on 2 cores)
     python benchmarks/reach.py --root runs/reach_small --gains 0 4 --trials 3 --worlds corridor_loop
 
 For every ``bias_gain`` g (``sensor.noise.bias_gain`` of the lds01 unit ``--unit``; gains above
