@@ -508,11 +508,20 @@ void climb(const int32_t *tiles, const int32_t *acc, const int32_t *table,
  * nearest to it (offsets in scan order; ties keep the first). Nearest by mean-hit distance, or with
  * by_centres by cell-centre distance, ties by mean-hit distance (occupancy.target_key). */
 static int32_t recompute_target(const MapView *map, const Geometry *g, int64_t ix, int64_t iy,
-                                const int32_t *offs, int O, float fullness, int by_centres) {
+                                const int32_t *offs, int O, int k, float fullness,
+                                int by_centres) {
     int best_d2 = -1, bx = 0, by = 0;
+    /* A window (half-width k) inside one tile, as for most cells: one table look-up for all of
+     * it, then offsets within the tile (the same words read_cell returns). */
+    int64_t in = ((iy & TILE_MASK) << TILE_SHIFT) | (ix & TILE_MASK);
+    const int32_t *tw = NULL;
+    if ((ix & TILE_MASK) >= k && (ix & TILE_MASK) <= TILE_MASK - k && (iy & TILE_MASK) >= k &&
+        (iy & TILE_MASK) <= TILE_MASK - k) {
+        tw = tile_words(map, flat(g, ix, iy) >> CELL_BITS);
+    }
     for (int o = 0; o < O; o++) {
         int32_t dx = offs[2 * o], dy = offs[2 * o + 1];
-        int32_t wq = read_cell(map, flat(g, ix + dx, iy + dy));
+        int32_t wq = tw ? tw[in + dy * (1 << TILE_SHIFT) + dx] : read_cell(map, flat(g, ix + dx, iy + dy));
         if (!is_occupied(wq, fullness)) continue;
         int32_t cx = dx * SUBCELL + w_tx(wq), cy = dy * SUBCELL + w_ty(wq);
         int d2 = cx * cx + cy * cy;
@@ -523,7 +532,7 @@ static int32_t recompute_target(const MapView *map, const Geometry *g, int64_t i
             by = cy;
         }
     }
-    int32_t w = read_cell(map, flat(g, ix, iy));
+    int32_t w = tw ? tw[in] : read_cell(map, flat(g, ix, iy));
     return make_word(w_visits(w), w_hits(w), best_d2 >= 0, bx, by);
 }
 
@@ -928,6 +937,11 @@ void integrate(int32_t *tiles, int32_t *acc, int32_t *table, int64_t tiles_per_m
     Geometry g = {width, height, tiles_x, tiles_per_map};
     Pool pool = {tiles, acc, refcount, free_stack, header};
     const int64_t map_words = tiles_per_map << CELL_BITS;
+    int k = 0; /* the window's half-width */
+    for (int o = 0; o < 2 * O; o++) {
+        int a = offs[o] < 0 ? -offs[o] : offs[o];
+        if (a > k) k = a;
+    }
 #pragma omp parallel num_threads(nthreads)
     {
         uint8_t *mark = scratch(map_words);
@@ -968,7 +982,7 @@ void integrate(int32_t *tiles, int32_t *acc, int32_t *table, int64_t tiles_per_m
                     if (mark[cc] & M_RECOMPUTED) continue;
                     if (is_occupied(read_cell(&view, cc), fullness)) continue;
                     int32_t nw =
-                        recompute_target(&view, &g, cx, cy, offs, O, fullness, by_centres);
+                        recompute_target(&view, &g, cx, cy, offs, O, k, fullness, by_centres);
                     *cell_ptr(&pool, tab, &tc, cc) = nw;
                     mark[cc] |= M_RECOMPUTED;
                     if ((size_t)nrec >= w.rec_cap) {
