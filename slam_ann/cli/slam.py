@@ -82,6 +82,7 @@ def run_slam(cfg: SlamAppConfig):
     """Load the log, apply the corrector, run the filter, save the results; returns the result."""
     import torch
 
+    from slam_ann.gc_scope import frozen_survivors
     from slam_ann.io.open import open_log
     from slam_ann.rbpf.build import build_rbpf
     from slam_ann.rbpf.output import save_trials
@@ -93,12 +94,8 @@ def run_slam(cfg: SlamAppConfig):
     if cfg.corrector:
         scan_log = correct_log(scan_log, cfg.corrector)
     rbpf = build_rbpf(cfg, scan_log, cfg.input)
-    # Everything alive now (torch's and Hydra's modules, the log) lives to the end: the
-    # permanent generation keeps the collector's full passes during the run from walking it
-    # (on MIT CSAIL those passes were ~2 % of the whole process's CPU).
-    gc.freeze()
-    result = rbpf.run(scan_log, progress=cfg.progress)
-    gc.unfreeze()  # the filter (built before the freeze) must be collectable below
+    with frozen_survivors():  # the collector skips the modules and the log during the run
+        result = rbpf.run(scan_log, progress=cfg.progress)
     result.input_meta = scan_log.meta  # lands in slam.json as "input" (time offset etc.)
     # The filter's tile pool and the log are done with: release them before the outputs load
     # matplotlib and render maps, so the process peak is the filter's, not filter + outputs.

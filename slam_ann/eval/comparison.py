@@ -18,7 +18,6 @@ what a Hydra sweeper tunes against.
 
 from __future__ import annotations
 
-import gc
 import math
 import re
 import time
@@ -221,6 +220,7 @@ def run_evaluate(
     from slam_ann.eval.report import write_report
     from slam_ann.eval.results import make_report
     from slam_ann.eval.trial import evaluate_trial
+    from slam_ann.gc_scope import frozen_survivors
     from slam_ann.io.open import open_log
     from slam_ann.rbpf.build import build_rbpf
     from slam_ann.rbpf.output import save_trials
@@ -243,8 +243,6 @@ def run_evaluate(
     align_kwargs, align_mode = alignment_kwargs(cfg, base)
     reference = None if base.gt_poses is None else Trajectory(base.stamps, base.gt_poses)
 
-    # What is alive now lives to the end (see slam_ann.cli.slam.run_slam).
-    gc.freeze()
     logs = {}
     t0 = time.perf_counter()
     for name, model in cfg.condition_models().items():
@@ -257,40 +255,42 @@ def run_evaluate(
     timings["ground_truth"] += time.perf_counter() - t0
     results: dict[str, list] = {}
     slam_info: dict[str, dict] = {}
-    for name, clog in logs.items():
-        t0 = time.perf_counter()
-        rbpf = build_rbpf(cfg, clog, name)
-        result = rbpf.run(clog, progress=cfg.progress)
-        result.input_meta = clog.meta  # slam.json's "input" (time offset etc.)
-        timings[f"slam_{name}"] = time.perf_counter() - t0
-        maps = save_trials(result, out / name, cfg.previews, every_trial_in_folder=True).maps
-        t0 = time.perf_counter()
-        trials = []
-        for k, map_yaml in enumerate(maps):
-            trials.append(
-                evaluate_trial(
-                    f"trial_{k}",
-                    map_yaml,
-                    truth,
-                    cfg.eval,
-                    seed=cfg.seed + k,
-                    estimate=result.trajectories[k],
-                    reference=reference,
-                    extra={
-                        "best_particle": int(result.best_particles[k]),
-                        "processed_scans": int(result.processed),
-                    },
-                    **align_kwargs,
+    # the collector skips the log, the truth and the modules during the runs (slam_ann.gc_scope)
+    with frozen_survivors():
+        for name, clog in logs.items():
+            t0 = time.perf_counter()
+            rbpf = build_rbpf(cfg, clog, name)
+            result = rbpf.run(clog, progress=cfg.progress)
+            result.input_meta = clog.meta  # slam.json's "input" (time offset etc.)
+            timings[f"slam_{name}"] = time.perf_counter() - t0
+            maps = save_trials(result, out / name, cfg.previews, every_trial_in_folder=True).maps
+            t0 = time.perf_counter()
+            trials = []
+            for k, map_yaml in enumerate(maps):
+                trials.append(
+                    evaluate_trial(
+                        f"trial_{k}",
+                        map_yaml,
+                        truth,
+                        cfg.eval,
+                        seed=cfg.seed + k,
+                        estimate=result.trajectories[k],
+                        reference=reference,
+                        extra={
+                            "best_particle": int(result.best_particles[k]),
+                            "processed_scans": int(result.processed),
+                        },
+                        **align_kwargs,
+                    )
                 )
-            )
-        timings[f"score_{name}"] = time.perf_counter() - t0
-        results[name] = trials
-        slam_info[name] = {
-            "wall_time_s": result.wall_time,
-            "processed": result.processed,
-            "readings": result.readings,
-            "backend": rbpf.backend,
-        }
+            timings[f"score_{name}"] = time.perf_counter() - t0
+            results[name] = trials
+            slam_info[name] = {
+                "wall_time_s": result.wall_time,
+                "processed": result.processed,
+                "readings": result.readings,
+                "backend": rbpf.backend,
+            }
 
     condition = cfg.default_condition()
     metadata = {
