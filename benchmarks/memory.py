@@ -4,7 +4,9 @@
     python benchmarks/memory.py --cases csail --trials 1 --repeats 3
 
 Every figure is a whole ``slam-ann-slam`` process (``os.wait4`` rusage: peak RSS, user + sys CPU,
-wall), with the app's defaults (TensorBoard logs, map previews), not a library call. Next to it,
+wall), with the app's defaults (TensorBoard logs, map previews; trials in batches of
+``trial_batch``, auto: 4 on CPU; ``--trial-batch 10`` runs K = 10 as one), not a library call.
+Next to it,
 ``post_import_rss_mib`` is the peak RSS of a process that only imports what the command needs to
 run the filter (torch, Hydra, the app, the RBPF, the readers) and exits, so
 ``peak_minus_post_import_mib`` is what the run itself adds. Inputs:
@@ -137,9 +139,14 @@ def make_hall_bag(folder: Path) -> Path:
     return Path(paths.get("bag", folder / "bag"))
 
 
-def measure_case(name: str, source: Path, trials: int, repeats: int, tmp: Path) -> dict:
-    """``slam-ann-slam`` on ``source`` with K = ``trials``: medians over ``repeats`` runs."""
+def measure_case(
+    name: str, source: Path, trials: int, repeats: int, tmp: Path, trial_batch: int | None = None
+) -> dict:
+    """``slam-ann-slam`` on ``source`` with K = ``trials``: medians over ``repeats`` runs
+    (``trial_batch``: trials per RBPF batch; None: the app's default)."""
     opts = ["slam=gmapping_carmen"]
+    if trial_batch is not None:
+        opts.append(f"trial_batch={trial_batch}")
     if source.suffix in (".gz", ".clf", ".log"):
         opts.append("input_opts=carmen")
     opts += LOG_OPTIONS.get(name, [])
@@ -179,10 +186,20 @@ def main() -> None:
     ap.add_argument("--cases", nargs="+", default=["csail", "intel", "hall100"])
     ap.add_argument("--trials", nargs="+", type=int, default=[1, 10])
     ap.add_argument("--repeats", type=int, default=1, help="runs per case (medians reported)")
+    ap.add_argument(
+        "--trial-batch",
+        type=int,
+        default=None,
+        help="trial_batch= for every run (default: the app's, auto); e.g. 10 keeps K = 10 in one",
+    )
     args = ap.parse_args()
     floor = [wait4([sys.executable, "-c", IMPORTS])["peak_rss_mib"] for _ in range(3)]
     post_import = statistics.median(floor)
-    report: dict = {"post_import_rss_mib": post_import, "machine_cpus": os.cpu_count()}
+    report: dict = {
+        "post_import_rss_mib": post_import,
+        "machine_cpus": os.cpu_count(),
+        "trial_batch": "auto (app default)" if args.trial_batch is None else args.trial_batch,
+    }
     with tempfile.TemporaryDirectory() as tmpdir:
         tmp = Path(tmpdir)
         for name in args.cases:
@@ -195,7 +212,7 @@ def main() -> None:
                     continue
             case: dict = {"input": str(source) if name != "hall100" else "generated hall100"}
             for k in args.trials:
-                res = measure_case(name, source, k, args.repeats, tmp)
+                res = measure_case(name, source, k, args.repeats, tmp, args.trial_batch)
                 res["peak_minus_post_import_mib"] = res["peak_rss_mib"] - post_import
                 case[f"k{k}"] = res
             if "k1" in case and "k10" in case:

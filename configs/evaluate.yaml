@@ -25,7 +25,8 @@ gt_resolution: ${slam.delta}   # m, the grid of a world's truth: the SLAM map's 
 gt_margin: 0.5         # m around a world's obstacles (as the shipped Turtlebot3 maps)
 corrector: null        # model.onnx (or a training .ckpt); null: only without_corrector
 correctors: []         # more named correctors, e.g. [wall:a.onnx,self:b.onnx]: conditions with_wall, with_self
-trials: 10             # K per condition, one RBPF batch each (the paper ran 10)
+trials: 10             # K per condition (the paper ran 10)
+trial_batch: null      # trials per RBPF batch; null: auto (4 on CPU, all K on CUDA); same results
 seed: 0                # trial k uses seed + k, in both conditions (paired)
 out: outputs/evaluate/${now:%Y-%m-%d_%H-%M-%S}
 alignment: auto        # auto | poses | identity | automatic

@@ -11,6 +11,7 @@ input: ???
 out: outputs/slam/${now:%Y-%m-%d_%H-%M-%S}
 corrector: null
 trials: 1
+trial_batch: null   # trials per RBPF batch; null: auto (4 on CPU, all on CUDA); same results, memory grows with it
 seed: 0
 device: auto        # auto | cpu | cuda
 backend: auto       # auto (native C kernels on CPU, tensor programs on CUDA) | native | torch | compile

@@ -20,6 +20,7 @@ from omegaconf import DictConfig
 from slam_ann.cli.common import cli_entry, register_schema, run_app, to_object
 from slam_ann.errors import ConfigError
 from slam_ann.io.config import InputConfig
+from slam_ann.rbpf.batches import check_trial_batch
 from slam_ann.rbpf.config import GMappingConfig
 
 log = logging.getLogger("slam_ann.slam")
@@ -30,8 +31,10 @@ class SlamAppConfig:
     """``slam-ann-slam``'s configuration (``configs/slam_app.yaml``).
 
     ``input``: the log; ``corrector``: an exported range corrector (``.onnx``) or a training
-    checkpoint (``.ckpt``) applied to every beam first, or null; ``trials``: K filters in one batch
-    (seeds ``seed .. seed+K-1``); ``device``: auto|cpu|cuda; ``backend``: auto|native|torch|compile
+    checkpoint (``.ckpt``) applied to every beam first, or null; ``trials``: K filters (seeds
+    ``seed .. seed+K-1``); ``trial_batch``: trials per RBPF batch (null: auto, 4 on CPU and all K
+    on CUDA; ``slam_ann.rbpf.batches``: the results are the same, memory grows with the batch);
+    ``device``: auto|cpu|cuda; ``backend``: auto|native|torch|compile
     (see ``slam_ann.rbpf.filter.RBPF``); ``threads``: torch/OpenMP threads (null: torch's default);
     ``progress``: a progress bar; ``tensorboard``: write TensorBoard logs.
     """
@@ -42,6 +45,7 @@ class SlamAppConfig:
     input_opts: InputConfig = field(default_factory=InputConfig)
     corrector: str | None = None
     trials: int = 1
+    trial_batch: int | None = None
     seed: int = 0
     device: str = "auto"
     backend: str = "auto"
@@ -52,6 +56,7 @@ class SlamAppConfig:
     def __post_init__(self) -> None:
         if self.trials < 1:
             raise ConfigError(f"trials must be >= 1, got {self.trials}")
+        check_trial_batch(self.trial_batch)
         if self.threads is not None and self.threads < 1:
             raise ConfigError(f"threads must be >= 1 or null, got {self.threads}")
 
@@ -84,7 +89,7 @@ def run_slam(cfg: SlamAppConfig):
 
     from slam_ann.gc_scope import frozen_survivors
     from slam_ann.io.open import open_log
-    from slam_ann.rbpf.build import build_rbpf
+    from slam_ann.rbpf.batches import run_trials
     from slam_ann.rbpf.output import save_trials
     from slam_ann.sensor.apply import correct_log
 
@@ -93,13 +98,12 @@ def run_slam(cfg: SlamAppConfig):
     scan_log = open_log(cfg.input, cfg.input_opts)
     if cfg.corrector:
         scan_log = correct_log(scan_log, cfg.corrector)
-    rbpf = build_rbpf(cfg, scan_log, cfg.input)
     with frozen_survivors():  # the collector skips the modules and the log during the run
-        result = rbpf.run(scan_log, progress=cfg.progress)
+        result, _ = run_trials(cfg, scan_log, cfg.input, progress=cfg.progress)
     result.input_meta = scan_log.meta  # lands in slam.json as "input" (time offset etc.)
-    # The filter's tile pool and the log are done with: release them before the outputs load
-    # matplotlib and render maps, so the process peak is the filter's, not filter + outputs.
-    del rbpf, scan_log
+    # The filters' tile pools are gone and the log is done with: release it before the outputs
+    # load matplotlib and render maps, so the process peak is the filter's, not filter + outputs.
+    del scan_log
     release_memory()
     out = Path(cfg.out)
     save_trials(result, out)

@@ -1,8 +1,9 @@
 """The paired evaluation: K SLAM trials without and K with a range corrector, scored against a
 ground-truth map (the work of ``slam-ann-evaluate`` and the pipeline's evaluate stage).
 
-Each condition's K trials run as one batch in the RBPF with seeds ``seed .. seed+K-1`` (the same
-seeds in both conditions, so the comparison is paired). ``run_evaluate`` writes into its folder:
+Each condition's K trials run in the RBPF (in batches of ``trial_batch`` trials) with seeds
+``seed .. seed+K-1`` (the same seeds in both conditions, so the comparison is paired).
+``run_evaluate`` writes into its folder:
 
 - ``gt_map.pgm`` + ``gt_map.yaml``: the ground truth scored against
   (``slam_ann.eval.groundtruth.resolve_ground_truth``);
@@ -30,6 +31,7 @@ from slam_ann.eval.config import EvalConfig
 from slam_ann.eval.groundtruth import resolve_ground_truth, truth_cells, write_truth
 from slam_ann.io.config import InputConfig
 from slam_ann.jsonio import plain, write_json
+from slam_ann.rbpf.batches import check_trial_batch
 from slam_ann.rbpf.config import GMappingConfig
 from slam_ann.typed_config import require_choice
 
@@ -57,7 +59,8 @@ class EvaluateAppConfig:
     ``with_corrector`` condition (null: only ``without_corrector``); ``correctors``: more named
     correctors as ``name:path`` entries, one condition each, named ``with_<name>``
     (``correctors=[wall:a.onnx,self:b.onnx]``: a three-way comparison in one report).
-    ``trials``: K per condition, seeds ``seed .. seed+K-1`` in each. ``alignment``: estimate ->
+    ``trials``: K per condition, seeds ``seed .. seed+K-1`` in each; ``trial_batch``: trials
+    per RBPF batch, as ``slam-ann-slam`` (null: auto). ``alignment``: estimate ->
     truth frame; ``auto``
     (``poses`` when the log has ground-truth poses, else ``automatic``), ``poses`` (exact from the
     first odometry and true pose), ``identity`` or ``automatic`` (map search). ``objective``: what
@@ -77,6 +80,7 @@ class EvaluateAppConfig:
     corrector: str | None = None
     correctors: list[str] = field(default_factory=list)
     trials: int = 10
+    trial_batch: int | None = None
     seed: int = 0
     out: str = "outputs/evaluate/${now:%Y-%m-%d_%H-%M-%S}"
     slam: GMappingConfig = field(default_factory=GMappingConfig)
@@ -95,6 +99,7 @@ class EvaluateAppConfig:
     def __post_init__(self) -> None:
         if self.trials < 1:
             raise ConfigError(f"trials must be >= 1, got {self.trials}")
+        check_trial_batch(self.trial_batch)
         require_choice("gt_mode", self.gt_mode, GT_MODES)
         require_choice("alignment", self.alignment, ALIGNMENTS)
         require_choice("objective", self.objective, OBJECTIVES)
@@ -222,7 +227,7 @@ def run_evaluate(
     from slam_ann.eval.trial import evaluate_trial
     from slam_ann.gc_scope import frozen_survivors
     from slam_ann.io.open import open_log
-    from slam_ann.rbpf.build import build_rbpf
+    from slam_ann.rbpf.batches import run_trials
     from slam_ann.rbpf.output import save_trials
     from slam_ann.sensor.apply import correct_log
     from slam_ann.trajectory import Trajectory
@@ -259,8 +264,7 @@ def run_evaluate(
     with frozen_survivors():
         for name, clog in logs.items():
             t0 = time.perf_counter()
-            rbpf = build_rbpf(cfg, clog, name)
-            result = rbpf.run(clog, progress=cfg.progress)
+            result, backend = run_trials(cfg, clog, name, progress=cfg.progress)
             result.input_meta = clog.meta  # slam.json's "input" (time offset etc.)
             timings[f"slam_{name}"] = time.perf_counter() - t0
             maps = save_trials(result, out / name, cfg.previews, every_trial_in_folder=True).maps
@@ -289,7 +293,7 @@ def run_evaluate(
                 "wall_time_s": result.wall_time,
                 "processed": result.processed,
                 "readings": result.readings,
-                "backend": rbpf.backend,
+                "backend": backend,
             }
 
     condition = cfg.default_condition()

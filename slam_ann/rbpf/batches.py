@@ -1,0 +1,144 @@
+"""K trials run as consecutive batches of trials, merged into one ``SlamResult``.
+
+Trial ``k`` draws from its own counter-based stream (seed ``seed + k``), so a batch of trials
+gives exactly the results of separate runs, and any split of the K trials into consecutive
+batches gives the same per-trial maps, paths and per-scan records as one batch of K
+(``tests/unit/rbpf/test_rbpf_batches.py``). What a split changes is memory and speed:
+
+- trials share no map tiles (their maps differ from the first scan on), so the tile pool of a
+  batch grows with the trials in it: on MIT CSAIL one trial's pool peaks at ~39 MiB, ten at
+  ~351 MiB, and a 100 x 100 m floor's at 131 / 1247 MiB;
+- on CPU the C kernels run one particle per OpenMP task, so a batch of a few trials (30 particles
+  each) already keeps every core busy; more trials per batch only spread the per-scan Python
+  work further. Measured on MIT CSAIL (``slam=gmapping_carmen``, 2 cores, whole
+  ``slam-ann-slam`` runs): the filter took 5.0 s per trial with K = 3, 4.8 s with K = 5 and
+  4.8 s with K = 10 (peak RSS 388 / 489 / 656-746 MiB);
+- on CUDA one batch of all K trials is what fills the device, so ``auto`` keeps them together.
+
+``trial_batch`` (an app option): null = auto (``CPU_TRIAL_BATCH`` trials per batch on CPU, all K on
+CUDA), or a number of trials per batch.
+"""
+
+from __future__ import annotations
+
+import gc
+from dataclasses import replace
+from types import SimpleNamespace
+
+import numpy as np
+
+from slam_ann.errors import ConfigError
+from slam_ann.rbpf.result import ScanRecord, SlamResult
+
+#: Trials per batch on CPU with ``trial_batch: null`` (see the module docstring for the
+#: measurement that chose it: per-trial filter time is flat from 3 trials per batch on).
+CPU_TRIAL_BATCH = 4
+
+
+def check_trial_batch(value: int | None) -> None:
+    """Raise ``ConfigError`` unless ``value`` is null or a positive number of trials."""
+    if value is not None and (isinstance(value, bool) or int(value) != value or value < 1):
+        raise ConfigError(f"trial_batch must be >= 1 or null (auto), got {value!r}")
+
+
+def trial_batches(trials: int, trial_batch: int | None, device: str) -> list[tuple[int, int]]:
+    """``[(first, count), ...]``: the K = ``trials`` trials in consecutive batches of at most
+    ``trial_batch`` (null: ``CPU_TRIAL_BATCH`` on a CPU ``device``, all of them otherwise)."""
+    check_trial_batch(trial_batch)
+    if trial_batch is None:
+        size = CPU_TRIAL_BATCH if str(device).startswith("cpu") else trials
+    else:
+        size = int(trial_batch)
+    size = max(1, min(size, trials))
+    return [(k, min(size, trials - k)) for k in range(0, trials, size)]
+
+
+def merge_results(parts: list[SlamResult]) -> SlamResult:
+    """One ``SlamResult`` of consecutive batches ``parts`` (trials in order): per-trial lists
+    concatenated, per-scan records joined trial-wise (every batch processes the same scans: the
+    gate reads only odometry), timings and wall time summed, and the memory accounting of the
+    batch whose pool peaked highest, with the batch sizes (``trial_batches``)."""
+    if len(parts) == 1:
+        return parts[0]
+    first = parts[0]
+    frames = [r.frame for r in first.records]
+    for p in parts[1:]:
+        if [r.frame for r in p.records] != frames:
+            raise RuntimeError("internal error: trial batches processed different scans")
+    records = []
+    for i, r in enumerate(first.records):
+        rs = [p.records[i] for p in parts]
+        records.append(
+            ScanRecord(
+                frame=r.frame,
+                stamp=r.stamp,
+                neff=np.concatenate([x.neff for x in rs]),
+                resampled=np.concatenate([x.resampled for x in rs]),
+                best_weight=np.concatenate([x.best_weight for x in rs]),
+                match_score=np.concatenate([x.match_score for x in rs]),
+                accepted=np.concatenate([x.accepted for x in rs]),
+                # hill-climb rounds run until the batch's last particle stops: the max over
+                # batches is what one batch of all trials runs
+                rounds=max(x.rounds for x in rs),
+            )
+        )
+    timings: dict[str, float] = {}
+    for p in parts:
+        for key, value in p.timings.items():
+            timings[key] = timings.get(key, 0.0) + value
+    peak = max(parts, key=lambda p: p.memory.get("peak_bytes", 0))
+    memory = {**peak.memory, "trial_batches": [p.trials for p in parts]}
+    return replace(
+        first,
+        trajectories=[t for p in parts for t in p.trajectories],
+        maps=[m for p in parts for m in p.maps],
+        best_particles=np.concatenate([np.asarray(p.best_particles) for p in parts]),
+        records=records,
+        timings=timings,
+        wall_time=sum(p.wall_time for p in parts),
+        seeds=[s for p in parts for s in p.seeds],
+        memory=memory,
+    )
+
+
+def run_trials(cfg, scan_log, name: str, progress: bool = False) -> tuple[SlamResult, str]:
+    """Run ``cfg.trials`` trials (seeds ``cfg.seed + k``) on ``scan_log`` in the batches
+    ``cfg.trial_batch`` asks for (``trial_batches``), one ``RBPF`` at a time, each released
+    before the next is built; returns the merged result and the kernels' backend. ``cfg``: any
+    app config with ``slam``, ``trials``, ``seed``, ``device``, ``backend`` and
+    ``trial_batch``."""
+    from slam_ann.rbpf.build import build_rbpf
+    from slam_ann.rbpf.native import release_scratch
+
+    device = _resolved_device(cfg.device)
+    batches = trial_batches(cfg.trials, getattr(cfg, "trial_batch", None), device)
+    parts: list[SlamResult] = []
+    backend = ""
+    for first, count in batches:
+        sub = SimpleNamespace(
+            slam=cfg.slam,
+            trials=count,
+            seed=cfg.seed + first,
+            device=cfg.device,
+            backend=cfg.backend,
+        )
+        label = (
+            name
+            if len(batches) == 1
+            else f"{name} (trials {first}-{first + count - 1} of {cfg.trials})"
+        )
+        rbpf = build_rbpf(sub, scan_log, label)
+        backend = rbpf.backend
+        parts.append(rbpf.run(scan_log, progress=progress))
+        # the batch's pool goes before the next one's grows (its pages are unmapped with it)
+        del rbpf
+        gc.collect()
+        release_scratch()
+    return merge_results(parts), backend
+
+
+def _resolved_device(value: str) -> str:
+    """``device`` as the filter resolves it (auto -> cuda when present, else cpu)."""
+    from slam_ann.device import resolve_device
+
+    return resolve_device(value)
