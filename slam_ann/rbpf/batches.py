@@ -57,7 +57,8 @@ def merge_results(parts: list[SlamResult]) -> SlamResult:
     """One ``SlamResult`` of consecutive batches ``parts`` (trials in order): per-trial lists
     concatenated, per-scan records joined trial-wise (every batch processes the same scans: the
     gate reads only odometry), timings and wall time summed, and the memory accounting of the
-    batch whose pool peaked highest, with the batch sizes (``trial_batches``)."""
+    batch whose pool peaked highest, with the batch sizes (``trial_batches``). ``grid`` is the
+    first batch's (each trial's map carries its own crop, which no split changes)."""
     if len(parts) == 1:
         return parts[0]
     first = parts[0]
@@ -107,10 +108,10 @@ def run_trials(cfg, scan_log, name: str, progress: bool = False) -> tuple[SlamRe
     before the next is built; returns the merged result and the kernels' backend. ``cfg``: any
     app config with ``slam``, ``trials``, ``seed``, ``device``, ``backend`` and
     ``trial_batch``."""
+    from slam_ann.device import resolve_device
     from slam_ann.rbpf.build import build_rbpf
-    from slam_ann.rbpf.native import release_scratch
 
-    device = _resolved_device(cfg.device)
+    device = resolve_device(cfg.device)
     batches = trial_batches(cfg.trials, getattr(cfg, "trial_batch", None), device)
     parts: list[SlamResult] = []
     backend = ""
@@ -130,15 +131,8 @@ def run_trials(cfg, scan_log, name: str, progress: bool = False) -> tuple[SlamRe
         rbpf = build_rbpf(sub, scan_log, label)
         backend = rbpf.backend
         parts.append(rbpf.run(scan_log, progress=progress))
-        # the batch's pool goes before the next one's grows (its pages are unmapped with it)
+        # the batch's pool goes before the next one's grows (its pages are unmapped with it);
+        # the kernels' per-thread scratch stays: the next batch needs the same sizes
         del rbpf
         gc.collect()
-        release_scratch()
     return merge_results(parts), backend
-
-
-def _resolved_device(value: str) -> str:
-    """``device`` as the filter resolves it (auto -> cuda when present, else cpu)."""
-    from slam_ann.device import resolve_device
-
-    return resolve_device(value)
