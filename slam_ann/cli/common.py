@@ -292,6 +292,9 @@ def cli_entry(entry: Callable[[], Any]) -> Callable[[], None]:
 
     @functools.wraps(entry)
     def main() -> None:
+        from slam_ann.heap import tune_heap
+
+        tune_heap()  # a SLAM run's heap would fragment under glibc's defaults (slam_ann.heap)
         args, verbose = take_verbose(sys.argv[1:])
         sys.argv = [sys.argv[0], *args]
         verbose = _env_verbose() if verbose is None else verbose

@@ -66,21 +66,14 @@ register_schema("slam_app_schema", SlamAppConfig)
 
 def release_memory() -> None:
     """Collect garbage, free the native kernels' per-thread scratch, and hand freed heap pages
-    back to the OS (glibc's ``malloc_trim``), so what the outputs allocate next starts from the
-    live data, not from the filter's high-water mark."""
-    import ctypes
-    import ctypes.util
-
+    back to the OS (``slam_ann.heap.trim_heap``), so what the outputs allocate next starts from
+    the live data, not from the filter's high-water mark."""
+    from slam_ann.heap import trim_heap
     from slam_ann.rbpf import native
 
     gc.collect()
     native.release_scratch()
-    libc_name = ctypes.util.find_library("c")
-    if libc_name:
-        try:
-            ctypes.CDLL(libc_name).malloc_trim(0)
-        except (OSError, AttributeError):  # not glibc: nothing to trim
-            pass
+    trim_heap()
 
 
 def run_slam(cfg: SlamAppConfig):

@@ -301,9 +301,10 @@ class TileMaps:
     def recount(self) -> None:
         """Rebuild reference counts from the tables and the free stack from rows nobody holds."""
         nf = self.next_fresh
-        # bincount over rows ever used (entry + 1, so NEVER_WRITTEN lands in bin 0): no
-        # table-sized or pool-sized temporaries beyond the int64 entries themselves.
-        counts = torch.bincount(self.table.view(-1).to(torch.int64) + 1, minlength=nf + 1)
+        # bincount over rows ever used (entry + 1, so NEVER_WRITTEN lands in bin 0), in int32:
+        # one table-sized temporary of the table's own size (int64 entries took two of twice
+        # that: 23 MiB at each resampling of 4 trials on a 100 x 100 m floor).
+        counts = torch.bincount(self.table.view(-1) + 1, minlength=nf + 1)
         self.refcount[:nf] = counts[1 : nf + 1].to(torch.int32)
         unused = torch.nonzero(counts[1 : nf + 1] == 0).flatten()
         self.header[FREE_COUNT] = 0

@@ -28,6 +28,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from slam_ann.errors import ConfigError
+from slam_ann.grid.packed import PackedMaps
 from slam_ann.rbpf.result import ScanRecord, SlamResult
 
 #: Trials per batch on CPU with ``trial_batch: null`` (see the module docstring for the
@@ -58,7 +59,8 @@ def merge_results(parts: list[SlamResult]) -> SlamResult:
     concatenated, per-scan records joined trial-wise (every batch processes the same scans: the
     gate reads only odometry), timings and wall time summed, and the memory accounting of the
     batch whose pool peaked highest, with the batch sizes (``trial_batches``). ``grid`` is the
-    first batch's (each trial's map carries its own crop, which no split changes)."""
+    first batch's (each trial's map carries its own crop, which no split changes). Packed maps
+    (``PackedMaps``) are joined packed; plain lists are concatenated."""
     if len(parts) == 1:
         return parts[0]
     first = parts[0]
@@ -92,7 +94,11 @@ def merge_results(parts: list[SlamResult]) -> SlamResult:
     return replace(
         first,
         trajectories=[t for p in parts for t in p.trajectories],
-        maps=[m for p in parts for m in p.maps],
+        maps=(
+            PackedMaps.join(p.maps for p in parts)
+            if any(isinstance(p.maps, PackedMaps) for p in parts)
+            else [m for p in parts for m in p.maps]
+        ),
         best_particles=np.concatenate([np.asarray(p.best_particles) for p in parts]),
         records=records,
         timings=timings,
@@ -105,7 +111,10 @@ def merge_results(parts: list[SlamResult]) -> SlamResult:
 def run_trials(cfg, scan_log, name: str, progress: bool = False) -> tuple[SlamResult, str]:
     """Run ``cfg.trials`` trials (seeds ``cfg.seed + k``) on ``scan_log`` in the batches
     ``cfg.trial_batch`` asks for (``trial_batches``), one ``RBPF`` at a time, each released
-    before the next is built; returns the merged result and the kernels' backend. ``cfg``: any
+    before the next is built; returns the merged result and the kernels' backend. Each batch's
+    maps are packed (``slam_ann.grid.packed``) as it finishes, so the finished trials' maps
+    held next to the next batch's pool, and all K while the outputs are written, take ~1/50 of
+    their float32 size; ``result.maps[k]`` unpacks trial ``k`` exactly. ``cfg``: any
     app config with ``slam``, ``trials``, ``seed``, ``device``, ``backend`` and
     ``trial_batch``."""
     from slam_ann.device import resolve_device
@@ -130,7 +139,9 @@ def run_trials(cfg, scan_log, name: str, progress: bool = False) -> tuple[SlamRe
         )
         rbpf = build_rbpf(sub, scan_log, label)
         backend = rbpf.backend
-        parts.append(rbpf.run(scan_log, progress=progress))
+        part = rbpf.run(scan_log, progress=progress)
+        parts.append(replace(part, maps=PackedMaps.of(part.maps)))
+        del part
         # the batch's pool goes before the next one's grows (its pages are unmapped with it);
         # the kernels' per-thread scratch stays: the next batch needs the same sizes
         del rbpf

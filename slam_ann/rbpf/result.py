@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import io
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -42,7 +43,8 @@ def gmapping_trinary(occ: OccupancyMap, occ_thresh: float) -> OccupancyMap:
 @dataclass(eq=False)
 class SlamResult:
     """A finished run. Per trial ``k``: ``trajectories[k]`` the best particle's poses at every
-    processed scan, ``maps[k]`` its occupancy probability (NaN unknown), ``best_particles[k]`` its
+    processed scan, ``maps[k]`` its occupancy probability (NaN unknown; a list, or
+    ``slam_ann.grid.packed.PackedMaps`` that unpacks on access), ``best_particles[k]`` its
     index; ``records`` the per-scan log; ``timings`` seconds per stage; ``readings`` and
     ``processed`` counts; ``wall_time`` seconds for ``run``; ``memory`` the map store's
     accounting (``slam_ann.grid.pool.TileMaps.stats``: tiles in the pool, shared, peak
@@ -51,7 +53,7 @@ class SlamResult:
 
     grid: GridSpec
     trajectories: list[Trajectory]
-    maps: list[OccupancyMap]
+    maps: Sequence[OccupancyMap]
     best_particles: np.ndarray
     records: list[ScanRecord]
     timings: dict[str, float]

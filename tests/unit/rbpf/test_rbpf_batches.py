@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from slam_ann.errors import ConfigError
+from slam_ann.grid.packed import PackedMaps
 from slam_ann.rbpf.batches import CPU_TRIAL_BATCH, run_trials, trial_batches
 from slam_ann.rbpf.config import GMappingConfig
 from slam_ann.rbpf.filter import RBPF
@@ -44,6 +45,9 @@ def test_split_trials_equal_one_batch(tb3_run):
     assert backend == "native"
     assert split.trials == 3 and split.seeds == [10, 11, 12]
     assert split.memory["trial_batches"] == [2, 1]
+    # finished batches' maps are held packed (slam_ann.grid.packed) and unpack exactly below
+    assert isinstance(split.maps, PackedMaps) and len(split.maps) == 3
+    assert split.maps.nbytes < sum(m.occupancy.nbytes for m in whole.maps) / 4
     np.testing.assert_array_equal(split.best_particles, whole.best_particles)
     for k in range(3):
         np.testing.assert_array_equal(split.trajectories[k].poses, whole.trajectories[k].poses)

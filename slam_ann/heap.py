@@ -1,0 +1,72 @@
+"""The C heap's settings for a long SLAM run (glibc only; elsewhere these do nothing).
+
+glibc serves a request above its mmap threshold with its own mapping, returned to the OS on
+free, and anything below from the heap, whose free space goes back only from the top. By
+default the threshold is dynamic: each freed mapping raises it to that size (up to 32 MiB). A
+filter run frees table-sized temporaries (reference counts at each resampling: 6-12 MiB for 4
+trials on a 100 x 100 m floor) early on, after which every per-scan array up to that size
+(ray samples: 1.7-3.5 MiB a scan) comes from the heap, between the small per-scan records that
+stay: the heap fragments. On that floor (``benchmarks/memory.py`` hall100, K = 10 in batches of
+4, whole ``slam-ann-slam`` runs on the 2-core machine) the heap grew to 163-179 MiB with 59-77
+MiB of it free at the peak; with the threshold fixed at 4 MiB it stayed at 112-129 MiB with
+16-28 MiB free, and the process peaked at 838-841 MiB instead of 890-893. A fixed threshold also
+fixes the top-trim threshold (128 KiB), which made the heap give back and fault in the per-scan
+arrays' pages every scan (2.09 M page faults against 0.83 M, +2 % CPU); a 32 MiB trim threshold
+keeps those pages (1.53 M faults, CPU 172.4 s against 173.2 s by default).
+
+A ``MALLOC_MMAP_THRESHOLD_`` or ``MALLOC_TRIM_THRESHOLD_`` in the environment wins: the user chose.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+from functools import cache
+
+#: glibc's mallopt parameters (malloc.h).
+M_TRIM_THRESHOLD = -1
+M_MMAP_THRESHOLD = -3
+#: Requests above this are mapped, and unmapped on free (see the module docstring).
+MMAP_THRESHOLD_BYTES = 4 << 20
+#: Free space at the heap's top kept instead of given back (see the module docstring).
+TRIM_THRESHOLD_BYTES = 32 << 20
+
+
+@cache
+def _libc() -> ctypes.CDLL | None:
+    name = ctypes.util.find_library("c")
+    if not name:
+        return None
+    try:
+        lib = ctypes.CDLL(name)
+    except OSError:
+        return None
+    # glibc has both; musl and others lack mallopt or malloc_trim
+    return lib if hasattr(lib, "mallopt") and hasattr(lib, "malloc_trim") else None
+
+
+def tune_heap() -> dict[str, int]:
+    """Fix glibc's mmap and trim thresholds for a SLAM run (module docstring); a threshold the
+    environment sets is left alone. Returns what was set (empty without glibc)."""
+    lib = _libc()
+    if lib is None:
+        return {}
+    done = {}
+    for env, param, value in (
+        ("MALLOC_MMAP_THRESHOLD_", M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES),
+        ("MALLOC_TRIM_THRESHOLD_", M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES),
+    ):
+        if env not in os.environ and lib.mallopt(param, value) == 1:
+            done[env] = value
+    return done
+
+
+def trim_heap() -> bool:
+    """Hand the heap's free pages back to the OS (glibc's ``malloc_trim``); False without
+    glibc."""
+    lib = _libc()
+    if lib is None:
+        return False
+    lib.malloc_trim(0)
+    return True
