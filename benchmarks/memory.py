@@ -32,8 +32,9 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
+
+from _process import measure_process  # benchmarks/ is on sys.path when a script runs
 
 HERE = Path(__file__).resolve().parent
 SHARED = HERE.parent.parent / "shared" / "datasets"
@@ -57,22 +58,15 @@ HALL_SPEED_MS = 1.0
 
 
 def wait4(cmd: list[str], cwd: str | None = None) -> dict:
-    """Run ``cmd`` (output to files); its exit code, peak RSS (MiB), CPU and wall seconds."""
+    """Run ``cmd`` (output to a file); its peak RSS (MiB), CPU and wall seconds, of its process
+    alone (``_process.measure_process``: not this benchmark's own high-water mark)."""
     with tempfile.TemporaryFile("w+") as out:
-        t0 = time.perf_counter()
-        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, text=True, cwd=cwd)
-        _, status, usage = os.wait4(proc.pid, 0)
-        wall = time.perf_counter() - t0
+        code, usage = measure_process(cmd, out, subprocess.STDOUT, cwd=cwd)
         out.seek(0)
         text = out.read()
-    code = os.waitstatus_to_exitcode(status)
     if code != 0:
         raise RuntimeError(f"{' '.join(cmd[:3])} ... failed ({code}): {text.strip()[-1500:]}")
-    return {
-        "peak_rss_mib": usage.ru_maxrss / 1024,
-        "cpu_s": usage.ru_utime + usage.ru_stime,
-        "wall_s": wall,
-    }
+    return {k: usage[k] for k in ("peak_rss_mib", "cpu_s", "wall_s")}
 
 
 def slam_command() -> list[str]:

@@ -27,6 +27,7 @@ corrector: null        # model.onnx (or a training .ckpt); null: only without_co
 correctors: []         # more named correctors, e.g. [wall:a.onnx,self:b.onnx]: conditions with_wall, with_self
 trials: 10             # K per condition (the paper ran 10)
 trial_batch: null      # trials per RBPF batch; null: auto (4 on CPU, all K on CUDA); same results
+batch_pool_mib: 512    # auto on CPU: fewer trials per batch where their map tiles would pass this (MiB); null: no limit
 seed: 0                # trial k uses seed + k, in both conditions (paired)
 out: outputs/evaluate/${now:%Y-%m-%d_%H-%M-%S}
 alignment: auto        # auto | poses | identity | automatic

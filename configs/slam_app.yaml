@@ -12,6 +12,7 @@ out: outputs/slam/${now:%Y-%m-%d_%H-%M-%S}
 corrector: null
 trials: 1
 trial_batch: null   # trials per RBPF batch; null: auto (4 on CPU, all on CUDA); same results, memory grows with it
+batch_pool_mib: 512 # auto on CPU: fewer trials per batch where their map tiles would pass this (MiB); null: no limit
 seed: 0
 device: auto        # auto | cpu | cuda
 backend: auto       # auto (native C kernels on CPU, tensor programs on CUDA) | native | torch | compile

@@ -20,7 +20,7 @@ from omegaconf import DictConfig
 from slam_ann.cli.common import cli_entry, register_schema, run_app, to_object
 from slam_ann.errors import ConfigError
 from slam_ann.io.config import InputConfig
-from slam_ann.rbpf.batches import check_trial_batch
+from slam_ann.rbpf.batches import check_batch_pool, check_trial_batch
 from slam_ann.rbpf.config import GMappingConfig
 
 log = logging.getLogger("slam_ann.slam")
@@ -34,6 +34,8 @@ class SlamAppConfig:
     checkpoint (``.ckpt``) applied to every beam first, or null; ``trials``: K filters (seeds
     ``seed .. seed+K-1``); ``trial_batch``: trials per RBPF batch (null: auto, 4 on CPU and all K
     on CUDA; ``slam_ann.rbpf.batches``: the results are the same, memory grows with the batch);
+    ``batch_pool_mib``: auto batches on CPU take fewer trials where their map tiles would pass
+    this many MiB (null: no limit);
     ``device``: auto|cpu|cuda; ``backend``: auto|native|torch|compile
     (see ``slam_ann.rbpf.filter.RBPF``); ``threads``: torch/OpenMP threads (null: torch's default);
     ``progress``: a progress bar; ``tensorboard``: write TensorBoard logs.
@@ -46,6 +48,7 @@ class SlamAppConfig:
     corrector: str | None = None
     trials: int = 1
     trial_batch: int | None = None
+    batch_pool_mib: float | None = 512.0
     seed: int = 0
     device: str = "auto"
     backend: str = "auto"
@@ -57,6 +60,7 @@ class SlamAppConfig:
         if self.trials < 1:
             raise ConfigError(f"trials must be >= 1, got {self.trials}")
         check_trial_batch(self.trial_batch)
+        check_batch_pool(self.batch_pool_mib)
         if self.threads is not None and self.threads < 1:
             raise ConfigError(f"threads must be >= 1 or null, got {self.threads}")
 

@@ -31,7 +31,7 @@ from slam_ann.eval.config import EvalConfig
 from slam_ann.eval.groundtruth import resolve_ground_truth, truth_cells, write_truth
 from slam_ann.io.config import InputConfig
 from slam_ann.jsonio import plain, write_json
-from slam_ann.rbpf.batches import check_trial_batch
+from slam_ann.rbpf.batches import check_batch_pool, check_trial_batch
 from slam_ann.rbpf.config import GMappingConfig
 from slam_ann.typed_config import require_choice
 
@@ -60,7 +60,8 @@ class EvaluateAppConfig:
     correctors as ``name:path`` entries, one condition each, named ``with_<name>``
     (``correctors=[wall:a.onnx,self:b.onnx]``: a three-way comparison in one report).
     ``trials``: K per condition, seeds ``seed .. seed+K-1`` in each; ``trial_batch``: trials
-    per RBPF batch, as ``slam-ann-slam`` (null: auto). ``alignment``: estimate ->
+    per RBPF batch, and ``batch_pool_mib`` (MiB of map tiles an auto batch stays within on CPU),
+    as ``slam-ann-slam``. ``alignment``: estimate ->
     truth frame; ``auto``
     (``poses`` when the log has ground-truth poses, else ``automatic``), ``poses`` (exact from the
     first odometry and true pose), ``identity`` or ``automatic`` (map search). ``objective``: what
@@ -81,6 +82,7 @@ class EvaluateAppConfig:
     correctors: list[str] = field(default_factory=list)
     trials: int = 10
     trial_batch: int | None = None
+    batch_pool_mib: float | None = 512.0
     seed: int = 0
     out: str = "outputs/evaluate/${now:%Y-%m-%d_%H-%M-%S}"
     slam: GMappingConfig = field(default_factory=GMappingConfig)
@@ -100,6 +102,7 @@ class EvaluateAppConfig:
         if self.trials < 1:
             raise ConfigError(f"trials must be >= 1, got {self.trials}")
         check_trial_batch(self.trial_batch)
+        check_batch_pool(self.batch_pool_mib)
         require_choice("gt_mode", self.gt_mode, GT_MODES)
         require_choice("alignment", self.alignment, ALIGNMENTS)
         require_choice("objective", self.objective, OBJECTIVES)

@@ -12,11 +12,16 @@ batches gives the same per-trial maps, paths and per-scan records as one batch o
   each) already keeps every core busy; more trials per batch only spread the per-scan Python
   work further. Measured on MIT CSAIL (``slam=gmapping_carmen``, 2 cores, whole
   ``slam-ann-slam`` runs): the filter took 5.0 s per trial with K = 3, 4.8 s with K = 5 and
-  4.8 s with K = 10 (peak RSS 388 / 489 / 656-746 MiB);
+  4.8 s with K = 10 (peak RSS 388 / 489 / 656-746 MiB); K = 4 in batches of 1, 2 and 4 trials
+  took 45.8, 42.8 and 39.8 s CPU (medians of 3, alternating);
 - on CUDA one batch of all K trials is what fills the device, so ``auto`` keeps them together.
 
-``trial_batch`` (an app option): null = auto (``CPU_TRIAL_BATCH`` trials per batch on CPU, all K on
-CUDA), or a number of trials per batch.
+``trial_batch`` (an app option): null = auto, or a number of trials per batch. Auto on CPU takes
+``CPU_TRIAL_BATCH`` trials per batch, fewer where their tiles would pass ``batch_pool_mib``
+(an app option; null: no limit): the first batch is sized from the log's map extent
+(``POOL_PER_FULL_MAP`` full maps' tiles per trial), later ones from the pool peaks the batches
+before them measured. So a building-sized map runs fewer trials at a time, and the run's peak
+follows the area mapped, not K. On CUDA auto is all K in one batch.
 """
 
 from __future__ import annotations
@@ -32,8 +37,14 @@ from slam_ann.grid.packed import PackedMaps
 from slam_ann.rbpf.result import ScanRecord, SlamResult
 
 #: Trials per batch on CPU with ``trial_batch: null`` (see the module docstring for the
-#: measurement that chose it: per-trial filter time is flat from 3 trials per batch on).
+#: measurement that chose it: per-trial filter time is flat from 3 trials per batch on, and
+#: batches of 1 or 2 cost 15 % or 7 % more CPU than batches of 4).
 CPU_TRIAL_BATCH = 4
+#: A trial's tile-pool peak in full maps of the log's extent (``tiles_per_map`` x 4 KiB), before
+#: a batch has measured it. Measured (30 particles, ``slam=gmapping_carmen``): 2.66 on the
+#: generated 100 x 100 m floor, 1.95 on MIT CSAIL, 2.10 on Intel; 3 is above all three, so a
+#: first batch errs on the small side.
+POOL_PER_FULL_MAP = 3.0
 
 
 def check_trial_batch(value: int | None) -> None:
@@ -42,16 +53,55 @@ def check_trial_batch(value: int | None) -> None:
         raise ConfigError(f"trial_batch must be >= 1 or null (auto), got {value!r}")
 
 
-def trial_batches(trials: int, trial_batch: int | None, device: str) -> list[tuple[int, int]]:
-    """``[(first, count), ...]``: the K = ``trials`` trials in consecutive batches of at most
-    ``trial_batch`` (null: ``CPU_TRIAL_BATCH`` on a CPU ``device``, all of them otherwise)."""
+def check_batch_pool(value: float | None) -> None:
+    """Raise ``ConfigError`` unless ``value`` (MiB) is null or positive."""
+    if value is not None and (isinstance(value, bool) or not value > 0):
+        raise ConfigError(f"batch_pool_mib must be > 0 or null (no limit), got {value!r}")
+
+
+def batch_size(
+    left: int,
+    trial_batch: int | None,
+    device: str,
+    pool_budget_mib: float | None = None,
+    trial_pool_bytes: float = 0.0,
+) -> int:
+    """Trials in the next batch, ``left`` trials still to run: ``trial_batch`` if given; auto
+    (null) on CUDA all of them; auto on CPU ``CPU_TRIAL_BATCH``, fewer (at least 1) where
+    ``trial_pool_bytes`` (one trial's expected tile-pool peak) times the count would pass
+    ``pool_budget_mib`` (null: no limit)."""
     check_trial_batch(trial_batch)
-    if trial_batch is None:
-        size = CPU_TRIAL_BATCH if str(device).startswith("cpu") else trials
-    else:
+    check_batch_pool(pool_budget_mib)
+    if trial_batch is not None:
         size = int(trial_batch)
-    size = max(1, min(size, trials))
-    return [(k, min(size, trials - k)) for k in range(0, trials, size)]
+    elif not str(device).startswith("cpu"):
+        size = left
+    else:
+        size = CPU_TRIAL_BATCH
+        if pool_budget_mib is not None and trial_pool_bytes > 0:
+            size = min(size, int(pool_budget_mib * 2**20 // trial_pool_bytes))
+    return max(1, min(size, left))
+
+
+def trial_batches(trials: int, trial_batch: int | None, device: str) -> list[tuple[int, int]]:
+    """``[(first, count), ...]``: the K = ``trials`` trials in consecutive batches of
+    ``batch_size`` with no pool budget (``CPU_TRIAL_BATCH`` on a CPU ``device`` for null, all
+    of them otherwise)."""
+    out, first = [], 0
+    while first < trials:
+        count = batch_size(trials - first, trial_batch, device)
+        out.append((first, count))
+        first += count
+    return out
+
+
+def full_map_bytes(grid) -> int:
+    """Bytes of one map's tiles covering all of ``grid`` (a ``GridSpec``)."""
+    from slam_ann.grid.cells import tiles_for
+    from slam_ann.grid.pool import TILE_BYTES
+
+    tw, th = tiles_for(grid.width, grid.height)
+    return tw * th * TILE_BYTES
 
 
 def merge_results(parts: list[SlamResult]) -> SlamResult:
@@ -109,22 +159,29 @@ def merge_results(parts: list[SlamResult]) -> SlamResult:
 
 
 def run_trials(cfg, scan_log, name: str, progress: bool = False) -> tuple[SlamResult, str]:
-    """Run ``cfg.trials`` trials (seeds ``cfg.seed + k``) on ``scan_log`` in the batches
-    ``cfg.trial_batch`` asks for (``trial_batches``), one ``RBPF`` at a time, each released
-    before the next is built; returns the merged result and the kernels' backend. Each batch's
-    maps are packed (``slam_ann.grid.packed``) as it finishes, so the finished trials' maps
-    held next to the next batch's pool, and all K while the outputs are written, take ~1/50 of
-    their float32 size; ``result.maps[k]`` unpacks trial ``k`` exactly. ``cfg``: any
-    app config with ``slam``, ``trials``, ``seed``, ``device``, ``backend`` and
-    ``trial_batch``."""
+    """Run ``cfg.trials`` trials (seeds ``cfg.seed + k``) on ``scan_log`` in batches of
+    ``batch_size`` (``cfg.trial_batch``; auto within ``cfg.batch_pool_mib``), one ``RBPF`` at a
+    time, each released before the next is built; returns the merged result and the kernels'
+    backend. Each batch's maps are packed (``slam_ann.grid.packed``) as it finishes, so the
+    finished trials' maps held next to the next batch's pool, and all K while the outputs are
+    written, take ~1/50 of their float32 size; ``result.maps[k]`` unpacks trial ``k`` exactly.
+    ``cfg``: any app config with ``slam``, ``trials``, ``seed``, ``device``, ``backend``,
+    ``trial_batch`` and ``batch_pool_mib``."""
     from slam_ann.device import resolve_device
     from slam_ann.rbpf.build import build_rbpf
+    from slam_ann.rbpf.extent import extent_from_log
 
     device = resolve_device(cfg.device)
-    batches = trial_batches(cfg.trials, getattr(cfg, "trial_batch", None), device)
+    trial_batch = getattr(cfg, "trial_batch", None)
+    budget = getattr(cfg, "batch_pool_mib", None)
+    # The extent every batch's filter would compute from the log (the same grid), once.
+    grid = extent_from_log(scan_log, cfg.slam)
+    trial_pool = POOL_PER_FULL_MAP * full_map_bytes(grid)
     parts: list[SlamResult] = []
     backend = ""
-    for first, count in batches:
+    first = 0
+    while first < cfg.trials:
+        count = batch_size(cfg.trials - first, trial_batch, device, budget, trial_pool)
         sub = SimpleNamespace(
             slam=cfg.slam,
             trials=count,
@@ -134,10 +191,10 @@ def run_trials(cfg, scan_log, name: str, progress: bool = False) -> tuple[SlamRe
         )
         label = (
             name
-            if len(batches) == 1
+            if count == cfg.trials
             else f"{name} (trials {first}-{first + count - 1} of {cfg.trials})"
         )
-        rbpf = build_rbpf(sub, scan_log, label)
+        rbpf = build_rbpf(sub, scan_log, label, grid=grid)
         backend = rbpf.backend
         part = rbpf.run(scan_log, progress=progress)
         parts.append(replace(part, maps=PackedMaps.of(part.maps)))
@@ -146,4 +203,7 @@ def run_trials(cfg, scan_log, name: str, progress: bool = False) -> tuple[SlamRe
         # the kernels' per-thread scratch stays: the next batch needs the same sizes
         del rbpf
         gc.collect()
+        first += count
+        # what a trial's pool really peaked at, so far, sizes the batches after this one
+        trial_pool = max(p.memory.get("peak_bytes", 0) / p.trials for p in parts)
     return merge_results(parts), backend

@@ -614,6 +614,14 @@ CASES = [
     _ovr("slam", "override-append-existing", _slam("x.clf", "+slam.particles=3"), "slam.particles"),
     _ovr("slam", "override-bad-value", _slam("x.clf", "trials=0"), "trials", "0"),
     _ovr("slam", "override-bad-threads", _slam("x.clf", "threads=-1"), "threads"),
+    _ovr("slam", "override-bad-trial-batch", _slam("x.clf", "trial_batch=0"), "trial_batch", "0"),
+    _ovr(
+        "slam",
+        "override-bad-batch-pool",
+        _slam("x.clf", "batch_pool_mib=-5"),
+        "batch_pool_mib",
+        "-5",
+    ),
     _ovr("slam", "input-not-given", ["progress=false"], "input"),
     _ovr("simulate", "simulate-unknown-sensor", ["sensor=nosuch"], "sensor", "nosuch", "lds01"),
     _ovr(

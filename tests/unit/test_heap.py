@@ -15,9 +15,9 @@ pytestmark = pytest.mark.skipif(heap._libc() is None, reason="not glibc")
 PROBE = """
 import ctypes, sys
 from slam_ann.heap import tune_heap
+FIELDS = "arena ordblks smblks hblks hblkhd usmblks fsmblks uordblks fordblks keepcost"
 class MI(ctypes.Structure):
-    _fields_ = [(n, ctypes.c_size_t) for n in
-                "arena ordblks smblks hblks hblkhd usmblks fsmblks uordblks fordblks keepcost".split()]
+    _fields_ = [(n, ctypes.c_size_t) for n in FIELDS.split()]
 libc = ctypes.CDLL("libc.so.6")
 if not hasattr(libc, "mallinfo2"):
     print("skip"); sys.exit()

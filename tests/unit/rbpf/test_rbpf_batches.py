@@ -7,18 +7,20 @@ import pytest
 
 from slam_ann.errors import ConfigError
 from slam_ann.grid.packed import PackedMaps
-from slam_ann.rbpf.batches import CPU_TRIAL_BATCH, run_trials, trial_batches
+from slam_ann.rbpf import batches
+from slam_ann.rbpf.batches import CPU_TRIAL_BATCH, batch_size, run_trials, trial_batches
 from slam_ann.rbpf.config import GMappingConfig
 from slam_ann.rbpf.filter import RBPF
 
 LDS = dict(max_range=3.5, max_urange=3.5, linear_update=0.3, angular_update=0.1)
 
 
-def options(trial_batch, trials=3, seed=10):
+def options(trial_batch, trials=3, seed=10, batch_pool_mib=None):
     return SimpleNamespace(
         slam=GMappingConfig(**{**LDS, "particles": 4}),
         trials=trials,
         trial_batch=trial_batch,
+        batch_pool_mib=batch_pool_mib,
         seed=seed,
         device="cpu",
         backend="auto",
@@ -35,6 +37,41 @@ def test_batches_cover_the_trials_in_order():
     for bad in (0, -2, 1.5, True):
         with pytest.raises(ConfigError, match="trial_batch"):
             trial_batches(4, bad, "cpu")
+
+
+def test_auto_batches_stay_within_the_pool_budget():
+    mib = 2**20
+    # 100 MiB per trial in a 350 MiB budget: 3 per batch; 600 MiB per trial: still 1
+    assert batch_size(10, None, "cpu", 350, 100 * mib) == 3
+    assert batch_size(10, None, "cpu", 350, 600 * mib) == 1
+    # small trials: the CPU optimum caps it; never more than the trials left
+    assert batch_size(10, None, "cpu", 350, 1 * mib) == CPU_TRIAL_BATCH
+    assert batch_size(2, None, "cpu", 350, 100 * mib) == 2
+    # no budget, an explicit trial_batch, or CUDA: the budget does not apply
+    assert batch_size(10, None, "cpu", None, 600 * mib) == CPU_TRIAL_BATCH
+    assert batch_size(10, 5, "cpu", 350, 600 * mib) == 5
+    assert batch_size(10, None, "cuda:0", 350, 600 * mib) == 10
+    for bad in (0, -1.0, True):
+        with pytest.raises(ConfigError, match="batch_pool_mib"):
+            batch_size(10, None, "cpu", bad, mib)
+
+
+def test_measured_pool_sizes_the_later_batches(tb3_run, monkeypatch):
+    log = tb3_run.log.select(slice(0, 150))
+    one, _ = run_trials(options(1, trials=1), log, "test")
+    per_trial = one.memory["peak_bytes"]
+    # the extent's estimate lets the first batch take CPU_TRIAL_BATCH trials; what that batch
+    # measured (per_trial each) leaves room for one trial in 1.5 trials' budget
+    monkeypatch.setattr(batches, "POOL_PER_FULL_MAP", 1e-9)
+    res, _ = run_trials(
+        options(None, trials=5, batch_pool_mib=1.5 * per_trial / 2**20), log, "test"
+    )
+    assert res.memory["trial_batches"] == [CPU_TRIAL_BATCH, 1]
+    np.testing.assert_array_equal(res.trajectories[0].poses, one.trajectories[0].poses)
+    # the estimate itself holds the first batch back when it is large
+    monkeypatch.setattr(batches, "POOL_PER_FULL_MAP", 1e9)
+    res, _ = run_trials(options(None, trials=2, batch_pool_mib=1.0), log, "test")
+    assert res.memory["trial_batches"] == [1, 1]
 
 
 def test_split_trials_equal_one_batch(tb3_run):
