@@ -18,10 +18,10 @@ batches gives the same per-trial maps, paths and per-scan records as one batch o
 
 ``trial_batch`` (an app option): null = auto, or a number of trials per batch. Auto on CPU takes
 ``CPU_TRIAL_BATCH`` trials per batch, fewer where their tiles would pass ``batch_pool_mib``
-(an app option; null: no limit): the first batch is sized from the log's map extent
-(``POOL_PER_FULL_MAP`` full maps' tiles per trial), later ones from the pool peaks the batches
-before them measured. So a building-sized map runs fewer trials at a time, and the run's peak
-follows the area mapped, not K. On CUDA auto is all K in one batch.
+(an app option; null: no limit): batches are sized from the log's map extent
+(``POOL_PER_FULL_MAP`` full maps' tiles per trial), and the ones after a batch whose trials
+peaked higher than that from what it measured. So a building-sized map runs fewer trials at a
+time, and the run's peak follows the area mapped, not K. On CUDA auto is all K in one batch.
 """
 
 from __future__ import annotations
@@ -204,6 +204,10 @@ def run_trials(cfg, scan_log, name: str, progress: bool = False) -> tuple[SlamRe
         del rbpf
         gc.collect()
         first += count
-        # what a trial's pool really peaked at, so far, sizes the batches after this one
-        trial_pool = max(p.memory.get("peak_bytes", 0) / p.trials for p in parts)
+        # a trial whose pool peaked above the estimate makes the batches after it smaller; one
+        # below does not make them larger: the trials of a batch peak at different scans, so a
+        # batch's peak over its trials under-predicts a larger batch (100 m floor: 3 trials
+        # measured under 128 MiB each, then 4 peaked at 544 MiB)
+        measured = max(p.memory.get("peak_bytes", 0) / p.trials for p in parts)
+        trial_pool = max(trial_pool, measured)
     return merge_results(parts), backend
