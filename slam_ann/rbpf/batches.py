@@ -83,18 +83,6 @@ def batch_size(
     return max(1, min(size, left))
 
 
-def trial_batches(trials: int, trial_batch: int | None, device: str) -> list[tuple[int, int]]:
-    """``[(first, count), ...]``: the K = ``trials`` trials in consecutive batches of
-    ``batch_size`` with no pool budget (``CPU_TRIAL_BATCH`` on a CPU ``device`` for null, all
-    of them otherwise)."""
-    out, first = [], 0
-    while first < trials:
-        count = batch_size(trials - first, trial_batch, device)
-        out.append((first, count))
-        first += count
-    return out
-
-
 def full_map_bytes(grid) -> int:
     """Bytes of one map's tiles covering all of ``grid`` (a ``GridSpec``)."""
     from slam_ann.grid.cells import tiles_for

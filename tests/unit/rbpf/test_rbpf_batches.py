@@ -8,7 +8,7 @@ import pytest
 from slam_ann.errors import ConfigError
 from slam_ann.grid.packed import PackedMaps
 from slam_ann.rbpf import batches
-from slam_ann.rbpf.batches import CPU_TRIAL_BATCH, batch_size, run_trials, trial_batches
+from slam_ann.rbpf.batches import CPU_TRIAL_BATCH, batch_size, run_trials
 from slam_ann.rbpf.config import GMappingConfig
 from slam_ann.rbpf.filter import RBPF
 
@@ -25,6 +25,16 @@ def options(trial_batch, trials=3, seed=10, batch_pool_mib=None):
         device="cpu",
         backend="auto",
     )
+
+
+def trial_batches(trials, trial_batch, device):
+    """``[(first, count), ...]`` as run_trials takes them with no pool budget."""
+    out, first = [], 0
+    while first < trials:
+        count = batch_size(trials - first, trial_batch, device)
+        out.append((first, count))
+        first += count
+    return out
 
 
 def test_batches_cover_the_trials_in_order():
