@@ -17,7 +17,6 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 
 # argv: result file, command...; exits with the command's status (128 + signal if killed)
 LAUNCHER = """
@@ -61,9 +60,7 @@ def run_measured(cmd: list[str], what: str) -> dict:
     ``sys_s``, ``process_wall_s`` and ``process_peak_rss_mib`` (``measure_process``: the child
     alone). Output goes to files, not pipes, so a chatty child cannot block on a full pipe."""
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
-        t0 = time.perf_counter()
         code, usage = measure_process(cmd, out, err)
-        wall = time.perf_counter() - t0
         out.seek(0), err.seek(0)
         stdout, stderr = out.read(), err.read()
     if code != 0:
@@ -74,7 +71,7 @@ def run_measured(cmd: list[str], what: str) -> dict:
         cpu_s=usage["cpu_s"],
         user_s=usage["user_s"],
         sys_s=usage["sys_s"],
-        process_wall_s=usage.get("wall_s", wall),
+        process_wall_s=usage["wall_s"],
         process_peak_rss_mib=usage["peak_rss_mib"],
     )
     return res

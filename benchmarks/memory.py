@@ -5,7 +5,9 @@
 
 Every figure is a whole ``slam-ann-slam`` process (``os.wait4`` rusage: peak RSS, user + sys CPU,
 wall), with the app's defaults (TensorBoard logs, map previews; trials in batches of
-``trial_batch``, auto: 4 on CPU; ``--trial-batch 10`` runs K = 10 as one), not a library call.
+``trial_batch``, auto: 4 on CPU, fewer where their tiles would pass ``batch_pool_mib``;
+``--trial-batch 10`` runs K = 10 as one), not a library call, each under
+``_process.measure_process``'s launcher, so this benchmark's own peak is not in the figures.
 Next to it, ``post_import_rss_mib`` is the peak RSS of a process that only imports what the
 command needs to run the filter (torch, Hydra, the app, the RBPF, the readers) and exits, so
 ``peak_minus_post_import_mib`` is what the run itself adds. Inputs:
