@@ -18,110 +18,15 @@ import numpy as np
 from slam_ann.device import check_device
 from slam_ann.errors import ConfigError, WorldError
 from slam_ann.sensor.spec import SensorConfig
-from slam_ann.typed_config import config_from_dict, require_positive
-
-BUILTIN_WORLDS = ("turtlebot3_world", "turtlebot3_house", "corridor_loop")
-MAP_WORLD = "map"  # WorldConfig.name of a world loaded from a map_server PGM + YAML
-
-
-def _tuple(obj: Any, name: str, length: int, prefix: str) -> None:
-    value = tuple(float(v) for v in getattr(obj, name))
-    if len(value) != length:
-        raise ConfigError(f"{prefix}.{name} must have {length} values, got {list(value)}")
-    object.__setattr__(obj, name, value)
-
-
-@dataclass(frozen=True)
-class CorridorLoopConfig:
-    """The generated office wing: a rectangular corridor loop around a block of rooms.
-
-    The outer wall's inner faces span ``[0, length] x [0, width]``; a corridor of
-    ``corridor_width`` runs all round inside it, around an inner block split into
-    ``rooms_per_side`` rooms along each long side. Rooms not listed in ``closed_rooms`` (numbered
-    0..rooms_per_side-1 along the south side, then the north side, west to east) open onto the
-    corridor through a doorway of ``doorway_width``; each room holds a desk. Pilasters of
-    ``pilaster_size`` (along the wall, depth into the corridor) stand on the outer wall every
-    ``pilaster_spacing`` so that a 3.5 m lidar sees features along the corridor's axis.
-    The default route starts ``start_offset`` east of the south-west corner on the south
-    corridor's centre line, drives the loop once anticlockwise and ``route_overlap`` beyond its
-    start so that the loop closes.
-    """
-
-    length: float = 43.0
-    width: float = 16.0
-    corridor_width: float = 2.0
-    wall_thickness: float = 0.2
-    rooms_per_side: int = 8
-    doorway_width: float = 0.9
-    closed_rooms: tuple[int, ...] = (2, 5, 9, 14)
-    pilaster_spacing: float = 3.0
-    pilaster_size: tuple[float, float] = (0.3, 0.15)
-    desk_size: tuple[float, float] = (1.2, 0.6)
-    start_offset: float = 4.0
-    route_overlap: float = 8.0
-
-    def __post_init__(self) -> None:
-        p = "world.corridor"
-        require_positive(
-            p, self, "length", "width", "corridor_width", "wall_thickness", "doorway_width"
-        )
-        require_positive(p, self, "pilaster_spacing", "rooms_per_side", "start_offset")
-        _tuple(self, "pilaster_size", 2, p)
-        _tuple(self, "desk_size", 2, p)
-        object.__setattr__(self, "closed_rooms", tuple(int(i) for i in self.closed_rooms))
-        if self.route_overlap < 0:
-            raise ConfigError(f"{p}.route_overlap must be >= 0, got {self.route_overlap}")
-        block_depth = self.width - 2.0 * self.corridor_width
-        if block_depth <= 2.0 * self.wall_thickness or self.length <= 2 * self.corridor_width:
-            raise ConfigError(
-                f"{p}: length {self.length} and width {self.width} leave no room for the inner "
-                f"block inside corridors of {self.corridor_width} m"
-            )
-        room_w = (self.length - 2.0 * self.corridor_width) / self.rooms_per_side
-        if self.doorway_width >= room_w - 2.0 * self.wall_thickness:
-            raise ConfigError(
-                f"{p}.doorway_width {self.doorway_width} m does not fit rooms {room_w:.2f} m wide"
-            )
-        if self.pilaster_size[1] >= self.corridor_width / 2:
-            raise ConfigError(
-                f"{p}.pilaster_size depth {self.pilaster_size[1]} m blocks half the corridor"
-            )
-        bad = [i for i in self.closed_rooms if not 0 <= i < 2 * self.rooms_per_side]
-        if bad:
-            raise ConfigError(
-                f"{p}.closed_rooms must be in [0, {2 * self.rooms_per_side - 1}], got {bad}"
-            )
-        if self.start_offset >= self.length - self.corridor_width:
-            raise ConfigError(f"{p}.start_offset {self.start_offset} m is beyond the corridor")
-
-
-@dataclass(frozen=True)
-class WorldConfig:
-    """Which world to simulate.
-
-    ``name``: a built-in world (``turtlebot3_world``, ``turtlebot3_house``, ``corridor_loop``)
-    or ``map``, with ``map`` the path of a map_server YAML (its PGM beside it). ``resolution``
-    and ``margin`` (m) set the ground-truth grid; ``corridor`` holds corridor_loop's parameters.
-    """
-
-    name: str = "turtlebot3_world"
-    map: str | None = None
-    resolution: float = 0.05
-    margin: float = 0.5
-    corridor: CorridorLoopConfig = field(default_factory=CorridorLoopConfig)
-
-    def __post_init__(self) -> None:
-        require_positive("world", self, "resolution")
-        if self.margin < 0:
-            raise ConfigError(f"world.margin must be >= 0, got {self.margin}")
-        if self.name == MAP_WORLD:
-            if not self.map:
-                raise ConfigError("world.name is 'map' but world.map (a map_server YAML) is unset")
-        elif self.name not in BUILTIN_WORLDS:
-            raise ConfigError(
-                f"world {self.name!r} is neither a built-in world {list(BUILTIN_WORLDS)} nor a "
-                "map_server YAML path (world=<path/to/map.yaml>)"
-            )
+from slam_ann.sim.world_config import (  # noqa: F401 - re-exported: the simulator's config
+    BUILTIN_WORLDS,
+    GENERATED,
+    MAP_WORLD,
+    BuildingConfig,
+    CorridorLoopConfig,
+    WorldConfig,
+)
+from slam_ann.typed_config import config_from_dict, require_positive, set_tuple
 
 
 @dataclass(frozen=True)
@@ -206,7 +111,7 @@ class OdometryNoise:
     separation_error: float = 0.0
 
     def __post_init__(self) -> None:
-        _tuple(self, "radius_error", 2, "drive.odometry")
+        set_tuple(self, "radius_error", 2, "drive.odometry")
         if self.slip_std < 0:
             raise ConfigError(f"drive.odometry.slip_std must be >= 0, got {self.slip_std}")
         if not all(abs(e) < 0.5 for e in self.radius_error) or abs(self.separation_error) >= 0.5:

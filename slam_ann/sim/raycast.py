@@ -15,6 +15,7 @@ import math
 import torch
 
 from slam_ann.errors import ShapeError
+from slam_ann.geometry import wrap_angle
 
 # Pairs (ray x primitive) per chunk: ~8 float64 temporaries of this size live at once. Small
 # enough (1 MB each) to stay in the allocator's cache: fresh large buffers cost page faults.
@@ -137,7 +138,7 @@ def _arcs(
     ca = seg[..., :2] - centre[:, None, :]
     cb = seg[..., 2:] - centre[:, None, :]
     alpha = torch.atan2(ca[..., 1], ca[..., 0])
-    span = _wrap(torch.atan2(cb[..., 1], cb[..., 0]) - alpha)
+    span = wrap_angle(torch.atan2(cb[..., 1], cb[..., 0]) - alpha)
     return alpha + 0.5 * span, 0.5 * span.abs()
 
 
@@ -145,10 +146,6 @@ def _first_true(mask: torch.Tensor, k: int) -> torch.Tensor:
     """Indices of the first ``k`` true entries along the last axis, -1 where there are fewer."""
     order = torch.sort(mask.to(torch.int8), dim=-1, descending=True, stable=True).indices[..., :k]
     return torch.where(torch.gather(mask, -1, order), order, torch.full_like(order, -1))
-
-
-def _wrap(theta: torch.Tensor) -> torch.Tensor:
-    return torch.remainder(theta + math.pi, 2.0 * math.pi) - math.pi
 
 
 def cast_scans(
@@ -203,7 +200,7 @@ def cast_scans(
     o_sec = torch.cat([origins, origins[:, -1:].expand(T, pad, 2)], 1).reshape(T, n_sec, -1, 2)
     a_sec = torch.cat([angles, angles[:, -1:].expand(T, pad)], 1).reshape(T, n_sec, -1)
     # Each sector's directions as an arc: offsets from its first beam, unwrapped.
-    rel = _wrap(a_sec - a_sec[..., :1])
+    rel = wrap_angle(a_sec - a_sec[..., :1])
     lo_off, hi_off = rel.amin(-1), rel.amax(-1)
     sec_mid = a_sec[..., 0] + 0.5 * (lo_off + hi_off)  # (T, n_sec)
     sec_half = 0.5 * (hi_off - lo_off)
@@ -240,7 +237,7 @@ def cast_scans(
         d1 = torch.gather(near, 1, idx1)
         ratio = rho / d1.clamp_min(1e-300)
         widen = torch.where(ratio < 1.0, torch.asin(ratio.clamp(max=1.0)), math.pi)
-        gap = _wrap(mid[:, None, :] - sec_mid[lo:hi, :, None]).abs()  # (t, n_sec, k1)
+        gap = wrap_angle(mid[:, None, :] - sec_mid[lo:hi, :, None]).abs()  # (t, n_sec, k1)
         mask = ok1[:, None, :] & (
             gap <= (half + widen)[:, None, :] + sec_half[lo:hi, :, None] + 1e-7
         )

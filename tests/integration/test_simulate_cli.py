@@ -224,7 +224,7 @@ def test_config_typos_fail_at_compose_time(tmp_path):
 
 
 def test_simulate_and_calibrate_take_device_auto(tmp_path):
-    # README: every app takes device=auto|cpu|cuda; auto is CUDA when torch sees one, else CPU.
+    # docs/usage.md: every app takes device=auto|cpu|cuda; auto is CUDA when torch has one.
     from slam_ann.cli.common import to_object
 
     paths = _simulate(
