@@ -68,11 +68,25 @@ INTEL_NOISE = {
     "rot_abs": 0.002,
     "drift_per_m": 0.01,
 }
+# A harsher odometry (the accuracy suite's second Intel input): about twice every noise term and a
+# larger systematic error, a 5 % scale and a 0.02 rad/m heading drift.
+INTEL_NOISE_HARSH = {
+    "trans_rel": 0.10,
+    "trans_abs": 0.01,
+    "scale": 0.05,
+    "rot_rel": 0.10,
+    "rot_per_m": 0.04,
+    "rot_abs": 0.004,
+    "drift_per_m": 0.02,
+}
 
 
-def noisy_intel(src: Path, dst: Path, truth: Path, seed: int = 0) -> None:
-    """Write ``src``'s FLASER lines to ``dst`` with noisy odometry (module doc) and the corrected
-    poses to ``truth`` (``t x y theta``). ODOM lines are GMapping's corrected poses: dropped."""
+def noisy_intel(
+    src: Path, dst: Path, truth: Path, seed: int = 0, noise: dict | None = None
+) -> None:
+    """Write ``src``'s FLASER lines to ``dst`` with noisy odometry (``noise``, default
+    ``INTEL_NOISE``: module doc) and the corrected poses to ``truth`` (``t x y theta``). ODOM
+    lines are GMapping's corrected poses: dropped."""
     rng = np.random.default_rng(seed)
     lines = [ln.split() for ln in gzip.open(src, "rt") if ln.startswith("FLASER")]
     poses = []
@@ -80,7 +94,7 @@ def noisy_intel(src: Path, dst: Path, truth: Path, seed: int = 0) -> None:
         n = int(tok[1])
         poses.append([float(v) for v in tok[2 + n : 5 + n]])
     true = np.asarray(poses)
-    c = INTEL_NOISE
+    c = noise or INTEL_NOISE
     out = [true[0].copy()]
     for a, b in zip(true[:-1], true[1:], strict=True):
         ca, sa = np.cos(a[2]), np.sin(a[2])
@@ -188,7 +202,8 @@ def cases(names: list[str], work: Path) -> list[dict]:
 
 def ates(case: dict, out_dir: Path, trials: int) -> list[float]:
     """Each trial's ATE RMSE (m) against the case's truth."""
-    from slam_ann.eval.trajectory_metrics import ate, read_reference_trajectory
+    from slam_ann.eval.trajectory_metrics import ate
+    from slam_ann.io.reference import read_reference_trajectory
     from slam_ann.io.tum import read_tum
 
     truth = Path(case["truth"])

@@ -19,3 +19,14 @@ backend: auto       # auto (native C kernels on CPU, tensor programs on CUDA) | 
 threads: null       # torch/OpenMP threads; null: torch's default
 progress: true
 tensorboard: true
+
+hydra:
+  sweep:
+    # One folder per job, numbered (two inputs with the same name cannot collide) and named by the
+    # input and the job's other overrides, as slam-ann-evaluate's: e.g. 0_corridor, 1_intel.
+    subdir: ${hydra:job.num}_${slam_ann.job_name:${input},${hydra:job.override_dirname}}
+  job:
+    config:
+      override_dirname:
+        # run_dir/default's list plus the keys that schedule or show, not what a job computes.
+        exclude_keys: [out, input, corrector, device, progress, tensorboard, threads]

@@ -6,10 +6,14 @@ another app.
 
 from __future__ import annotations
 
+import hashlib
 import logging
+import re
 import shutil
 import traceback
 from pathlib import Path
+
+from omegaconf import OmegaConf
 
 from slam_ann.jsonio import write_json
 from slam_ann.sim.config import MAP_WORLD
@@ -20,6 +24,12 @@ log = logging.getLogger("slam_ann")
 HYDRA_LEFTOVERS = (".hydra", "simulate.log", "calibrate.log")
 #: The record a failed multirun job leaves in its folder (the summaries list it).
 FAILED = "failed.json"
+# Input folder/file names that say nothing about the run (write_run's "bag" and "run.bag"): the
+# job name takes the parent folder's name instead.
+GENERIC_NAMES = ("bag", "run", "rosbag", "input", "log")
+# Longest multirun folder name from overrides (file systems allow 255 bytes).
+MAX_JOB_NAME = 120
+LOG_SUFFIXES = (".gz", ".bag", ".db3", ".mcap", ".clf", ".log", ".carmen")
 
 
 def _is_map_path(value: str) -> bool:
@@ -83,3 +93,35 @@ def record_failure(
     )
     (logger or log).error("%s: failed: %s: %s (see %s)", run_dir, type(err).__name__, err, FAILED)
     return path
+
+
+def launcher_threads(hydra_config, cfg_threads: int | None) -> int | None:
+    """Torch threads for a multirun job: ``cfg_threads`` if set, else 1 under a launcher that runs
+    several jobs per node (joblib, Ray, submitit: one core each), else None (torch's default)."""
+    if cfg_threads is not None:
+        return cfg_threads
+    target = str(OmegaConf.select(hydra_config, "launcher._target_", default="") or "")
+    parallel = any(k in target.lower() for k in ("joblib", "ray", "submitit"))
+    return 1 if parallel else None
+
+
+def job_name(input_path: str, overrides: str = "") -> str:
+    """A readable multirun folder name: the input's name (its parent's for generic names such as
+    write_run's ``bag``), then the job's overrides (``hydra.job.override_dirname``) if any."""
+    p = Path(str(input_path).rstrip("/"))
+    name = p.name
+    while name.lower().endswith(LOG_SUFFIXES):
+        name = name[: name.rfind(".")]
+    if name.lower() in GENERIC_NAMES and p.parent.name:
+        name = p.parent.name
+    name = re.sub(r"[^A-Za-z0-9._=+-]+", "_", name) or "input"
+    if not overrides:
+        return name
+    if len(name) + 1 + len(overrides) > MAX_JOB_NAME:
+        # An Optuna trial's ten floats do not fit a file name: a hash stands for them (the job's
+        # .hydra/overrides.yaml and report.json keep the values).
+        overrides = "overrides-" + hashlib.sha256(overrides.encode()).hexdigest()[:12]
+    return f"{name},{overrides}"
+
+
+OmegaConf.register_new_resolver("slam_ann.job_name", job_name, replace=True)

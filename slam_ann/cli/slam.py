@@ -9,6 +9,7 @@ TensorBoard logs under ``<dir>/tensorboard``.
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import logging
 from dataclasses import dataclass, field
@@ -18,6 +19,7 @@ import hydra
 from omegaconf import DictConfig
 
 from slam_ann.cli.common import cli_entry, register_schema, run_app, to_object
+from slam_ann.cli.runs import launcher_threads
 from slam_ann.errors import ConfigError
 from slam_ann.io.config import InputConfig
 from slam_ann.rbpf.batches import check_batch_pool, check_trial_batch
@@ -115,24 +117,23 @@ TENSORBOARD_MAP_PIXELS = 1024
 
 
 def write_tensorboard(result, log_dir: Path) -> Path:
-    """Per-scan Neff, best weight, match score and resampling of trial 0, and every trial's map
-    (as the map preview's uint8 pixels: a float image of a building-sized map held over 100 MiB
-    in TensorBoard's conversion). Written by ``slam_ann.io.tensorboard_events``, so the command
-    does not import TensorBoard (about a second of CPU per run); returns the event file."""
+    """Per-scan Neff, best weight, match score, resampling and hill-climb rounds of trial 0, and
+    every trial's map (the map preview's uint8 pixels: a float image of a building-sized map
+    would hold over 100 MiB), through ``torch.utils.tensorboard``; returns ``log_dir``."""
     from slam_ann.io.map_server import preview_pixels
-    from slam_ann.io.tensorboard_events import EventWriter
+    from slam_ann.io.tensorboard import summary_writer
 
-    writer = EventWriter(log_dir)
-    for i, rec in enumerate(result.records):
-        writer.add_scalar("slam/neff", float(rec.neff[0]), i)
-        writer.add_scalar("slam/best_weight", float(rec.best_weight[0]), i)
-        writer.add_scalar("slam/match_score", float(rec.match_score[0]), i)
-        writer.add_scalar("slam/resampled", float(rec.resampled[0]), i)
-        writer.add_scalar("slam/hill_climb_rounds", rec.rounds, i)
-    for k in range(result.trials):
-        img, _ = preview_pixels(result.trinary_map(k).occupancy, TENSORBOARD_MAP_PIXELS)
-        writer.add_gray_image(f"map/trial_{k}", img[::-1], 0)
-    return writer.close()
+    with summary_writer(log_dir) as writer:
+        for i, rec in enumerate(result.records):
+            writer.add_scalar("slam/neff", float(rec.neff[0]), i)
+            writer.add_scalar("slam/best_weight", float(rec.best_weight[0]), i)
+            writer.add_scalar("slam/match_score", float(rec.match_score[0]), i)
+            writer.add_scalar("slam/resampled", float(rec.resampled[0]), i)
+            writer.add_scalar("slam/hill_climb_rounds", rec.rounds, i)
+        for k in range(result.trials):
+            img, _ = preview_pixels(result.trinary_map(k).occupancy, TENSORBOARD_MAP_PIXELS)
+            writer.add_image(f"map/trial_{k}", img[::-1], 0, dataformats="HW")
+    return Path(log_dir)
 
 
 @cli_entry
@@ -140,7 +141,17 @@ def write_tensorboard(result, log_dir: Path) -> Path:
 @run_app
 def main(cfg: DictConfig) -> None:
     """Console entry point ``slam-ann-slam``."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
     app = to_object(cfg)
+    hc = HydraConfig.get()
+    if hc.mode == RunMode.MULTIRUN:
+        # Each job writes into its own folder of the sweep (``out`` is the sweep's folder), with
+        # one torch thread under a launcher that runs jobs side by side.
+        app = dataclasses.replace(
+            app, out=str(hc.runtime.output_dir), threads=launcher_threads(hc, app.threads)
+        )
     result = run_slam(app)
     per_scan = 1000 * result.wall_time / max(1, result.processed)
     print(

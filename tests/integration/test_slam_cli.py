@@ -80,3 +80,46 @@ def test_importing_the_slam_app_loads_neither_matplotlib_nor_tensorboard():
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_slam_multirun_writes_each_job_into_its_own_folder(bag, tmp_path):
+    out = tmp_path / "sweep"
+    proc = subprocess.run(
+        [
+            _console("slam-ann-slam"),
+            "-m",
+            f"input={bag}",
+            "seed=0,5",
+            f"out={out}",
+            "slam.particles=4",
+            "slam.linear_update=0.2",
+            "progress=false",
+            "tensorboard=false",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    jobs = sorted(p for p in out.iterdir() if p.is_dir())
+    assert [p.name.split("_")[0] for p in jobs] == ["0", "1"]
+    assert all("seed=" in p.name for p in jobs)  # named by the input and the job's overrides
+    paths = [(job / "trajectory.tum").read_text() for job in jobs]
+    assert all((job / "slam.json").is_file() and (job / "map.yaml").is_file() for job in jobs)
+    assert paths[0] != paths[1]  # two seeds, two results: neither job overwrote the other
+    assert not (out / "trajectory.tum").exists()
+
+
+def test_the_app_also_runs_as_a_module(bag, tmp_path):
+    # python -m slam_ann.cli.slam defines the schema in __main__; its Hydra mirror must still
+    # be named after an importable module.
+    out = tmp_path / "as_module"
+    proc = subprocess.run(
+        [sys.executable, "-m", "slam_ann.cli.slam", f"input={bag}", f"out={out}",
+         "slam.particles=4", "progress=false", "tensorboard=false"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert (out / "trajectory.tum").is_file()
