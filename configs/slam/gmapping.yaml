@@ -40,6 +40,8 @@ match_target: centres     # centres | mean_hits | gmapping_mean: what an endpoin
                           # (cell centres; a 1/32-cell mean in the cell word, capped at 15 hits;
                           # GMapping's exact mean, sum of hits / uncapped count: 4x map memory)
 count: scan               # beam (GMapping: a visit per beam crossing, a hit per beam end) | scan (each cell once per scan)
+unseen_endpoints: miss    # miss (GMapping: a beam ending in never-observed space is a miss) | skip_match | skip
+motion_prior: 0.0         # weight of the motion model in the hill climb's objective (0: GMapping's pure score)
 deskew: true              # undo a spinning head's motion skew from per-beam times
 map_margin: 20.0          # m around the computed extent (lazily allocated on CPU)
 on_outside: grow          # grow | error when a scan leaves the map

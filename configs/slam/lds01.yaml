@@ -12,3 +12,12 @@ minimum_score: 0.0
 linear_update: 0.3
 angular_update: 0.1
 temporal_update: -1.0
+# A 3.5 m lidar explores corridors whose walls ahead are not mapped yet: GMapping's miss rule then
+# pulls every match back toward the mapped part and corridors come out short; beams ending in
+# never-observed space are left out instead (slam_ann.rbpf.config.UnseenEndpoints; docs/accuracy.md).
+unseen_endpoints: skip
+# In a corridor with nothing along its axis the score is flat there, and GMapping's climb follows
+# whatever tiny differences the map's incompleteness leaves; weighing the motion model in keeps
+# such a direction where the motion model put the particle (GMappingConfig.motion_prior).
+motion_prior: 1.0
+

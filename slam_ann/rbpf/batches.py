@@ -1,27 +1,16 @@
 """K trials run as consecutive batches of trials, merged into one ``SlamResult``.
 
-Trial ``k`` draws from its own counter-based stream (seed ``seed + k``), so a batch of trials
-gives exactly the results of separate runs, and any split of the K trials into consecutive
-batches gives the same per-trial maps, paths and per-scan records as one batch of K
-(``tests/unit/rbpf/test_rbpf_batches.py``). What a split changes is memory and speed:
-
-- trials share no map tiles (their maps differ from the first scan on), so the tile pool of a
-  batch grows with the trials in it: on MIT CSAIL one trial's pool peaks at ~39 MiB, ten at
-  ~351 MiB, and a 100 x 100 m floor's at 131 / 1247 MiB;
-- on CPU the C kernels run one particle per OpenMP task, so a batch of a few trials (30 particles
-  each) already keeps every core busy; more trials per batch only spread the per-scan Python
-  work further. Measured on MIT CSAIL (``slam=gmapping_carmen``, 2 cores, whole
-  ``slam-ann-slam`` runs): the filter took 5.0 s per trial with K = 3, 4.8 s with K = 5 and
-  4.8 s with K = 10 (peak RSS 388 / 489 / 656-746 MiB); K = 4 in batches of 1, 2 and 4 trials
-  took 45.8, 42.8 and 39.8 s CPU (medians of 3, alternating);
-- on CUDA one batch of all K trials is what fills the device, so ``auto`` keeps them together.
+Trial ``k`` draws from its own counter-based stream (seed ``seed + k``), so any split of the K
+trials into consecutive batches gives the same per-trial maps, paths and per-scan records as one
+batch of K (``tests/unit/rbpf/test_rbpf_batches.py``). A split changes only memory and speed:
+trials share no map tiles, so a batch's tile pool grows with its trials; on CPU a few trials
+already keep every core busy; on CUDA one batch of all K fills the device.
 
 ``trial_batch`` (an app option): null = auto, or a number of trials per batch. Auto on CPU takes
-``CPU_TRIAL_BATCH`` trials per batch, fewer where their tiles would pass ``batch_pool_mib``
-(an app option; null: no limit): batches are sized from the log's map extent
-(``POOL_PER_FULL_MAP`` full maps' tiles per trial), and the ones after a batch whose trials
-peaked higher than that from what it measured. So a building-sized map runs fewer trials at a
-time, and the run's peak follows the area mapped, not K. On CUDA auto is all K in one batch.
+``CPU_TRIAL_BATCH`` trials per batch, fewer where their tiles would pass ``batch_pool_mib`` (null:
+no limit): the first batch is sized from the log's map extent (``POOL_PER_FULL_MAP`` full maps
+per trial), later ones from what earlier trials measured where that is more. On CUDA auto is all
+K in one batch. The measurements behind both constants: docs/benchmarks.md ("Memory").
 """
 
 from __future__ import annotations
@@ -36,14 +25,12 @@ from slam_ann.errors import ConfigError
 from slam_ann.grid.packed import PackedMaps
 from slam_ann.rbpf.result import ScanRecord, SlamResult
 
-#: Trials per batch on CPU with ``trial_batch: null`` (see the module docstring for the
-#: measurement that chose it: per-trial filter time is flat from 3 trials per batch on, and
-#: batches of 1 or 2 cost 15 % or 7 % more CPU than batches of 4).
+#: Trials per batch on CPU with ``trial_batch: null``: per-trial filter time is flat from 3 trials
+#: per batch on, and smaller batches cost more CPU (docs/benchmarks.md).
 CPU_TRIAL_BATCH = 4
 #: A trial's tile-pool peak in full maps of the log's extent (``tiles_per_map`` x 4 KiB), before
-#: a batch has measured it. Measured (30 particles, ``slam=gmapping_carmen``): 2.66 on the
-#: generated 100 x 100 m floor, 1.95 on MIT CSAIL, 2.10 on Intel; 3 is above all three, so a
-#: first batch errs on the small side.
+#: a batch has measured it: above what every measured log took (docs/benchmarks.md), so a first
+#: batch errs on the small side.
 POOL_PER_FULL_MAP = 3.0
 
 
@@ -194,8 +181,7 @@ def run_trials(cfg, scan_log, name: str, progress: bool = False) -> tuple[SlamRe
         first += count
         # a trial whose pool peaked above the estimate makes the batches after it smaller; one
         # below does not make them larger: the trials of a batch peak at different scans, so a
-        # batch's peak over its trials under-predicts a larger batch (100 m floor: 3 trials
-        # measured under 128 MiB each, then 4 peaked at 544 MiB)
+        # batch's peak over its trials under-predicts a larger batch (docs/benchmarks.md)
         measured = max(p.memory.get("peak_bytes", 0) / p.trials for p in parts)
         trial_pool = max(trial_pool, measured)
     return merge_results(parts), backend

@@ -3,7 +3,7 @@
 Values live in ``configs/slam/*.yaml`` (``gmapping`` = the gfs defaults, ``gmapping_carmen`` = the
 same for the classic CARMEN logs, ``turtlebot3`` = the Turtlebot3 package's LDS-01 tuning); this
 dataclass holds their meaning and checks them. Where slam-ann departs from GMapping the field says
-so (see also ``../shared/GMAPPING.md`` and README's "Where we differ").
+so (docs/slam.md lists every departure).
 """
 
 from __future__ import annotations
@@ -27,6 +27,14 @@ class CountMode(Enum):
 
     beam = "beam"  # GMapping: a visit per beam crossing, a visit and a hit per beam end
     scan = "scan"  # a cell changes at most once per scan
+
+
+class UnseenEndpoints(Enum):
+    """How a beam ending in never-observed map space counts (``slam_ann.rbpf.likelihood``)."""
+
+    miss = "miss"  # GMapping: the climb scores it 0, the weight takes the null likelihood
+    skip_match = "skip_match"  # left out of the hill climb; the weight as GMapping's
+    skip = "skip"  # left out of that particle's match and weight at this scan
 
 
 class OnOutside(Enum):
@@ -61,11 +69,18 @@ class GMappingConfig:
     cell word, 1/32 cell, at most 15 hits, moved by integer steps; ``gmapping_mean``: to GMapping's
     own mean, an exact per-cell sum of hit points over an uncapped count, in an accumulator plane
     beside the tiles: 4x the map memory), ``count`` (``beam``: GMapping's per-beam visits and hits;
-    ``scan``: each cell at most once per scan), ``deskew`` (undo a spinning head's motion skew from
-    per-beam times), ``map_margin`` (m added around the computed extent: on CPU the maps are zeroed
-    lazily, so a generous extent costs address space, not RAM), ``on_outside`` (``grow``/``error``
-    when data leave the map), ``chunk_samples`` (ray samples per map-update chunk, bounds temporary
-    memory).
+    ``scan``: each cell at most once per scan), ``unseen_endpoints`` (``miss``: as GMapping, a beam
+    ending in never-observed space scores nothing in the climb and costs the null likelihood;
+    ``skip_match``: it is left out of that particle's hill climb, the weight as GMapping's;
+    ``skip``: left out of the climb and the weight), ``motion_prior`` (the hill climb maximises
+    the score minus ``motion_prior`` times the squared Mahalanobis distance / 2 from the
+    particle's motion sample, with the motion model's std for the motion since the last processed
+    scan: a direction the scan cannot fix follows the motion model; 0 is GMapping's pure score),
+    ``deskew`` (undo a spinning
+    head's motion skew from per-beam times), ``map_margin`` (m added around the computed extent: on
+    CPU the maps are zeroed lazily, so a generous extent costs address space, not RAM),
+    ``on_outside`` (``grow``/``error`` when data leave the map), ``chunk_samples`` (ray samples per
+    map-update chunk, bounds temporary memory).
     """
 
     particles: int = 30
@@ -102,6 +117,8 @@ class GMappingConfig:
     max_rounds: int = 40
     match_target: MatchTarget = MatchTarget.centres
     count: CountMode = CountMode.scan
+    unseen_endpoints: UnseenEndpoints = UnseenEndpoints.miss
+    motion_prior: float = 0.0
     deskew: bool = True
     map_margin: float = 20.0
     on_outside: OnOutside = OnOutside.grow
@@ -134,6 +151,7 @@ class GMappingConfig:
         need(self.max_rounds >= self.iterations + 1, "max_rounds", ">= iterations + 1")
         need(self.map_margin >= 0, "map_margin", ">= 0")
         need(self.chunk_samples >= 1, "chunk_samples", ">= 1")
+        need(self.motion_prior >= 0, "motion_prior", ">= 0")
         extent = (self.xmin, self.ymin, self.xmax, self.ymax)
         if any(v is None for v in extent) and not all(v is None for v in extent):
             raise ConfigError(

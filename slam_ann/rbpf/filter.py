@@ -1,6 +1,6 @@
 """The batched RBPF: GMapping's per-reading loop, with every particle of every trial as one tensor.
 
-Per reading (Grisetti, Stachniss, Burgard 2007; ``../shared/GMAPPING.md``): sample motion for all
+Per reading (Grisetti, Stachniss, Burgard 2007; docs/slam.md): sample motion for all
 particles; if the robot moved ``linear_update`` / ``angular_update`` (or ``temporal_update`` s
 passed) since the last processed scan, process it: (1) scan-match every particle against its own
 map (the improved proposal), (2) add the log-likelihood at the chosen pose to its weight (eq. 6),
@@ -34,7 +34,7 @@ from slam_ann.rbpf import gate
 from slam_ann.rbpf.config import GMappingConfig, MatchTarget, OnOutside
 from slam_ann.rbpf.extent import BORDER_CELLS, extent_around, extent_from_log
 from slam_ann.rbpf.kernels import make_kernels
-from slam_ann.rbpf.motion import sample_motion
+from slam_ann.rbpf.motion import prior_sigma, sample_motion
 from slam_ann.rbpf.resample import (
     effective_sample_size,
     keep_survivors_in_place,
@@ -117,6 +117,8 @@ class RBPF:
     # ------------------------------------------------------------------ timing
     @contextmanager
     def _timed(self, stage: str):
+        # CUDA kernels run asynchronously: without a synchronisation on both sides a stage's
+        # time would land on whichever later stage first waits for the device.
         if self.device.type == "cuda":
             torch.cuda.synchronize(self.device)
         t0 = time.perf_counter()
@@ -130,6 +132,8 @@ class RBPF:
         K, N = self.trials, self.cfg.particles
         grid = self.grid or extent_around(pose, reach, self.cfg)
         dev = self.device
+        # As GMapping: every particle starts at the first processed reading's odometry pose,
+        # with log-weight 0.
         poses = torch.as_tensor(pose, dtype=torch.float64, device=dev).expand(K, N, 3).clone()
         zeros = torch.zeros(K, N, dtype=torch.float64, device=dev)
         accumulators = self.cfg.match_target is MatchTarget.gmapping_mean
@@ -162,6 +166,9 @@ class RBPF:
             )
         self.readings += 1
         velocity = None
+        # GMapping samples the motion model at every reading, processed or not, from the odometry
+        # increment in the previous odometry frame; the same increment over dt gives the
+        # velocity a spinning head's beams are de-skewed with.
         if self._last_odom is not None:
             delta = relative(self._last_odom, odom)
             dt = stamp - self._last_stamp
@@ -169,10 +176,14 @@ class RBPF:
                 velocity = delta / dt
             with self._timed("motion"):
                 self._sample_motion(delta)
+            # The gate accumulates travelled distance and turned angle, not the net displacement,
+            # in Python floats as gate.processed_frames does, so both agree at a threshold.
             self._linear += float(math.hypot(delta[0], delta[1]))
             self._angular += abs(float(delta[2]))
         self._last_odom, self._last_stamp = odom, stamp
         cfg = self.cfg
+        # The first reading is always processed (it starts the maps); after that GMapping's
+        # strict ">" on either accumulated motion, or the time since the last processed scan.
         due = (
             self._count == 0
             or gate.MOTION_GATE(self._linear, cfg.linear_update)
@@ -186,6 +197,8 @@ class RBPF:
             return None
         with self._timed("prepare"):
             scan = prepare_scan(ranges, self.angles, self.laser, cfg, velocity, self.device)
+        # The state is built lazily: the first processed scan's reach sizes the initial map when
+        # no extent was given (online use).
         if self.state is None:
             self._init_state(odom, scan.reach)
         record = self._process(scan, stamp, frame)
@@ -198,6 +211,8 @@ class RBPF:
         if self.state is None:
             return
         K, N = self.trials, self.cfg.particles
+        # One draw of (K, N, 3) standard normals from each trial's own stream; sample_motion
+        # scales them by GMapping's srr/srt/str/stt terms.
         noise = self.rng.normal(N * 3, stream="motion").view(K, N, 3)
         d = torch.as_tensor(delta, dtype=torch.float64, device=self.device)
         self.state.poses = sample_motion(self.state.poses, d, self.cfg, noise)
@@ -217,16 +232,27 @@ class RBPF:
         if self._count > 0 and scan.match_points.shape[0] > 0 and math.isfinite(cfg.minimum_score):
             poses = st.poses.reshape(P, 3)
             with self._timed("scan_match"):
-                matched, score, rounds = self.kernels.scan_match(st.maps, poses, scan.match_points)
+                # GMapping's ScanMatcher::optimize per particle; a match scoring at most
+                # minimum_score is dropped and the particle keeps its motion sample.
+                sigma = prior_sigma(cfg, self._linear, self._angular)
+                matched, score, rounds = self.kernels.scan_match(
+                    st.maps, poses, scan.match_points, sigma
+                )
                 accepted = score > cfg.minimum_score
                 poses = torch.where(accepted[:, None], matched, poses)
             with self._timed("likelihood"):
+                # The weight update (eq. 6) at the final pose. log_weights restart at 0 when a
+                # trial resamples; weight_sums never do: they pick the best particle at the end,
+                # as GMapping's accumulated weight does.
                 ll = self.kernels.score(st.maps, ids, poses, scan.match_points, loglik=True)
                 ll = ll.to(torch.float64).reshape(K, N)
                 st.poses = poses.reshape(K, N, 3)
                 st.log_weights = st.log_weights + ll
                 st.weight_sums = st.weight_sums + ll
             with self._timed("resample"):
+                # GMapping tempers the accumulated log-weights by 1 / (ogain N) before
+                # normalising, so one scan's likelihood cannot collapse the set at once; it
+                # resamples only when Neff falls below resample_threshold * N (selective).
                 log_wn = normalized_log_weights(st.log_weights, 1.0 / (cfg.ogain * N))
                 neff = effective_sample_size(log_wn)
                 resampled = neff < cfg.resample_threshold * N
@@ -236,6 +262,8 @@ class RBPF:
                 if bool(resampled.any()):  # the one host sync of this stage
                     parents = self._resample(log_wn, resampled, offsets)
         else:
+            # No match (the first scan, or minimum_score = inf): weights are unchanged, but the
+            # record still reports Neff.
             log_wn = normalized_log_weights(st.log_weights, 1.0 / (cfg.ogain * N))
             neff = effective_sample_size(log_wn)
         with self._timed("map_update"):
@@ -243,6 +271,8 @@ class RBPF:
         self.history.stamps.append(float(stamp))
         self.history.frames.append(int(frame))
         self.history.poses.append(st.poses.detach().clone())  # stays on the device until read
+        # Parents per processed scan make the trajectory tree: a particle's path is read back
+        # through its ancestors (trajectory()), not copied at every resampling.
         self.history.parents.append(parents)
         # Everything the record needs, in one device-to-host copy.
         packed = (
@@ -279,6 +309,8 @@ class RBPF:
         parent slot of every new slot ``(K, N)`` (identity in trials left alone)."""
         st = self.state
         K, N = st.trials, st.particles
+        # Survivors keep their slots, so a particle that survives keeps its random stream position
+        # and its tile table row; only dead slots are overwritten.
         idx = keep_survivors_in_place(systematic_resample(log_wn, offsets))
         identity = torch.arange(N, device=self.device).expand(K, N)
         idx = torch.where(which[:, None], idx, identity)
@@ -321,6 +353,8 @@ class RBPF:
             hi = uv.max(dim=0).values.floor().tolist()
             return int(lo[0]), int(lo[1]), int(hi[0]) + 1, int(hi[1]) + 1
 
+        # A border of BORDER_CELLS is kept free of data: the match field's windows (and their
+        # cells' windows) around every touched cell must stay inside the grid (rbpf/extent.py).
         ix0, iy0, ix1, iy1 = cell_box()
         b, grid = BORDER_CELLS, st.grid
         if ix0 < b or iy0 < b or ix1 > grid.width - b or iy1 > grid.height - b:
@@ -339,6 +373,8 @@ class RBPF:
         st = self.state
         g = st.grid
         b = BORDER_CELLS
+        # Grow by at least map_margin beyond what the scan needs, so a robot driving out of the
+        # map regrids once per margin, not at every scan.
         step = max(TILE, math.ceil(self.cfg.map_margin / g.resolution))
 
         def tiles(n: int) -> int:
@@ -349,6 +385,8 @@ class RBPF:
         right = tiles(max(0, ix1 - (g.width - b)) + step) if ix1 > g.width - b else 0
         top = tiles(max(0, iy1 - (g.height - b)) + step) if iy1 > g.height - b else 0
         tw, th = st.maps.tiles_x, st.maps.tiles_y
+        # Origins rounded to 1 nm: repeated growth must not accumulate float error into the
+        # map_server origin a saved map reports.
         new_grid = GridSpec(
             round(g.origin_x - left * TILE * g.resolution, 9),
             round(g.origin_y - bottom * TILE * g.resolution, 9),
@@ -368,6 +406,7 @@ class RBPF:
         """One particle's ancestry as poses at every processed scan (oldest first)."""
         h = self.history
         all_poses, parents = h.on_cpu()
+        # Walk the ancestry from the last processed scan back to the first.
         n = int(particle)
         poses = []
         for t in range(len(h.poses) - 1, -1, -1):
@@ -407,6 +446,8 @@ class RBPF:
                 f"{log.source}: log has {log.num_beams} beams, the filter expects "
                 f"{self.angles.shape[0]}"
             )
+        # Offline the whole log is known: an extent from the odometry plus maximum range and
+        # map_margin avoids growing the map during the run (growing still works if it is short).
         if self.grid is None:
             self.grid = extent_from_log(log, self.cfg)
         t0 = time.perf_counter()

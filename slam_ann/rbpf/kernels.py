@@ -10,18 +10,20 @@ differ only by float summation order.
 from __future__ import annotations
 
 import shutil
-import warnings
 
 import torch
 
+from slam_ann.errors import ConfigError
+from slam_ann.geometry import wrap_angle
 from slam_ann.grid.cells import FieldTable
 from slam_ann.grid.frame import grid_transform
 from slam_ann.grid.occupancy import integrate_scan
 from slam_ann.grid.pool import TileMaps
 from slam_ann.grid.spec import GridSpec
-from slam_ann.rbpf.config import CountMode, GMappingConfig, MatchTarget
-from slam_ann.rbpf.likelihood import pose_scores
-from slam_ann.rbpf.scanmatch import climb_round
+from slam_ann.rbpf import native
+from slam_ann.rbpf.config import CountMode, GMappingConfig, MatchTarget, UnseenEndpoints
+from slam_ann.rbpf.likelihood import pose_scores, seen_endpoints
+from slam_ann.rbpf.scanmatch import climb_round, prior_penalty
 
 BACKENDS = ("auto", "native", "torch", "compile")
 
@@ -60,27 +62,32 @@ class Kernels:
         self.compact = device.type == "cpu" if compact is None else bool(compact)
         self.mean_hits = cfg.match_target is MatchTarget.mean_hits
         self.accumulate = cfg.match_target is MatchTarget.gmapping_mean
+        # Which calls leave unseen endpoints out: the hill climb, and the weight (score with
+        # loglik) only under ``skip``.
+        self.skip_in_match = cfg.unseen_endpoints is not UnseenEndpoints.miss
+        self.skip_in_weight = cfg.unseen_endpoints is UnseenEndpoints.skip
         wrap = self._compile if use_compile else (lambda f: f)
         self._scores = wrap(pose_scores)
         self._round = wrap(climb_round)
+        self._seen = wrap(seen_endpoints)
 
     @staticmethod
     def _compile(fn):
         compiled = torch.compile(fn, dynamic=True)
-        state = {"fn": compiled}
 
         def call(*args, **kwargs):
+            # Sizes that happen to coincide (30 particles, 30 rows) must not share one symbol,
+            # or a later scan where they differ recompiles. torch has no public switch for
+            # duck shaping (torch.compile takes no such option), so its private config is
+            # patched, for this call only, not process-wide.
             try:
-                # Sizes that happen to coincide (30 particles, 30 rows) must not become a guard;
-                # patched per call, not process-wide.
                 with torch.fx.experimental._config.patch(use_duck_shape=False):
-                    return state["fn"](*args, **kwargs)
-            except Exception as err:  # a broken toolchain must not stop a SLAM run
-                if state["fn"] is fn:
-                    raise
-                warnings.warn(f"torch.compile failed ({err!r:.200}); running eager", stacklevel=2)
-                state["fn"] = fn
-                return fn(*args, **kwargs)
+                    return compiled(*args, **kwargs)
+            except Exception as err:  # noqa: BLE001 - any compiler failure, said in one line
+                detail = " ".join(f"{type(err).__name__}: {err}".split())[:200]
+                raise ConfigError(
+                    f"backend=compile: torch.compile failed ({detail}); use backend=torch"
+                ) from None
 
         return call
 
@@ -102,9 +109,12 @@ class Kernels:
         """``(R,)`` score (or log-likelihood) of ``poses (R, 3)`` against maps ``map_ids (R,)``."""
         t = self.table
         scale, none = (t.loglik_scale, t.null_loglik) if loglik else (t.score_scale, 0.0)
+        tiles, table = maps.tiles.view(-1), maps.table.view(-1)
+        skip = self.skip_in_weight if loglik else self.skip_in_match
+        weights = self._weights(maps, map_ids, poses, points) if skip else None
         return self._scores(
-            maps.tiles.view(-1),
-            maps.table.view(-1),
+            tiles,
+            table,
             map_ids,
             poses,
             points,
@@ -114,12 +124,19 @@ class Kernels:
             none,
             self.mean_hits,
             self._acc(maps),
+            weights,
         )
 
-    def scan_match(self, maps: TileMaps, poses, points):
+    def _weights(self, maps: TileMaps, map_ids, poses, points):
+        """``(R, B)`` the beams each pose scores: those ending where the map was observed."""
+        tiles, table = maps.tiles.view(-1), maps.table.view(-1)
+        return self._seen(tiles, table, map_ids, poses, points, *self._geo(maps))
+
+    def scan_match(self, maps: TileMaps, poses, points, sigma=None):
         """Hill-climb ``poses (P, 3)`` (map ``p`` for pose ``p``); returns
         ``(matched (P, 3), score (P,), rounds)`` with ``rounds`` a 0-d int64 tensor (the most
-        rounds any particle took)."""
+        rounds any particle took). ``sigma`` ``(m, rad)``: the motion model's std for the climb's
+        ``motion_prior`` (``slam_ann.rbpf.motion.prior_sigma``; None: no prior)."""
         cfg = self.cfg
         dev = self.device
         P = poses.shape[0]
@@ -128,39 +145,45 @@ class Kernels:
         ids = torch.arange(P, device=dev)
         cur = poses.clone()
         acc = self._acc(maps)
+        # Each particle keeps for the whole climb the beams seen from its start pose.
+        weights = self._weights(maps, ids, cur, points) if self.skip_in_match else None
         cur_score = self._scores(
-            tiles, table, ids, cur, points, *geo, True, 0.0, self.mean_hits, acc
+            tiles, table, ids, cur, points, *geo, True, 0.0, self.mean_hits, acc, weights
         )
         best = torch.full_like(cur_score, -1.0)
         steps = torch.tensor([cfg.lstep, cfg.lstep, cfg.astep], dtype=poses.dtype, device=dev)
         steps = steps.expand(P, 3).clone()
         refinements = torch.zeros(P, dtype=torch.int64, device=dev)
-        if self.compact:
-            out_pose, out_score, rounds = self._climb_compact(
-                tiles, table, geo, ids, cur, cur_score, best, steps, refinements, points, acc
-            )
-        else:
-            out_pose, out_score, rounds = self._climb_masked(
-                tiles, table, geo, ids, cur, cur_score, best, steps, refinements, points, acc
-            )
-        out_pose[:, 2] = torch.remainder(out_pose[:, 2] + torch.pi, 2 * torch.pi) - torch.pi
+        prior = _prior(cfg, sigma)
+        climb = self._climb_compact if self.compact else self._climb_masked
+        out_pose, out_score, rounds = climb(
+            tiles, table, geo, ids, cur, cur_score, best, steps, refinements, points, acc,
+            weights, prior,
+        )  # fmt: skip
+        if prior[0] != 0.0:  # report the score itself, not the objective
+            out_score = out_score + prior_penalty(out_pose, poses, *prior)
+        out_pose[:, 2] = wrap_angle(out_pose[:, 2])
         return out_pose, out_score, rounds
 
     def _climb_compact(
-        self, tiles, table, geo, ids, cur, cur_score, best, steps, ref, points, acc=None
-    ):
+        self, tiles, table, geo, ids, cur, cur_score, best, steps, ref, points, acc=None, w=None,
+        prior=(0.0, 1.0, 1.0),
+    ):  # fmt: skip
         """Rounds until every particle stops; converged particles leave the batch."""
         cfg = self.cfg
         out_pose, out_score = cur.clone(), cur_score.clone()
+        start = cur.clone()  # each active particle's motion sample (the prior's centre)
         rounds = 0
         while ids.numel() and rounds < cfg.max_rounds:
             rounds += 1
             if ids.numel() == 1 and self.compiled:  # compiled kernels specialise size 1
                 ids, cur, cur_score = ids.repeat(2), cur.repeat(2, 1), cur_score.repeat(2)
                 best, steps, ref = best.repeat(2), steps.repeat(2, 1), ref.repeat(2)
+                w = None if w is None else w.repeat(2, 1)
+                start = start.repeat(2, 1)
             cur, cur_score, best, steps, ref, keep = self._round(
                 tiles, table, ids, cur, cur_score, best, steps, ref, points, *geo,
-                cfg.iterations, self.mean_hits, acc,
+                cfg.iterations, self.mean_hits, acc, w, start, prior,
             )  # fmt: skip
             if not bool(keep.all()):
                 done = ~keep
@@ -168,23 +191,27 @@ class Kernels:
                 out_score[ids[done]] = cur_score[done]
                 ids, cur, cur_score = ids[keep], cur[keep], cur_score[keep]
                 best, steps, ref = best[keep], steps[keep], ref[keep]
+                w = None if w is None else w[keep]
+                start = start[keep]
         if ids.numel():  # hit max_rounds: keep the best pose found so far
             out_pose[ids] = cur
             out_score[ids] = cur_score
         return out_pose, out_score, torch.tensor(rounds, dtype=torch.int64)
 
     def _climb_masked(
-        self, tiles, table, geo, ids, cur, cur_score, best, steps, ref, points, acc=None
-    ):
+        self, tiles, table, geo, ids, cur, cur_score, best, steps, ref, points, acc=None, w=None,
+        prior=(0.0, 1.0, 1.0),
+    ):  # fmt: skip
         """``max_rounds`` rounds for everyone; a particle that stopped keeps its pose (the same
         result as ``_climb_compact``, with no host synchronisation)."""
         cfg = self.cfg
         active = torch.ones(ids.shape[0], dtype=torch.bool, device=ids.device)
         taken = torch.zeros(ids.shape[0], dtype=torch.int64, device=ids.device)
+        start = cur.clone()
         for _ in range(cfg.max_rounds):
             n_cur, n_score, n_best, n_steps, n_ref, keep = self._round(
                 tiles, table, ids, cur, cur_score, best, steps, ref, points, *geo,
-                cfg.iterations, self.mean_hits, acc,
+                cfg.iterations, self.mean_hits, acc, w, start, prior,
             )  # fmt: skip
             a = active[:, None]
             cur = torch.where(a, n_cur, cur)
@@ -227,6 +254,14 @@ class Kernels:
             )
 
 
+def _prior(cfg: GMappingConfig, sigma) -> tuple[float, float, float]:
+    """``(weight, sxy, sth)`` of the climb's motion prior: ``(0, 1, 1)`` (none) when
+    ``motion_prior`` is 0 or no ``sigma`` is given."""
+    if cfg.motion_prior == 0.0 or sigma is None:
+        return (0.0, 1.0, 1.0)
+    return (float(cfg.motion_prior), float(sigma[0]), float(sigma[1]))
+
+
 def _ptr(t: torch.Tensor) -> int:
     return t.data_ptr()
 
@@ -262,9 +297,9 @@ class NativeKernels:
         self.lib = lib
         self.device = torch.device("cpu")
         self.offsets = table.offsets.to(torch.int32).contiguous()
-        # kernels.c's target modes: 0 centres, 1 mean_hits (the word's point), 2 gmapping_mean
-        modes = {MatchTarget.centres: 0, MatchTarget.mean_hits: 1, MatchTarget.gmapping_mean: 2}
-        self.mode = modes[cfg.match_target]
+        self.mode = native.target_mode(cfg.match_target)
+        self.skip_in_match = int(cfg.unseen_endpoints is not UnseenEndpoints.miss)
+        self.skip_in_weight = int(cfg.unseen_endpoints is UnseenEndpoints.skip)
 
     @staticmethod
     def _threads() -> int:
@@ -307,14 +342,17 @@ class NativeKernels:
             int(not loglik),
             none,
             self.mode,
+            self.skip_in_weight if loglik else self.skip_in_match,
             _ptr(out),
             self._threads(),
         )
         return out
 
-    def scan_match(self, maps: TileMaps, poses, points):
-        """Hill-climb ``poses (P, 3)``; returns ``(matched (P, 3), score (P,), rounds)``."""
+    def scan_match(self, maps: TileMaps, poses, points, sigma=None):
+        """Hill-climb ``poses (P, 3)``; returns ``(matched (P, 3), score (P,), rounds)``;
+        ``sigma`` as ``Kernels.scan_match``."""
         cfg = self.cfg
+        prior = _prior(cfg, sigma)
         out = poses.to(torch.float64).contiguous().clone()
         P = out.shape[0]
         pts = points.contiguous()
@@ -335,6 +373,8 @@ class NativeKernels:
             cfg.astep,
             cfg.iterations,
             cfg.max_rounds,
+            self.skip_in_match,
+            *prior,
             _ptr(score),
             _ptr(rounds),
             self._threads(),
@@ -367,7 +407,7 @@ class NativeKernels:
             self.offsets.shape[0],
             self.cfg.fullness_threshold,
             border,
-            int(self.mode == 0),
+            int(self.mode == native.TARGET_CENTRES),
             self._threads(),
         )
         maps.check()
@@ -375,9 +415,6 @@ class NativeKernels:
 
 def make_kernels(backend: str, cfg: GMappingConfig, table: FieldTable, device: torch.device):
     """Pick the kernels for ``backend`` on ``device``; returns ``(kernels, resolved backend)``."""
-    from slam_ann.errors import ConfigError
-    from slam_ann.rbpf import native
-
     if backend not in BACKENDS:
         raise ConfigError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
     if backend in ("auto", "native") and device.type == "cpu":
@@ -391,5 +428,10 @@ def make_kernels(backend: str, cfg: GMappingConfig, table: FieldTable, device: t
             )
     if backend == "native":
         raise ConfigError(f"backend=native runs on the CPU only, the device is {device}")
-    use_compile = backend == "compile" and compiler_available(device)
+    if backend == "compile" and not compiler_available(device):
+        raise ConfigError(
+            "backend=compile needs a C++ compiler (g++/c++/clang++) for torch.compile on the "
+            "CPU; none was found (use backend=torch)"
+        )
+    use_compile = backend == "compile"
     return Kernels(cfg, table, device, use_compile), ("compile" if use_compile else "torch")

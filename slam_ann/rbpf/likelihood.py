@@ -11,7 +11,7 @@ bilinearly, so the score is continuous in the pose. By default (``match_target: 
 ``|mu|`` is the distance between the cell centre and the occupied cell's centre, which keeps a
 straight wall's score the same all along it; ``mean_hits`` uses the mean hit point held in the cell
 word (1/32 cell, at most 15 hits, moved in integer steps), which adds a cell-sized ripple along
-walls (measured: 2x the trajectory error in the simulated 2 m corridors of corridor_loop).
+walls (docs/benchmarks.md, "GMapping parity").
 ``gmapping_mean`` measures to GMapping's own mean, the accumulated sum of the occupied cell's hits
 over their count (the pool's ``acc`` plane, ``slam_ann.grid.cells``): the word's target names the
 cell, its accumulator the point. Departures from GMapping, on purpose: the interpolated four-cell
@@ -86,8 +86,10 @@ def endpoint_values(
     none: float,
     mean_hits: bool,
     acc: torch.Tensor | None = None,
+    weights: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """Sum over beams of the per-endpoint value.
+    """Sum over beams of the per-endpoint value, each times ``weights (R, B)`` when given (0 or 1:
+    ``seen_endpoints``).
 
     ``tiles (C*1024,)`` int32 pool words and ``table (P*TT,)`` int32 tile tables
     (``slam_ann.grid.pool``), ``base (R, 1)`` int64 first table entry of each row's map,
@@ -119,7 +121,41 @@ def endpoint_values(
     v01, v11 = corner(x0, y0 + 1.0), corner(x0 + 1.0, y0 + 1.0)
     bottom = v00 + fx * (v10 - v00)
     top = v01 + fx * (v11 - v01)
-    return (bottom + fy * (top - bottom)).sum(-1)
+    values = bottom + fy * (top - bottom)
+    if weights is not None:
+        values = values * weights
+    return values.sum(-1)
+
+
+def seen_endpoints(
+    tiles: torch.Tensor,
+    table: torch.Tensor,
+    map_ids: torch.Tensor,
+    poses: torch.Tensor,
+    points: torch.Tensor,
+    origin: torch.Tensor,
+    resolution: float,
+    width: int,
+    height: int,
+    tiles_x: int,
+    tiles_per_map: int,
+) -> torch.Tensor:
+    """``(R, B)`` float32, 1 where the endpoint of ``points (B, 2)`` seen from ``poses (R, 3)``
+    lands where the map of ``map_ids (R,)`` holds something in all four cells of its bilinear
+    read (a visit, or a target of the match field), else 0 (``unseen_endpoints``; why: kernels.c's
+    ``endpoint_seen``)."""
+    rot, shift = grid_transform(poses, origin, resolution)
+    uv = to_cells(points, rot, shift)
+    base = (map_ids.to(torch.int64) * tiles_per_map)[:, None]
+    x0 = (uv[..., 0] - 0.5).floor().clamp(0, width - 2)
+    y0 = (uv[..., 1] - 0.5).floor().clamp(0, height - 2)
+    seen = torch.ones(uv.shape[:-1], dtype=torch.bool, device=uv.device)
+    for dx, dy in ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)):
+        cell = flat_index((x0 + dx).to(torch.int64), (y0 + dy).to(torch.int64), tiles_x)
+        t = table[base + (cell >> CELL_BITS)].to(torch.int64)
+        w = tiles[(t.clamp(min=0) << CELL_BITS) | (cell & (TILE_CELLS - 1))]
+        seen &= (t >= 0) & (w != 0)
+    return seen.to(torch.float32)
 
 
 def pose_scores(
@@ -139,17 +175,19 @@ def pose_scores(
     none: float,
     mean_hits: bool = False,
     acc: torch.Tensor | None = None,
+    weights: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Score (``is_score``) or log-likelihood of each pose against its particle's map.
 
     ``tiles``/``table``: the pool and tile tables, ``acc``: its accumulators or None (see
     ``endpoint_values``),
     ``map_ids: (R,)``, ``poses: (R, 3)`` float64, ``points: (B, 2)`` float32 robot-frame endpoints,
-    ``origin (2,)`` float64 -> ``(R,)`` float32.
+    ``origin (2,)`` float64, ``weights (R, B)`` per-beam weights or None -> ``(R,)`` float32.
     """
     rot, shift = grid_transform(poses, origin, resolution)
     uv = to_cells(points, rot, shift)
     base = (map_ids.to(torch.int64) * tiles_per_map)[:, None]
     return endpoint_values(
-        tiles, table, base, uv, width, height, tiles_x, scale, is_score, none, mean_hits, acc
-    )
+        tiles, table, base, uv, width, height, tiles_x, scale, is_score, none, mean_hits, acc,
+        weights,
+    )  # fmt: skip

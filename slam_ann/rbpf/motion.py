@@ -39,3 +39,13 @@ def sample_motion(
     noisy = delta + motion_std(delta, cfg) * noise
     noisy = torch.cat([noisy[..., :2], wrap_angle(noisy[..., 2:])], dim=-1)
     return compose(poses, noisy)
+
+
+def prior_sigma(cfg: GMappingConfig, linear: float, angular: float) -> tuple[float, float]:
+    """The motion model's std ``(m, rad)`` for ``linear`` m and ``angular`` rad of motion since
+    the last processed scan (``motion_std``'s terms summed over the readings, as GMapping's
+    noise accumulates), for the hill climb's ``motion_prior``. Floored at half a cell and half
+    the first angular step: a particle that barely moved is still free to move that far."""
+    sxy = max(0.5 * cfg.delta, cfg.srr * linear + cfg.str * angular)
+    sth = max(0.5 * cfg.astep, cfg.stt * angular + cfg.srt * linear)
+    return sxy, sth

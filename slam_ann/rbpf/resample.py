@@ -13,6 +13,8 @@ import torch
 def normalized_log_weights(log_w: torch.Tensor, gain: float) -> torch.Tensor:
     """``log_w: (K, N)`` accumulated log-likelihoods -> ``(K, N)`` normalised log-weights of
     ``exp(gain * log_w)``."""
+    # Subtracting the logsumexp is the normalisation of GMapping's exp((l - max l) gain): the
+    # max shift and the division are one step, and no raw exp ever underflows to all-zero.
     z = gain * log_w
     return z - torch.logsumexp(z, dim=-1, keepdim=True)
 
@@ -31,9 +33,13 @@ def systematic_resample(log_wn: torch.Tensor, offsets: torch.Tensor) -> torch.Te
     and the index to N-1, so rounding never runs off the end. Returns ``(K, N)`` int64, sorted.
     """
     K, N = log_wn.shape
+    # In float64, so rounding moves no target across a particle's boundary; the last entry is
+    # then set to exactly 1, so a sum that rounds below 1 never leaves the last target unassigned.
     cdf = torch.cumsum(torch.exp(log_wn.to(torch.float64)), dim=-1)
     cdf[:, -1] = 1.0
     targets = (offsets.to(torch.float64)[:, None] + torch.arange(N, device=log_wn.device)) / N
+    # right=True: a target equal to a cumulative weight belongs to the next particle, so a
+    # particle of zero weight (cdf flat across it) is never picked.
     idx = torch.searchsorted(cdf, targets.contiguous(), right=True)
     return idx.clamp_(max=N - 1)
 
@@ -49,6 +55,7 @@ def keep_survivors_in_place(idx: torch.Tensor) -> torch.Tensor:
     """
     K, N = idx.shape
     dev = idx.device
+    # How many copies each particle gets: 0 = dead slot, 1 = survives alone, > 1 = has extras.
     counts = torch.zeros(K, N, dtype=torch.int64, device=dev)
     counts.scatter_add_(1, idx, torch.ones_like(idx))
     # Within a trial the extras (copies beyond the first) number exactly its dead slots, and both

@@ -14,6 +14,19 @@ import torch
 
 from slam_ann.rbpf.likelihood import pose_scores
 
+
+def prior_penalty(
+    poses: torch.Tensor, start: torch.Tensor, weight: float, sxy: float, sth: float
+) -> torch.Tensor:
+    """``weight * d^2 / 2`` with ``d`` the Mahalanobis distance of ``poses (..., 3)`` from
+    ``start (..., 3)`` under stds ``sxy`` (m, x and y) and ``sth`` (rad): the ``motion_prior``
+    term of the climb's objective, float32 (kernels.c's ``prior_penalty``, the same operations)."""
+    d = poses - start
+    q = d[..., 0] * d[..., 0] / (sxy * sxy) + d[..., 1] * d[..., 1] / (sxy * sxy)
+    q = q + d[..., 2] * d[..., 2] / (sth * sth)
+    return (weight * 0.5 * q).to(torch.float32)
+
+
 # GMapping's move order (Front, Back, Left, Right, TurnLeft, TurnRight): ties go to the first.
 MOVES = (
     (1.0, 0.0, 0.0),
@@ -45,6 +58,9 @@ def climb_round(
     iterations: int,
     mean_hits: bool = False,
     acc: torch.Tensor | None = None,
+    weights: torch.Tensor | None = None,
+    start: torch.Tensor | None = None,
+    prior: tuple[float, float, float] = (0.0, 1.0, 1.0),
 ):
     """One round of the batched hill climb for ``A`` active particles (pure: returns new state).
 
@@ -52,7 +68,10 @@ def climb_round(
     ``ids (A,)`` map of each particle, ``cur (A, 3)`` float64 pose, ``cur_score (A,)`` its score,
     ``best (A,)`` the score at the start of the previous round, ``steps (A, 3)`` current
     (ldelta, ldelta, adelta), ``refinements (A,)`` int64; ``acc`` the pool's accumulators
-    (``match_target: gmapping_mean``) or None. Returns
+    (``match_target: gmapping_mean``) or None; ``weights (A, B)`` the active particles'
+    per-beam weights (``unseen_endpoints: skip``) or None; ``start (A, 3)`` the active particles'
+    motion samples and ``prior`` ``(weight, sxy m, sth rad)`` the climb's motion prior
+    (``motion_prior``; scores are then the objective, less ``prior_penalty``). Returns
     ``(cur, cur_score, best, steps, refinements, keep)`` with ``keep (A,)`` bool: still climbing.
     """
     A = cur.shape[0]
@@ -79,7 +98,10 @@ def climb_round(
         0.0,
         mean_hits,
         acc,
+        None if weights is None else weights.repeat_interleave(6, dim=0),
     ).reshape(A, 6)
+    if prior[0] != 0.0:
+        scores = scores - prior_penalty(cand, start[:, None, :], *prior)
     top, arg = scores.max(dim=1)
     gain = top > cur_score
     picked = torch.gather(cand, 1, arg[:, None, None].expand(A, 1, 3))[:, 0]

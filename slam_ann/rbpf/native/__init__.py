@@ -104,16 +104,38 @@ def isa_flags() -> list[str]:
     return []
 
 
+#: kernels.c's match-target modes (its ``Scoring.mode``): what a beam endpoint's distance is
+#: measured to. Passed to the C source as -D flags with the layout below, so neither side spells
+#: a bare 0/1/2.
+TARGET_CENTRES = 0  # the occupied cell's centre (``MatchTarget.centres``)
+TARGET_MEAN_HITS = 1  # the 1/32-cell mean hit point kept in the cell word
+TARGET_GMAPPING_MEAN = 2  # the exact mean in the accumulator plane (GMapping's PointAccumulator)
+
 # The word and pool layout the C source is compiled with, in the order its layout() reports it.
 LAYOUT_NAMES = (
     "TILE_SHIFT VISITS_SHIFT HITS_SHIFT TARGET_SHIFT TX_SHIFT MAX_VISITS MAX_HITS SUBCELL_SHIFT "
-    "Q_MIN Q_MAX H_FREE H_FRESH H_CAP H_ERROR KEY_SHIFT ACC_SHIFT ACC_MAX"
+    "Q_MIN Q_MAX H_FREE H_FRESH H_CAP H_ERROR KEY_SHIFT ACC_SHIFT ACC_MAX "
+    "TARGET_CENTRES TARGET_MEAN_HITS TARGET_GMAPPING_MEAN"
 ).split()
+
+
+#: ``slam_ann.rbpf.config.MatchTarget`` values -> kernels.c's mode constants.
+TARGET_MODES = {
+    "centres": TARGET_CENTRES,
+    "mean_hits": TARGET_MEAN_HITS,
+    "gmapping_mean": TARGET_GMAPPING_MEAN,
+}
+
+
+def target_mode(match_target) -> int:
+    """kernels.c's mode constant for a ``MatchTarget`` (by its value: no import of the config)."""
+    return TARGET_MODES[match_target.value]
 
 
 def layout_values() -> list[int]:
     """The layout constants (``slam_ann.grid.cells``, ``slam_ann.grid.pool``,
-    ``slam_ann.grid.occupancy``) in ``LAYOUT_NAMES`` order: what kernels.c must be built with."""
+    ``slam_ann.grid.occupancy``) and the target modes in ``LAYOUT_NAMES`` order: what kernels.c
+    must be built with."""
     from slam_ann.grid import cells, occupancy, pool
 
     return [
@@ -121,6 +143,7 @@ def layout_values() -> list[int]:
         cells.TX_SHIFT, cells.MAX_VISITS, cells.MAX_HITS, cells.SUBCELL_SHIFT, cells.Q_MIN,
         cells.Q_MAX, pool.FREE_COUNT, pool.NEXT_FRESH, pool.CAPACITY, pool.ERROR,
         occupancy.KEY_SHIFT, cells.ACC_SHIFT, cells.ACC_MAX,
+        TARGET_CENTRES, TARGET_MEAN_HITS, TARGET_GMAPPING_MEAN,
     ]  # fmt: skip
 
 
@@ -238,9 +261,30 @@ def _declare(lib: ctypes.CDLL) -> None:
     # (slam_ann/grid/pool.py)
     # tiles, accumulators (or NULL), table, tiles_per_map, width, height, tiles_x
     geo = [p, p, p, i64, i64, i64, i64]
-    lib.score_poses.argtypes = [*geo, p, p, p, i64, p, i64, f32, i32, f32, i32, p, i32]
+    lib.score_poses.argtypes = [*geo, p, p, p, i64, p, i64, f32, i32, f32, i32, i32, p, i32]
     lib.score_poses.restype = None
-    lib.climb.argtypes = [*geo, i64, p, p, f64, p, i64, f32, i32, f64, f64, i32, i32, p, p, i32]
+    lib.climb.argtypes = [
+        *geo,
+        i64,
+        p,
+        p,
+        f64,
+        p,
+        i64,
+        f32,
+        i32,
+        f64,
+        f64,
+        i32,
+        i32,
+        i32,
+        f64,
+        f64,
+        f64,
+        p,
+        p,
+        i32,
+    ]
     lib.climb.restype = None
     # ... refcount, free stack, header, P, rot, shift, free pts, F, free beams (or NULL), hit
     # pts, E, offsets, O, fullness, border, by_centres, threads

@@ -31,7 +31,8 @@
     !defined(TARGET_SHIFT) || !defined(TX_SHIFT) || !defined(MAX_VISITS) || !defined(MAX_HITS) || \
     !defined(SUBCELL_SHIFT) || !defined(Q_MIN) || !defined(Q_MAX) || !defined(H_FREE) ||        \
     !defined(H_FRESH) || !defined(H_CAP) || !defined(H_ERROR) || !defined(KEY_SHIFT) ||        \
-    !defined(ACC_SHIFT) || !defined(ACC_MAX)
+    !defined(ACC_SHIFT) || !defined(ACC_MAX) || !defined(TARGET_CENTRES) ||                    \
+    !defined(TARGET_MEAN_HITS) || !defined(TARGET_GMAPPING_MEAN)
 #error "build through slam_ann.rbpf.native.load(): the layout comes as -D flags"
 #endif
 #define TILE_MASK ((1 << TILE_SHIFT) - 1)
@@ -48,7 +49,8 @@ void layout(int64_t *out) {
     const int64_t v[] = {TILE_SHIFT, VISITS_SHIFT, HITS_SHIFT, TARGET_SHIFT, TX_SHIFT,
                          MAX_VISITS, MAX_HITS,     SUBCELL_SHIFT, Q_MIN,      Q_MAX,
                          H_FREE,     H_FRESH,      H_CAP,      H_ERROR,     KEY_SHIFT,
-                         ACC_SHIFT,  ACC_MAX};
+                         ACC_SHIFT,  ACC_MAX,      TARGET_CENTRES, TARGET_MEAN_HITS,
+                         TARGET_GMAPPING_MEAN};
     for (size_t i = 0; i < sizeof v / sizeof v[0]; i++) out[i] = v[i];
 }
 
@@ -188,8 +190,9 @@ static inline float target_d2(float u, float v, float cx, float cy, int32_t w, i
  * (a cell without a target contributes `none`): continuous in the endpoint. */
 #define LUT_SIZE 32 /* squared cell offsets of a window up to k = 3: at most 18 */
 
-/* Target modes: 0 centres, 1 mean_hits (the point in the word), 2 gmapping_mean (the point in the
- * accumulators of the cell the word names). */
+/* mode: TARGET_CENTRES (the occupied cell's centre), TARGET_MEAN_HITS (the point in the word) or
+ * TARGET_GMAPPING_MEAN (the point in the accumulators of the cell the word names); the values
+ * come from slam_ann.rbpf.native with the layout. */
 typedef struct {
     float scale, none;
     int is_score, mode;
@@ -226,11 +229,11 @@ static inline float accumulated_d2(const MapView *m, const Geometry *g, float u,
 static inline float corner_value(const MapView *m, const Geometry *g, int32_t w, float u,
                                  float v, float cx, float cy, const Scoring *sc) {
     if (!w_has(w)) return sc->none;
-    if (!sc->mode) {
+    if (sc->mode == TARGET_CENTRES) {
         int32_t ox = target_cell(w_tx(w)), oy = target_cell(w_ty(w));
         return sc->lut[ox * ox + oy * oy];
     }
-    float d2 = sc->mode == 2 ? accumulated_d2(m, g, u, v, cx, cy, w)
+    float d2 = sc->mode == TARGET_GMAPPING_MEAN ? accumulated_d2(m, g, u, v, cx, cy, w)
                              : target_d2(u, v, cx, cy, w, 1);
     return sc->is_score ? expf(sc->scale * d2) : sc->scale * d2;
 }
@@ -356,7 +359,7 @@ static void centre_values(const MapView *map, const Geometry *g, const float *ru
 static float score_above(const MapView *map, const Geometry *g, const float *ruv,
                          const float shift[2], int64_t B, const Scoring *sc, float bar) {
     double acc = 0.0;
-    if (!sc->mode) {
+    if (sc->mode == TARGET_CENTRES) {
         float val[BLOCK];
         for (int64_t b0 = 0; b0 < B; b0 += BLOCK) {
             int n = B - b0 < BLOCK ? (int)(B - b0) : BLOCK;
@@ -401,18 +404,66 @@ static float *ruv_scratch(int64_t B) {
     return tl_ruv;
 }
 
+/* unseen_endpoints. An endpoint is seen when each of the four cells its bilinear read mixes holds
+ * something: a visit (a beam crossed or ended in it) or a target (an occupied cell within the
+ * match window). An endpoint in never-touched space tells nothing about the pose, yet GMapping's
+ * score counts it as a miss: walls ahead of a robot exploring a corridor are not mapped yet, so
+ * poses lagging behind score higher and the corridor comes out short. With any one of the four
+ * the read's ramp at the edge of the map pushes the other way; with visits alone the cells just
+ * behind a wall's surface (never crossed, but within the window of its hits) drop half the
+ * wall's beams (docs/accuracy.md). The tensor twin is likelihood.seen_endpoints. */
+static inline int endpoint_seen(const MapView *map, const Geometry *g, float u, float v) {
+    float uu = u - 0.5f, vv = v - 0.5f;
+    int64_t ix = (int64_t)floor_clamped(uu, 0.0f, (float)(g->width - 2));
+    int64_t iy = (int64_t)floor_clamped(vv, 0.0f, (float)(g->height - 2));
+    return read_cell(map, flat(g, ix, iy)) && read_cell(map, flat(g, ix + 1, iy)) &&
+           read_cell(map, flat(g, ix, iy + 1)) && read_cell(map, flat(g, ix + 1, iy + 1));
+}
+
+static _Thread_local float *tl_seen = NULL;
+static _Thread_local int64_t tl_seen_cap = 0;
+
+/* The points of pts (B, 2) whose endpoints at (rot, shift) are seen, in order, in per-thread
+ * scratch; returns their count (-1 when the scratch cannot be had). Scoring the kept points
+ * sums the same values in the same order as scoring all with the unseen ones as 0. */
+static int64_t seen_points(const MapView *map, const Geometry *g, const float rot[4],
+                           const float shift[2], const float *pts, int64_t B, const float **out) {
+    if (2 * B > tl_seen_cap) {
+        free(tl_seen);
+        tl_seen = (float *)malloc(sizeof(float) * (size_t)(2 * B));
+        tl_seen_cap = tl_seen ? 2 * B : 0;
+        if (!tl_seen) return -1;
+    }
+    int64_t n = 0;
+    for (int64_t b = 0; b < B; b++) {
+        float px = pts[2 * b], py = pts[2 * b + 1];
+        float u = px * rot[0] + py * rot[2] + shift[0];
+        float v = px * rot[1] + py * rot[3] + shift[1];
+        if (endpoint_seen(map, g, u, v)) {
+            tl_seen[2 * n] = px;
+            tl_seen[2 * n + 1] = py;
+            n++;
+        }
+    }
+    *out = tl_seen;
+    return n;
+}
+
 /* rot (R, 4) = [r00, r01, r10, r11] and shift (R, 2), as slam_ann.grid.frame.grid_transform. */
 void score_poses(const int32_t *tiles, const int32_t *acc, const int32_t *table,
                  int64_t tiles_per_map, int64_t width, int64_t height, int64_t tiles_x,
                  const int64_t *map_ids, const float *rot, const float *shift, int64_t R,
                  const float *pts, int64_t B, float scale, int is_score, float none, int mode,
-                 float *out, int nthreads) {
+                 int skip_unseen, float *out, int nthreads) {
     Geometry g = {width, height, tiles_x, tiles_per_map};
     Scoring sc = make_scoring(scale, is_score, none, mode);
 #pragma omp parallel for schedule(dynamic, 4) num_threads(nthreads)
     for (int64_t r = 0; r < R; r++) {
         MapView m = {tiles, acc, table + map_ids[r] * tiles_per_map};
-        out[r] = score_one(&m, &g, rot + 4 * r, shift + 2 * r, pts, B, &sc);
+        const float *use = pts;
+        int64_t n = B;
+        if (skip_unseen) n = seen_points(&m, &g, rot + 4 * r, shift + 2 * r, pts, B, &use);
+        out[r] = n < 0 ? NAN : score_one(&m, &g, rot + 4 * r, shift + 2 * r, use, n, &sc);
     }
 }
 
@@ -427,6 +478,18 @@ static void pose_frame(const double pose[3], const double origin[2], double res,
     shift[1] = (float)((pose[1] - origin[1]) / res);
 }
 
+/* motion_prior: the climb maximises score - prior * d^2 / 2, d the Mahalanobis distance of a pose
+ * from the particle's motion sample under the motion model's std (sxy, sth). A direction the
+ * scan cannot fix (along a corridor with nothing in it) then stays where the motion model put the
+ * particle, where GMapping's climb follows the tiny score differences the map's incompleteness
+ * leaves (docs/accuracy.md). The same operations as likelihood.prior_penalty. */
+static inline float prior_penalty(const double c[3], const double s[3], double prior, double sxy,
+                                  double sth) {
+    if (prior == 0.0) return 0.0f;
+    double dx = c[0] - s[0], dy = c[1] - s[1], dt = c[2] - s[2];
+    return (float)(prior * 0.5 * (dx * dx / (sxy * sxy) + dy * dy / (sxy * sxy) + dt * dt / (sth * sth)));
+}
+
 /* GMapping's moves: Front, Back, Left, Right, TurnLeft, TurnRight (map frame). */
 static const double MOVES[6][3] = {{1, 0, 0}, {-1, 0, 0}, {0, -1, 0},
                                    {0, 1, 0}, {0, 0, 1},  {0, 0, -1}};
@@ -435,18 +498,30 @@ void climb(const int32_t *tiles, const int32_t *acc, const int32_t *table,
            int64_t tiles_per_map, int64_t width, int64_t height, int64_t tiles_x, int64_t P,
            double *poses, const double *origin, double res, const float *pts, int64_t B,
            float scale, int mode, double lstep, double astep, int iterations, int max_rounds,
-           float *out_score, int32_t *out_rounds, int nthreads) {
+           int skip_unseen, double prior, double prior_sxy, double prior_sth, float *out_score,
+           int32_t *out_rounds, int nthreads) {
     Geometry g = {width, height, tiles_x, tiles_per_map};
     Scoring sc = make_scoring(scale, 1, 0.0f, mode);
 #pragma omp parallel for schedule(dynamic, 1) num_threads(nthreads)
     for (int64_t p = 0; p < P; p++) {
         MapView mv = {tiles, acc, table + p * tiles_per_map};
         const MapView *map = &mv;
-        float *ruv = ruv_scratch(B);
         double cur[3] = {poses[3 * p], poses[3 * p + 1], poses[3 * p + 2]};
         float rot[4], shift[2];
         pose_frame(cur, origin, res, rot, shift);
-        float cur_score = score_one(map, &g, rot, shift, pts, B, &sc);
+        /* The particle's beams for the whole climb: all, or those seen from its start pose. */
+        const float *bp = pts;
+        int64_t nb = B;
+        if (skip_unseen) nb = seen_points(map, &g, rot, shift, pts, B, &bp);
+        float *ruv = nb < 0 ? NULL : ruv_scratch(nb > 0 ? nb : 1);
+        if (!ruv) { /* no scratch: the particle keeps its pose, with a NaN score */
+            out_score[p] = NAN;
+            out_rounds[p] = 0;
+            continue;
+        }
+        /* cur_score is the objective: the score less the prior's penalty, 0 at the start */
+        const double start[3] = {cur[0], cur[1], cur[2]};
+        float cur_score = score_one(map, &g, rot, shift, bp, nb, &sc);
         float best = -1.0f;
         double steps[3] = {lstep, lstep, astep};
         int refinements = 0, rounds = 0, keep = 1, back = -1, moved = -1;
@@ -463,7 +538,7 @@ void climb(const int32_t *tiles, const int32_t *acc, const int32_t *table,
             double pick[3] = {cur[0], cur[1], cur[2]};
             float top = -INFINITY;
             pose_frame(cur, origin, res, rot, shift);
-            rotate_points(rot, pts, B, ruv);
+            rotate_points(rot, bp, nb, ruv);
             for (int m = 0; m < 6; m++) {
                 /* Right after a move by MOVES[last] at unchanged steps, the opposite move goes
                  * back to the previous pose, which scored below the current one: it can be the
@@ -474,12 +549,15 @@ void climb(const int32_t *tiles, const int32_t *acc, const int32_t *table,
                 pose_frame(cand, origin, res, rot, shift);
                 const float *cand_ruv = ruv; /* translations: the current rotation */
                 if (MOVES[m][2] != 0.0) {
-                    rotate_points(rot, pts, B, ruv + 2 * B);
-                    cand_ruv = ruv + 2 * B;
+                    rotate_points(rot, bp, nb, ruv + 2 * nb);
+                    cand_ruv = ruv + 2 * nb;
                 }
-                /* a candidate matters only above max(top, cur_score) (see score_above) */
-                float s = score_above(map, &g, cand_ruv, shift, B, &sc,
-                                      top > cur_score ? top : cur_score);
+                /* a candidate matters only above max(top, cur_score) (see score_above); its score
+                 * must beat that by its own penalty */
+                float pen = prior_penalty(cand, start, prior, prior_sxy, prior_sth);
+                float s = score_above(map, &g, cand_ruv, shift, nb, &sc,
+                                      (top > cur_score ? top : cur_score) + pen) -
+                          pen;
                 if (s > top) { /* first maximum wins, as torch.max and GMapping's order */
                     top = s;
                     memcpy(pick, cand, sizeof pick);
@@ -499,7 +577,7 @@ void climb(const int32_t *tiles, const int32_t *acc, const int32_t *table,
         poses[3 * p] = cur[0];
         poses[3 * p + 1] = cur[1];
         poses[3 * p + 2] = th - PI_D;
-        out_score[p] = cur_score;
+        out_score[p] = cur_score + prior_penalty(cur, start, prior, prior_sxy, prior_sth);
         out_rounds[p] = rounds;
     }
 }

@@ -9,7 +9,7 @@ from conftest import simulated
 from slam_ann.errors import ConfigError, LogFormatError, ShapeError, SlamAnnError
 from slam_ann.eval.groundtruth import map_from_poses
 from slam_ann.io.log import ScanLog
-from slam_ann.rbpf.config import GMappingConfig, OnOutside
+from slam_ann.rbpf.config import GMappingConfig, OnOutside, UnseenEndpoints
 from slam_ann.rbpf.filter import RBPF
 from slam_ann.rbpf.scan import prepare_scan
 
@@ -175,11 +175,17 @@ def test_map_from_true_poses_is_the_perfect_mapping_reference():
     assert len(d) > 100 and d.max() < 0.05 * math.sqrt(2) / 2 + 1e-6
 
 
-def test_the_gpu_program_run_on_the_cpu_gives_the_cpu_programs_result(tb3_run):
+@pytest.mark.parametrize(
+    "options",
+    [{}, {"unseen_endpoints": UnseenEndpoints.skip, "motion_prior": 1.0}],
+    ids=["gmapping", "lds01_rules"],
+)
+def test_the_gpu_program_run_on_the_cpu_gives_the_cpu_programs_result(tb3_run, options):
     # CUDA runs the tensor programs with a masked, fixed-budget hill climb (no host sync); the
-    # CPU tensor path drops converged particles instead. Same numbers either way.
+    # CPU tensor path drops converged particles instead. Same numbers either way, also with the
+    # per-particle beam masks and motion prior that must follow each particle through the climb.
     log = tb3_run.log.select(slice(0, 60))
-    cfg = small_cfg(max_rounds=12)
+    cfg = small_cfg(max_rounds=12, **options)
     a = RBPF(cfg, log.laser, log.angles, trials=2, seed=5, backend="torch")
     b = RBPF(cfg, log.laser, log.angles, trials=2, seed=5, backend="torch")
     assert a.kernels.compact
