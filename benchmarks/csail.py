@@ -47,8 +47,9 @@ def child(args) -> None:
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    from slam_ann.eval.trajectory_metrics import ate, read_reference_trajectory
+    from slam_ann.eval.trajectory_metrics import ate
     from slam_ann.io.carmen import read_carmen
+    from slam_ann.io.reference import read_reference_trajectory
     from slam_ann.rbpf.filter import RBPF
     from slam_ann.rbpf.presets import slam_config
     from slam_ann.trajectory import Trajectory

@@ -6,7 +6,7 @@
 Simulates the world's default route with the lds01 unit, runs ``run_evaluate`` (no corrector,
 ``gt_mode=observed_processed``), then scores the same saved maps against the ``observed`` truth
 with the same alignment: known cells, MapScore and coverage (overall / free / occupied, mean
-over trials) under both truths. README "Evaluation" quotes its output.
+over trials) under both truths. docs/evaluation.md quotes its output.
 """
 
 from __future__ import annotations

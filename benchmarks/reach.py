@@ -1,5 +1,5 @@
 """Where a range corrector starts to matter: raw vs wall-calibrated vs self-calibrated, against
-the size of the sensor's bias (issue 12's study); prints JSON, writes a table and a plot.
+the size of the sensor's bias; prints JSON, writes a table and a plot.
 
     python benchmarks/reach.py --root runs/reach           # the study (~20 min on 2 cores)
     python benchmarks/reach.py --root runs/reach_small --gains 0 4 --trials 3 --worlds corridor_loop
@@ -202,7 +202,7 @@ def fmt(x, spec: str) -> str:
 
 
 def table(results: list[dict]) -> str:
-    """The README table: one row per (world, gain, condition)."""
+    """The docs/benchmarks.md table: one row per (world, gain, condition)."""
     lines = [
         "| world | bias_gain | condition | MapScore overall | free | occupied | loops closed | "
         "ATE mean (m) | coverage |",

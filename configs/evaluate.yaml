@@ -19,7 +19,7 @@ gt: ???                # map_server YAML, or a world: turtlebot3_world | turtleb
 # auto | observed | observed_processed | raster | map. auto: world + true poses ->
 # observed_processed (the noise-free laser of the scans the filter processes, beams as its map
 # update uses them: what the map can hold). Measured on the pipeline's corridor_loop run (lds01,
-# 3 trials): 18 % of observed's cells no map can hold; coverage 0.78 vs 0.93 (README).
+# 3 trials): 18 % of observed's cells no map can hold; coverage 0.78 vs 0.93 (docs/evaluation.md).
 gt_mode: auto
 gt_resolution: ${slam.delta}   # m, the grid of a world's truth: the SLAM map's cell size
 gt_margin: 0.5         # m around a world's obstacles (as the shipped Turtlebot3 maps)

@@ -1,9 +1,9 @@
-# slam-ann-selfcal: calibrate the range corrector from a recorded run, without a wall (issue 12).
+# slam-ann-selfcal: calibrate the range corrector from a recorded run, without a wall.
 #   slam-ann-selfcal input=<bag|clf> out=<dir> [iterations=2] [corrector=<start.onnx>]
 #                    [wall=<calibration.csv|model.onnx>] [wall_data=<table.csv>]
 #                    [sensor=lds01 sensor.unit=0 sensor.noise.bias_gain=1]   (simulated logs only)
 # Per iteration: SLAM -> best map and path -> (reading, expected range) pairs -> LM corrector ->
-# ONNX; the next SLAM run uses it. Schema: training/selfcal.py (SelfcalConfig).
+# ONNX; the next SLAM run uses it. Schema: training/selfcal_config.py (SelfcalConfig).
 defaults:
   - selfcal_schema
   - run_dir: default
@@ -55,7 +55,7 @@ curve:                 # the comparison with the true bias (sensor=) over true d
   d_max: 3.3
   step: 0.01
   pivot: 1.5           # the lds01 model's bias_pivot
-  target_rmse: 0.01    # m, issue 12's acceptance bound
+  target_rmse: 0.01    # m, the RMSE a calibration should reach (report: within_target)
   tolerance: 0.005     # m RMS: a part (offset, slope, wave) within it counts as recovered
 distance_step: 0.001   # m, expected ranges are written rounded to it
 band_quantile: 0.001   # corrector band = [q, 1-q] quantiles of the pairs' readings (outside: unchanged)

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import slam_ann
+from slam_ann.errors import ModelFileError
 from slam_ann.runtime.metadata import (
     BATCH_AXIS,
     FORMAT,
@@ -56,15 +57,23 @@ def _sha256_file(path: Path) -> str:
 
 
 def _load_checkpoint_dict(path: Path) -> Mapping[str, Any]:
+    # A checkpoint that does not load is an error, never "no config": a hash that silently goes
+    # missing would make two different models' metadata look alike.
     import torch
 
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)
             ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception:  # noqa: BLE001 - the model loader has already vetted the file
-        return {}
-    return ckpt if isinstance(ckpt, Mapping) else {}
+    except Exception as err:  # noqa: BLE001 - any unpickling failure, named in one line
+        detail = " ".join(str(err).split())[:200]
+        raise ModelFileError(
+            f"{path}: cannot read the checkpoint for its config hash "
+            f"({type(err).__name__}: {detail})"
+        ) from None
+    if not isinstance(ckpt, Mapping):
+        raise ModelFileError(f"{path}: checkpoint must be a dict, found {type(ckpt).__name__}")
+    return ckpt
 
 
 def config_hash(checkpoint: str | os.PathLike) -> tuple[str, str]:
@@ -75,7 +84,8 @@ def config_hash(checkpoint: str | os.PathLike) -> tuple[str, str]:
     ``best.ckpt``, the ``config.yaml`` of the run ``best.json`` names; the checkpoint's Lightning
     ``hyper_parameters`` (canonical JSON). ``("none", "none")`` when none is there. ``source`` is
     ``"checkpoint"``, the config file's path relative to the checkpoint's folder,
-    ``"hyper_parameters"`` or ``"none"``.
+    ``"hyper_parameters"`` or ``"none"``. Raises ``ModelFileError`` when the checkpoint or
+    ``best.json`` exists but cannot be read.
     """
     path = Path(checkpoint)
     ckpt = _load_checkpoint_dict(path) if path.is_file() else {}
@@ -87,8 +97,10 @@ def config_hash(checkpoint: str | os.PathLike) -> tuple[str, str]:
     if best.is_file():
         try:
             run = json.loads(best.read_text()).get("run")
-        except (OSError, json.JSONDecodeError, AttributeError):
-            run = None
+        except (OSError, json.JSONDecodeError, AttributeError) as err:
+            raise ModelFileError(
+                f"{best}: cannot read the sweep's pointer to its best run ({err})"
+            ) from None
         if isinstance(run, str) and run:
             candidates.insert(0, path.parent / run / CONFIG_FILE)
     for cand in candidates:

@@ -2,17 +2,12 @@
 
 glibc serves a request above its mmap threshold with its own mapping, returned to the OS on
 free, and anything below from the heap, whose free space goes back only from the top. By
-default the threshold is dynamic: each freed mapping raises it to that size (up to 32 MiB). A
-filter run frees table-sized temporaries (reference counts at each resampling: 6-12 MiB for 4
-trials on a 100 x 100 m floor) early on, after which every per-scan array up to that size
-(ray samples: 1.7-3.5 MiB a scan) comes from the heap, between the small per-scan records that
-stay: the heap fragments. On that floor (``benchmarks/memory.py`` hall100, K = 10 in batches of
-4, whole ``slam-ann-slam`` runs on the 2-core machine) the heap grew to 163-179 MiB with 59-77
-MiB of it free at the peak; with the threshold fixed at 4 MiB it stayed at 112-129 MiB with
-16-28 MiB free, and the process peaked at 838-841 MiB instead of 890-893. A fixed threshold also
-fixes the top-trim threshold (128 KiB), which made the heap give back and fault in the per-scan
-arrays' pages every scan (2.09 M page faults against 0.83 M, +2 % CPU); a 32 MiB trim threshold
-keeps those pages (1.53 M faults, CPU 172.4 s against 173.2 s by default).
+default the threshold is dynamic: each freed mapping raises it to that size. A filter run frees
+table-sized temporaries early on, after which every per-scan array up to that size comes from
+the heap, between the small per-scan records that stay: the heap fragments. A fixed 4 MiB mmap
+threshold keeps the per-scan arrays out of the heap; fixing it also fixes the top-trim threshold,
+which is then raised to 32 MiB so the heap does not give back and fault in those pages every
+scan (docs/benchmarks.md, "Memory").
 
 A ``MALLOC_MMAP_THRESHOLD_`` or ``MALLOC_TRIM_THRESHOLD_`` in the environment wins: the user chose.
 """

@@ -25,12 +25,9 @@ summary table is printed at the end. ``force=true`` recomputes every stage.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import logging
 import shutil
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -56,12 +53,14 @@ from slam_ann.sim.config import CalibrationConfig, DriveConfig, WorldConfig
 from slam_ann.typed_config import require_choice
 from slam_ann_export.config import ExportOptions
 from slam_ann_training.config import TrainConfig, register_schemas
+from slam_ann_training.stages import StageRecord, StageRunner, file_digest
 
 log = logging.getLogger("slam_ann_training.pipeline")
 
 STAGES = ("calibrate", "sweep", "export", "simulate", "evaluate")
+#: Outputs a later stage reads from a stage's marker (each a relative path).
+STAGE_OUTPUTS = {"simulate": ("bag",)}
 #: Bumped when a stage's outputs change meaning, so old markers no longer match.
-MARKER_VERSION = 1
 SELECT = ("test", "heldout", "val")
 #: What the evaluate stage writes into the run folder (removed before it runs again).
 EVALUATE_OUTPUTS = (
@@ -146,160 +145,6 @@ class PipelineConfig:
 
 register_schemas()
 register_schema("pipeline_schema", PipelineConfig)
-
-
-# ---------------------------------------------------------------------------------------------
-# Stage markers
-
-
-def _digest(obj: Any) -> str:
-    blob = json.dumps(plain(obj), sort_keys=True, default=str)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
-
-
-def _file_digest(path: str | Path | None) -> str | None:
-    if not path or not Path(path).is_file():
-        return None
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
-
-
-#: Outputs a later stage reads from a stage's marker (each a relative path).
-STAGE_OUTPUTS = {"simulate": ("bag",)}
-#: What a stage marker must hold, with the JSON types each key may have.
-MARKER_KEYS = {
-    "version": (int,),
-    "fingerprint": (str,),
-    "paths": (list,),
-    "outputs": (dict,),
-    "compute_s": (int, float),
-}
-
-
-def _marker_problem(path: Path) -> dict | str:
-    """The marker at ``path`` as a dict, or what is wrong with it (one line)."""
-    try:
-        m = json.loads(path.read_bytes().decode("utf-8"))
-    except UnicodeDecodeError as err:
-        return f"not UTF-8 text (byte {err.start})"
-    except json.JSONDecodeError as err:
-        return f"not JSON ({err.msg} at line {err.lineno})"
-    except OSError as err:
-        return f"unreadable ({err.strerror or err})"
-    if not isinstance(m, dict):
-        return f"not a stage marker: a JSON {type(m).__name__}, not an object"
-    if m.get("stage") != path.stem:
-        return f"not the marker of stage {path.stem}: 'stage' is {m.get('stage')!r}"
-    for key, types in MARKER_KEYS.items():
-        if key not in m:
-            return f"not a stage marker: no {key!r}"
-        if isinstance(m[key], bool) or not isinstance(m[key], types):
-            return f"not a stage marker: {key!r} is a {type(m[key]).__name__}"
-    if not all(isinstance(p, str) for p in m["paths"]):
-        return "not a stage marker: 'paths' must be a list of strings"
-    for key in STAGE_OUTPUTS.get(str(m.get("stage")), ()):
-        if not isinstance(m["outputs"].get(key), str):
-            return f"not a stage marker: outputs has no {key!r}"
-    return m
-
-
-@dataclass
-class StageRecord:
-    """One stage's outcome: ``fingerprint``, ``outputs`` (paths and figures), ``wall_s`` (this
-    run's seconds; ~0 when ``skipped``) and ``compute_s`` (the seconds it took when computed)."""
-
-    name: str
-    fingerprint: str
-    outputs: dict[str, Any]
-    wall_s: float
-    compute_s: float
-    skipped: bool
-
-
-class StageRunner:
-    """Runs stages in order, each once per fingerprint (markers under ``<out>/stages/``)."""
-
-    def __init__(self, out: Path, force: bool, show_progress: bool):
-        self.out = out
-        self.force = force
-        self.records: dict[str, StageRecord] = {}
-        self.bar = progress(
-            total=len(STAGES),
-            desc="pipeline",
-            unit="stage",
-            disable=None if show_progress else True,
-            position=0,
-        )
-
-    def marker(self, name: str) -> Path:
-        """``<out>/stages/<name>.json``."""
-        return self.out / "stages" / f"{name}.json"
-
-    def _done(self, name: str, fp: str) -> dict | None:
-        path = self.marker(name)
-        if self.force or not path.is_file():
-            return None
-        problem = _marker_problem(path)
-        if isinstance(problem, str):
-            # A marker only saves work: one we cannot trust means "not done", so the stage runs
-            # again and rewrites it (the user sees why), rather than failing the whole run.
-            log.warning("%s: %s; running stage %s again", path, problem, name)
-            return None
-        m = problem
-        if m["fingerprint"] != fp or m["version"] != MARKER_VERSION:
-            return None
-        missing = [p for p in m["paths"] if not (self.out / p).exists()]
-        return None if missing else m
-
-    def run(self, name: str, parts: dict, fn: Callable[[], dict]) -> StageRecord:
-        """Run ``fn`` (returning ``{"paths": [relative paths], ...}``) unless the marker for
-        ``parts`` (with the previous stages' fingerprints) says it is done."""
-        parts = {
-            "stage": name,
-            "upstream": {k: r.fingerprint for k, r in self.records.items()},
-            **parts,
-        }
-        fp = _digest(parts)
-        self.bar.set_description(f"pipeline: {name}")
-        t0 = time.perf_counter()
-        done = self._done(name, fp)
-        if done is not None:
-            rec = StageRecord(
-                name,
-                fp,
-                done["outputs"],
-                time.perf_counter() - t0,
-                float(done.get("compute_s", 0.0)),
-                True,
-            )
-            log.info(
-                "stage %s: skipped, done before in %.1f s (same fingerprint %s)",
-                name,
-                rec.compute_s,
-                fp,
-            )
-        else:
-            self.marker(name).unlink(missing_ok=True)
-            outputs = fn()
-            wall = time.perf_counter() - t0
-            rec = StageRecord(name, fp, outputs, wall, wall, False)
-            marker = {
-                "version": MARKER_VERSION,
-                "stage": name,
-                "fingerprint": fp,
-                "compute_s": wall,
-                "paths": outputs.get("paths", []),
-                "outputs": outputs,
-                "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
-            }
-            write_json(self.marker(name), marker)
-            log.info("stage %s: done in %.1f s", name, wall)
-        self.records[name] = rec
-        self.bar.update(1)
-        return rec
-
-    def close(self) -> None:
-        """Close the stage bar."""
-        self.bar.close()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -510,7 +355,7 @@ def stage_parts(cfg: PipelineConfig) -> dict[str, dict]:
     train = dataclasses.asdict(cfg.train)
     for k in ("out", "trainer", "skip_finished"):
         train.pop(k, None)
-    route_digest = _file_digest(cfg.route)
+    route_digest = file_digest(cfg.route)
     return {
         "calibrate": {"sensor": cfg.sensor, "calibration": cfg.calibration, "seed": cfg.seed},
         "sweep": {"train": train, "widths": cfg.widths, "select": cfg.select},
@@ -546,7 +391,9 @@ def run_pipeline(cfg: PipelineConfig, out_dir: str | Path | None = None) -> Pipe
     out = Path(out_dir if out_dir is not None else cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     parts = stage_parts(cfg)
-    runner = StageRunner(out, cfg.force, cfg.progress)
+    runner = StageRunner(
+        out, cfg.force, cfg.progress, total=len(STAGES), required_outputs=STAGE_OUTPUTS
+    )
     try:
         runner.run("calibrate", parts["calibrate"], lambda: calibrate_stage(cfg, out))
         runner.run("sweep", parts["sweep"], lambda: sweep_stage(cfg, out, cfg.progress))

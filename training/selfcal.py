@@ -31,7 +31,6 @@ import dataclasses
 import logging
 import shutil
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -42,132 +41,19 @@ from omegaconf import DictConfig
 
 from slam_ann.cli.common import cli_entry, progress, register_schema, run_app, to_object
 from slam_ann.errors import ConfigError, DataError, ModelFileError
-from slam_ann.io.config import InputConfig
 from slam_ann.jsonio import plain
-from slam_ann.rbpf.config import GMappingConfig
-from slam_ann.selfcal.pairs import REASONS, PairConfig
-from slam_ann.sensor.spec import SensorConfig
-from slam_ann.typed_config import require_choice
-from slam_ann_export.config import ExportOptions
+from slam_ann.selfcal.pairs import REASONS
 from slam_ann_training.config import TrainConfig, register_schemas
+from slam_ann_training.selfcal_analysis import curve_report, observability, wall_mse
+from slam_ann_training.selfcal_config import (
+    MODEL_SUFFIXES,
+    TABLE_SUFFIXES,
+    SelfcalConfig,
+    band_cleaning,
+)
+from slam_ann_training.selfcal_report import summary_lines, write_figure
 
 log = logging.getLogger("slam_ann_training.selfcal")
-
-TABLE_SUFFIXES = (".csv", ".parquet")
-MODEL_SUFFIXES = (".onnx", ".ckpt", ".pt")
-#: The extra columns of a self-calibration table (numeric; the reader skips them).
-EXTRA_COLUMNS = ("used_reading", "incidence", "frame", "beam", "scans_seen")
-SCALES = ("odometry", "map")
-
-
-@dataclass(frozen=True)
-class CurveOptions:
-    """Where the learned correction is compared with the true bias (m): true distances
-    ``d_min..d_max`` every ``step``; ``pivot`` of the offset + slope split (the sensor model's
-    ``bias_pivot``); ``target_rmse`` the acceptance bound; ``tolerance`` the RMS error below which
-    one part (offset, slope, wave) counts as recovered."""
-
-    d_min: float = 0.2
-    d_max: float = 3.3
-    step: float = 0.01
-    pivot: float = 1.5
-    target_rmse: float = 0.01
-    tolerance: float = 0.005
-
-    def __post_init__(self) -> None:
-        if not 0 < self.d_min < self.d_max or not 0 < self.step < self.d_max - self.d_min:
-            raise ConfigError(
-                f"curve: need 0 < d_min < d_max and 0 < step < d_max - d_min, got d_min="
-                f"{self.d_min}, d_max={self.d_max}, step={self.step}"
-            )
-        if not (self.target_rmse > 0 and self.tolerance > 0):
-            raise ConfigError(
-                f"curve: target_rmse and tolerance must be > 0, got {self.target_rmse}, "
-                f"{self.tolerance}"
-            )
-
-
-@dataclass(frozen=True)
-class SelfcalConfig:
-    """``slam-ann-selfcal``'s configuration (``configs/selfcal.yaml``; see the module doc).
-
-    ``input``: the log; ``iterations``: SLAM -> pairs -> train rounds; ``corrector``: the model
-    the first SLAM run uses (null: raw readings); ``wall`` / ``wall_data``: the wall-calibrated
-    comparison; ``sensor``: the simulated sensor for the true curve (null: unknown).
-    ``slam``, ``input_opts``: as ``slam-ann-slam``; ``pairs``: which pairs count
-    (``slam_ann.selfcal.pairs.PairConfig``); ``train``: one ``slam-ann-train`` run per
-    iteration (``data.path`` is set per iteration); ``distance_step`` (m): the expected range is
-    written rounded to it, so training's per-distance statistics and outlier screen have groups
-    to work on (1 mm: an RMS rounding error of 0.3 mm against ~1 cm of noise);
-    ``band_quantile``: the corrector's valid band is the ``[q, 1 - q]`` quantiles of the kept
-    pairs' readings, so readings outside the distances the run saw walls at pass unchanged
-    rather than through the net's extrapolation (0: the laser's band); ``scale``: the length
-    reference of the expected ranges, ``odometry`` (divided by the SLAM path's length over the
-    odometry's, ``slam_ann.selfcal.scale``, raised to ``scale_step``) or ``map`` (the map's own
-    scale, the default: stable, but blind to the bias's slope); ``scale_step`` in (0, 1]: how much
-    of the measured scale one iteration removes (the fixed point, a path as long as the
-    odometry's, is the same for every step). Measured on corridor_loop, lds01 unit 0 (README):
-    at bias_gain 4 ``odometry`` recovers most of the slope (RMSE 8.5 vs 26 mm where the run saw
-    walls); at bias_gain 1 the ratio swings between runs (0.992, 1.0075, 0.989, 1.007 with step
-    1; damping to 0.5 does not settle it) and the result is worse than ``map``'s;
-    ``min_pairs``:
-    fewer kept pairs is an error. ``seed`` seeds SLAM (and the training split via
-    ``train.seed``); ``device``/``backend``/``threads``: SLAM's (training runs on
-    ``train.device``); ``previews``: ``map.png`` per iteration; ``progress``: bars.
-    """
-
-    input: str = "???"
-    out: str = "outputs/selfcal/${now:%Y-%m-%d_%H-%M-%S}"
-    iterations: int = 2
-    corrector: str | None = None
-    wall: str | None = None
-    wall_data: str | None = None
-    sensor: SensorConfig | None = None
-    slam: GMappingConfig = field(default_factory=GMappingConfig)
-    input_opts: InputConfig = field(default_factory=InputConfig)
-    pairs: PairConfig = field(default_factory=PairConfig)
-    train: TrainConfig = field(default_factory=TrainConfig)
-    export: ExportOptions = field(default_factory=ExportOptions)
-    curve: CurveOptions = field(default_factory=CurveOptions)
-    distance_step: float = 0.001
-    band_quantile: float = 0.001
-    scale: str = "map"
-    scale_step: float = 1.0
-    min_pairs: int = 200
-    seed: int = 0
-    device: str = "auto"
-    backend: str = "auto"
-    threads: int | None = None
-    previews: bool = True
-    progress: bool = True
-
-    def __post_init__(self) -> None:
-        if self.iterations < 1:
-            raise ConfigError(f"iterations must be >= 1, got {self.iterations}")
-        require_choice("scale", self.scale, SCALES)
-        if not 0 < self.scale_step <= 1:
-            raise ConfigError(f"scale_step must be in (0, 1], got {self.scale_step}")
-        if not 0 <= self.band_quantile < 0.5:
-            raise ConfigError(f"band_quantile must be in [0, 0.5), got {self.band_quantile}")
-        if not self.distance_step >= 0:
-            raise ConfigError(f"distance_step must be >= 0 m, got {self.distance_step}")
-        if self.min_pairs < 1:
-            raise ConfigError(f"min_pairs must be >= 1, got {self.min_pairs}")
-        if self.threads is not None and self.threads < 1:
-            raise ConfigError(f"threads must be >= 1 or null, got {self.threads}")
-        for key, suffixes in (("corrector", MODEL_SUFFIXES), ("wall_data", TABLE_SUFFIXES)):
-            value = getattr(self, key)
-            if value is not None and Path(value).suffix.lower() not in suffixes:
-                raise ConfigError(f"{key}: expected a {'/'.join(suffixes)} file, got {value!r}")
-        if self.wall is not None and Path(self.wall).suffix.lower() not in (
-            *TABLE_SUFFIXES,
-            *MODEL_SUFFIXES,
-        ):
-            raise ConfigError(
-                f"wall: expected a wall-calibration table ({'/'.join(TABLE_SUFFIXES)}) or a "
-                f"wall-trained model ({'/'.join(MODEL_SUFFIXES)}), got {self.wall!r}"
-            )
-
 
 register_schemas()
 register_schema("selfcal_schema", SelfcalConfig)
@@ -201,19 +87,6 @@ def pairs_table(pairs, profile: str, unit: int, distance_step: float, meta: dict
         "scans_seen": pairs.scans_seen,
     }
     return table, extra
-
-
-def _band_cleaning(cfg: SelfcalConfig, laser, span: tuple[float, float] | None = None):
-    """``cfg.train`` with the valid band set: the config's, else the laser's, narrowed to
-    ``span`` (m) when given. The band becomes the corrector's (readings outside it pass
-    unchanged), and a self-calibration table has no simulated sensor block to take it from."""
-    c = cfg.train.data.cleaning
-    lo = c.range_min if c.range_min is not None else float(laser.range_min)
-    hi = c.range_max if c.range_max is not None else float(laser.range_max)
-    if span is not None:
-        lo, hi = max(lo, span[0]), min(hi, span[1])
-    c = dataclasses.replace(c, range_min=lo, range_max=hi)
-    return dataclasses.replace(cfg.train, data=dataclasses.replace(cfg.train.data, cleaning=c))
 
 
 def reading_span(readings: np.ndarray, q: float) -> tuple[float, float] | None:
@@ -337,7 +210,7 @@ def run_iteration(cfg: SelfcalConfig, raw, i: int, start: str | None, out: Path)
 
     t0 = time.perf_counter()
     span = reading_span(pairs.reading, cfg.band_quantile)
-    train = _band_cleaning(cfg, raw.laser, span)
+    train = band_cleaning(cfg, raw.laser, span)
     metrics = _train(train, csv, folder / "train", cfg.threads)
     t["train_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -378,7 +251,7 @@ def run_iteration(cfg: SelfcalConfig, raw, i: int, start: str | None, out: Path)
 
 
 # ---------------------------------------------------------------------------------------------
-# Comparisons
+# The wall-calibrated reference
 
 
 def wall_reference(cfg: SelfcalConfig, laser, out: Path) -> dict | None:
@@ -392,7 +265,7 @@ def wall_reference(cfg: SelfcalConfig, laser, out: Path) -> dict | None:
     entry: dict[str, Any] = {"source": str(wall)}
     if wall.suffix.lower() in TABLE_SUFFIXES:
         t0 = time.perf_counter()
-        metrics = _train(_band_cleaning(cfg, laser), wall, out / "wall", cfg.threads, None)
+        metrics = _train(band_cleaning(cfg, laser), wall, out / "wall", cfg.threads, None)
         entry["model"] = str(out / "wall" / "model.ckpt")
         entry["train_s"] = time.perf_counter() - t0
         entry["test_corrected_mse"] = metrics["test"]["corrected_mse"]
@@ -405,134 +278,6 @@ def wall_reference(cfg: SelfcalConfig, laser, out: Path) -> dict | None:
         data = cfg.wall_data
     entry["data"] = data
     return entry
-
-
-def wall_mse(
-    cfg: SelfcalConfig,
-    data: str,
-    models: dict[str, str],
-    laser,
-    spans: dict[str, tuple[float, float]],
-) -> dict:
-    """MSE (m^2) of the raw readings and of each model in ``models`` (name -> path) on the wall
-    table ``data``, screened as training screens (dropouts, band, per-distance 5-MAD), over the
-    rows whose true distance lies in each of ``spans`` (name -> (lo, hi) m). Per span: ``rows``,
-    ``raw_mse``, ``<model>_mse`` and ``ratio_selfcal_to_wall`` (the last iteration's over the
-    wall model's, when both are in ``models``)."""
-    from slam_ann.io.calibration import read_calibration_table
-    from slam_ann.selfcal.curves import corrected_readings
-    from slam_ann_training.data import clean_mask
-
-    table = read_calibration_table(data)
-    cleaning = _band_cleaning(cfg, laser).data.cleaning
-    keep, _ = clean_mask(table, cleaning, (cleaning.range_min, cleaning.range_max))
-    r, d = table.reading[keep], table.true_distance[keep]
-    corrected = {name: corrected_readings(path, r) for name, path in models.items()}
-    last = f"iteration_{cfg.iterations}"
-    out: dict[str, Any] = {"table": data}
-    for span_name, (lo, hi) in spans.items():
-        s = (d >= lo - 1e-9) & (d <= hi + 1e-9)
-        entry: dict[str, Any] = {"span_m": [lo, hi], "rows": int(s.sum())}
-        if not s.any():
-            out[span_name] = entry
-            continue
-        entry["raw_mse"] = float(np.mean((r[s] - d[s]) ** 2))
-        for name, c in corrected.items():
-            entry[f"{name}_mse"] = float(np.mean((c[s] - d[s]) ** 2))
-        if "wall" in corrected and last in corrected:
-            entry["ratio_selfcal_to_wall"] = entry[f"{last}_mse"] / entry["wall_mse"]
-            entry["within_1_3x"] = bool(entry["ratio_selfcal_to_wall"] <= 1.3)
-        out[span_name] = entry
-    return out
-
-
-def curve_report(cfg: SelfcalConfig, models: dict[str, str], supported: tuple[float, float]):
-    """Per model (name -> path) the learned bias against the true one over the curve's
-    distances, part by part (``slam_ann.selfcal.components.compare_curves``), also restricted to
-    the ``supported`` span of expected ranges the pairs covered; without ``sensor`` the learned
-    curve's own parts. Returns ``(report, true_curve or None)``."""
-    from slam_ann.selfcal.components import compare_curves, decompose
-    from slam_ann.selfcal.curves import learned_bias, true_curve
-
-    c = cfg.curve
-    d = np.arange(c.d_min, c.d_max + c.step / 2, c.step)
-    report: dict[str, Any] = {"span_m": [c.d_min, c.d_max], "supported_span_m": list(supported)}
-    if cfg.sensor is None:
-        report["true_bias"] = None
-        for name, path in models.items():
-            report[name] = {"learned": decompose(d, learned_bias(path, d), c.pivot)[0].to_dict()}
-        return report, None
-    from slam_ann.sensor.lds01 import RangeErrorModel
-
-    em = RangeErrorModel(cfg.sensor)
-    tc = true_curve(em, d)
-    inside = (d >= supported[0]) & (d <= supported[1])
-    for name, path in models.items():
-        lb = learned_bias(path, tc.reading)
-        entry = compare_curves(d, lb, tc.bias, c.pivot, c.tolerance)
-        entry["within_target"] = bool(entry["rmse_m"] <= c.target_rmse)
-        if inside.sum() >= 3:
-            entry["supported"] = compare_curves(
-                d[inside], lb[inside], tc.bias[inside], c.pivot, c.tolerance
-            )
-        report[name] = entry
-    report["true_bias"] = {
-        "profile": cfg.sensor.name,
-        "unit": cfg.sensor.unit,
-        "bias_gain": em.bias_gain,
-    }
-    return report, tc
-
-
-def observability(curves: dict, last: str) -> dict | None:
-    """What the last iteration recovered of the true bias, in words and numbers."""
-    entry = curves.get(last)
-    if not entry or "components" not in entry:
-        return None
-    # Judged where the run observed walls (the corrector's band); outside it nothing is learned.
-    judged = entry.get("supported") or entry
-    parts = judged["components"]
-    return {
-        "judged_over_m": curves["supported_span_m"] if "supported" in entry else curves["span_m"],
-        "recovered": [k for k, v in parts.items() if v["recovered"]],
-        "not_recovered": [k for k, v in parts.items() if not v["recovered"]],
-        "rmse_m": judged["rmse_m"],
-        "rmse_up_to_offset_m": judged["rmse_up_to_offset_m"],
-        "rmse_up_to_line_m": judged["rmse_up_to_line_m"],
-        "full_span_rmse_m": entry["rmse_m"],
-        "note": (
-            "a constant offset moves every wall of the map by the same amount, so SLAM cannot "
-            "see it; a range scale factor scales the map and only odometry contradicts it; the "
-            "wave bends walls seen from different distances, which the map exposes; outside "
-            "the distances the run saw walls at, nothing is observable"
-        ),
-    }
-
-
-def _figure(cfg, iterations, models, wall_model, tc, out: Path) -> Path:
-    from slam_ann.selfcal.curves import corrected_readings
-    from slam_ann.selfcal.figure import Curve, plot_corrections
-
-    c = cfg.curve
-    lo = max(0.05, c.d_min - 0.1)
-    r = np.arange(lo, c.d_max + 0.15, c.step)
-    learned = [
-        Curve(f"self-calibrated, iteration {it['iteration']}", r, corrected_readings(p, r) - r)
-        for it, p in zip(iterations, models, strict=True)
-    ]
-    wall = None
-    if wall_model is not None:
-        wall = Curve("wall-calibrated", r, corrected_readings(wall_model, r) - r)
-    true = None
-    if tc is not None:
-        g = cfg.sensor.noise.bias_gain
-        true = Curve(f"true (unit {cfg.sensor.unit}, bias_gain {g:g})", tc.reading, -tc.bias)
-    readings = iterations[-1]["pair_readings"]
-    edges = np.arange(lo, c.d_max + 0.2, 0.05)
-    counts, _ = np.histogram(readings, edges)
-    return plot_corrections(
-        learned, out / "selfcal.png", wall, true, (c.d_min, c.d_max), (edges, counts)
-    )
 
 
 def _copy_atomic(src: Path, dst: Path) -> Path:
@@ -604,7 +349,7 @@ def run_selfcal(cfg: SelfcalConfig, out_dir: str | Path | None = None) -> dict:
     if wall is not None and wall.get("data"):
         spans = {"span": (cfg.curve.d_min, cfg.curve.d_max), "supported": supported}
         wall["mse"] = wall_mse(cfg, wall["data"], named_all, raw.laser, spans)
-    figure = _figure(cfg, iterations, models, wall["model"] if wall else None, tc, out)
+    figure = write_figure(cfg, iterations, models, wall["model"] if wall else None, tc, out)
     for it in iterations:
         it.pop("pair_readings")
     report = {
@@ -625,55 +370,6 @@ def run_selfcal(cfg: SelfcalConfig, out_dir: str | Path | None = None) -> dict:
     }
     write_json(out / "report.json", report)
     return report
-
-
-def summary_lines(report: dict) -> list[str]:
-    """What the app prints at the end: pairs and error per iteration, the wall comparison."""
-    lines = []
-    curves = report["curves"]
-    for it in report["iterations"]:
-        name = f"iteration_{it['iteration']}"
-        p = it["pairs"]
-        line = f"{name}: {p['kept']} of {p['beams']} beams kept"
-        entry = curves.get(name) or {}
-        if "rmse_m" in entry:
-            line += (
-                f"; RMSE vs true bias {1000 * entry['rmse_m']:.1f} mm over "
-                f"{curves['span_m'][0]:g}-{curves['span_m'][1]:g} m "
-                f"({1000 * entry['rmse_up_to_offset_m']:.1f} mm up to an offset)"
-            )
-        lines.append(line)
-    for it in report["iterations"]:
-        entry = (curves.get(f"iteration_{it['iteration']}") or {}).get("supported")
-        if entry:
-            lo, hi = curves["supported_span_m"]
-            lines.append(
-                f"iteration_{it['iteration']} within the pairs' span {lo:.2f}-{hi:.2f} m: RMSE "
-                f"{1000 * entry['rmse_m']:.1f} mm ({1000 * entry['rmse_up_to_offset_m']:.1f} mm "
-                "up to an offset)"
-            )
-    obs = report.get("observability")
-    if obs:
-        lines.append(
-            f"recovered: {', '.join(obs['recovered']) or 'none'}; not recovered: "
-            f"{', '.join(obs['not_recovered']) or 'none'}"
-        )
-    wall = report.get("wall") or {}
-    last = f"iteration_{len(report['iterations'])}_mse"
-    for span_name, m in (wall.get("mse") or {}).items():
-        if not isinstance(m, dict) or "ratio_selfcal_to_wall" not in m:
-            continue
-        lo, hi = m["span_m"]
-        lines.append(
-            f"wall data MSE over {lo:.2f}-{hi:.2f} m ({span_name}): raw {m['raw_mse']:.3e}, "
-            f"wall-trained {m['wall_mse']:.3e}, self-calibrated {m[last]:.3e} m^2 "
-            f"(ratio {m['ratio_selfcal_to_wall']:.2f})"
-        )
-    lines.append(
-        f"wrote {report['outputs']['calibration']}, {report['outputs']['model']}, "
-        f"{report['outputs']['figure']}, report.json in {report['wall_time_s']:.1f} s"
-    )
-    return lines
 
 
 @cli_entry

@@ -21,8 +21,8 @@ align:
 occupancy:
   tolerance_cells: 1       # issue: occupied-cell precision/recall/F1 "with a tolerance of one cell"
 trajectory:
-  max_dt: 0.05             # datasets README: poses matched by timestamp within 0.05 s
-  align: se2               # datasets README: ATE after SE(2) alignment (no scale)
+  max_dt: 0.05             # the MIT CSAIL evaluation's rule: poses matched within 0.05 s
+  align: se2               # the same evaluation: ATE after SE(2) alignment (no scale)
   interpolate_reference: false   # true for the CSAIL reference (needs the raw odometry)
   propagate_from: previous # propagate from the last reference pose at or before t (issue)
   rpe_delta: 1.0

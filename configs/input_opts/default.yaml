@@ -12,7 +12,7 @@ topics:
   world_frame: map
 nonfinite: error        # error | invalid (NaN/inf/negative ranges -> 0.0, as the LDS-01 driver)
 # s, odometry lag: scan t gets the odometry at stamps[t] + time_offset; auto estimates it from the
-# log (slam_ann.io.lag) and applies it only when |estimate| > lag.z standard errors (else 0.0;
+# log (slam_ann.sync.lag) and applies it only when |estimate| > lag.z standard errors (else 0.0;
 # measured by benchmarks/lag.py: simulated bags, which have no lag, raw -0.020..+0.007 s, applied
 # 0.0; the MIT CSAIL log -0.127 s +- 0.013 s, applied); a number turns estimation off
 time_offset: auto
@@ -22,7 +22,7 @@ carmen:
   odometry: flaser      # flaser (pose fields of each laser line, as GMapping) | odom (ODOM lines)
   laser_profile: sick_lms
   out_of_order: error   # error | drop laser lines whose timestamp goes back
-lag:                    # time_offset=auto (slam_ann.io.lag.LagOptions says why each value)
+lag:                    # time_offset=auto (docs/inputs.md says why each value)
   search_s: 0.3         # s, candidates over [-search_s, +search_s]
   step_s: 0.01          # s, candidate spacing (a parabola refines below it)
   bin_deg: 0.5          # angle-histogram bin

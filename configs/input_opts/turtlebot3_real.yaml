@@ -11,5 +11,5 @@ topics:
   odom_frame: odom
   world_frame: map
 nonfinite: invalid
-time_offset: auto   # estimated from the bag (slam_ann.io.lag); a number turns it off
+time_offset: auto   # estimated from the bag (slam_ann.sync.lag); a number turns it off
 laser_profile: lds01

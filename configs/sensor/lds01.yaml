@@ -26,8 +26,8 @@ noise:
   # Systematic error: a smooth nonlinear curve of a few cm, drawn per unit inside the datasheet
   # accuracy (+-15 mm below 0.5 m, +-5 % from 0.5 to 3.5 m): offset + slope + one slow wave.
   bias_enabled: true         # false = bias_gain 0 (kept for older configs)
-  # Bias size (issue 12): b = clip(bias_gain * curve, +-envelope) at each range; 0 = unbiased,
-  # 1 = this unit's own curve (the default, readings bit for bit as before), larger values saturate
+  # Bias size: b = clip(bias_gain * curve, +-envelope) at each range; 0 = unbiased,
+  # 1 = this unit's own curve (the default), larger values saturate
   # at the envelope below (accuracy_* x envelope_margin), i.e. never outside the datasheet.
   bias_gain: 1.0
   bias_offset_range: [-0.005, 0.015]

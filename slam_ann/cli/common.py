@@ -10,7 +10,6 @@ off before Hydra sees it) or ``HYDRA_FULL_ERROR=1`` shows the traceback as well.
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import logging
 import os
@@ -18,73 +17,39 @@ import re
 import sys
 import traceback
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
-from omegaconf import DictConfig, ListConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 from slam_ann.device import resolve_device  # noqa: F401 - re-exported: the apps import it here
 from slam_ann.errors import SlamAnnError
 from slam_ann.io.atomic import check_output_folder
+from slam_ann.typed_config import frozen_object, mutable_schema
 
 T = TypeVar("T")
 log = logging.getLogger("slam_ann")
-
-
-def _never_frozen(obj: Any) -> bool:
-    return False
-
-
-@contextlib.contextmanager
-def writable_schemas() -> Iterator[None]:
-    """While composing, let Hydra merge into nodes built from our frozen dataclass schemas.
-
-    OmegaConf makes a node built from a frozen dataclass read-only, so Hydra could not merge a
-    group option into one that starts out null (e.g. ``world=corridor_loop`` with its nested
-    corridor parameters). Composition must be able to write; immutability is restored when
-    ``to_object`` builds the dataclasses. OmegaConf has no public switch for this, so its check
-    is replaced for the duration of the ``with`` block only (``cli_entry`` wraps every app in
-    it; a test or script calling Hydra's ``compose`` wraps that call) and restored after.
-    """
-    import omegaconf.dictconfig as dictconfig
-
-    saved = dictconfig.is_structured_config_frozen
-    dictconfig.is_structured_config_frozen = _never_frozen
-    try:
-        yield
-    finally:
-        dictconfig.is_structured_config_frozen = saved
-
-
-def _clear_readonly(node: Any) -> Any:
-    # Frozen dataclasses become read-only nodes, which Hydra could not merge group options into.
-    node._set_flag("readonly", None)
-    if isinstance(node, DictConfig):
-        for key in node.keys():
-            _clear_readonly(node._get_node(key))
-    elif isinstance(node, ListConfig):
-        for i in range(len(node)):
-            _clear_readonly(node._get_node(i))
-    return node
 
 
 def register_schema(name: str, schema: type, group: str | None = None) -> None:
     """Register a (frozen) dataclass as a structured-config schema in Hydra's ConfigStore.
 
     A primary config lists ``name`` first in its defaults, so a typo or a wrong type in any
-    override fails at compose time; ``__post_init__`` checks run in ``to_object``.
+    override fails at compose time; ``__post_init__`` checks run in ``to_object``. What is stored
+    is the schema's mutable mirror (``slam_ann.typed_config.mutable_schema``): OmegaConf makes a
+    node built from a frozen dataclass read-only, and Hydra must merge group options into it.
     """
     from hydra.core.config_store import ConfigStore
 
     ConfigStore.instance().store(
-        name=name, group=group, node=_clear_readonly(OmegaConf.structured(schema))
+        name=name, group=group, node=OmegaConf.structured(mutable_schema(schema))
     )
 
 
 def to_object(cfg: DictConfig) -> Any:
-    """The composed config as its schema's dataclass instance (validation runs here)."""
-    return OmegaConf.to_object(cfg)
+    """The composed config as its schema's frozen dataclass instance (validation runs here)."""
+    return frozen_object(OmegaConf.to_object(cfg))
 
 
 def deprecated_key(old: str, new: str, app: str) -> None:
@@ -165,6 +130,8 @@ def _origin(err: BaseException) -> str:
     return f"{Path(frame.filename).name}:{frame.lineno}"
 
 
+# OmegaConf's ValidationError names the key (full_key) but gives the bad value and the wanted
+# type only inside its message, so the message is matched for them.
 _CONVERT = re.compile(
     r"Value '(?P<value>.*)' of type '(?P<type>[^']+)' could not be converted to (?P<to>\w+)"
 )
@@ -209,6 +176,9 @@ def _describe_hydra(err: BaseException) -> str | None:
     if isinstance(err, ConfigCompositionException):
         if isinstance(err.__cause__, OmegaConfBaseException):
             return _describe_omegaconf(err.__cause__)
+        # Hydra's ConfigCompositionException carries the failing override only in its message
+        # (no attribute names the key or the value), so its three wordings are matched here; an
+        # unknown wording falls through to the message on one line.
         text = str(err)
         value = re.search(r"use \+[^=\s]+=(.*)$", text, re.MULTILINE)
         shown = f" ({value[1]})" if value else ""
@@ -304,8 +274,7 @@ def cli_entry(entry: Callable[[], Any]) -> Callable[[], None]:
         # unless HYDRA_FULL_ERROR=1, when it re-raises: set it, so every exception comes here.
         os.environ["HYDRA_FULL_ERROR"] = "1"
         try:
-            with writable_schemas():
-                entry()
+            entry()
         except SystemExit:
             raise
         except BaseException as err:

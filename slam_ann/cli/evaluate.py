@@ -27,66 +27,26 @@ gathers the jobs into one table (run automatically at the end of a multirun).
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import logging
 import math
-import re
 from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from slam_ann.cli.common import cli_entry, register_schema, run_app, to_object
-from slam_ann.cli.runs import record_failure
+from slam_ann.cli.runs import launcher_threads, record_failure
 from slam_ann.errors import ConfigError
 from slam_ann.eval.comparison import EvaluateAppConfig, run_evaluate
 
 log = logging.getLogger("slam_ann.evaluate")
 
-# Input folder/file names that say nothing about the run (write_run's "bag" and "run.bag"): the
-# job name takes the parent folder's name instead.
-GENERIC_NAMES = ("bag", "run", "rosbag", "input", "log")
-# Longest multirun folder name from overrides (file systems allow 255 bytes).
-MAX_JOB_NAME = 120
-LOG_SUFFIXES = (".gz", ".bag", ".db3", ".mcap", ".clf", ".log", ".carmen")
-
 
 register_schema("evaluate_schema", EvaluateAppConfig)
 
 
-def job_name(input_path: str, overrides: str = "") -> str:
-    """A readable multirun folder name: the input's name (its parent's for generic names such as
-    write_run's ``bag``), then the job's overrides (``hydra.job.override_dirname``) if any."""
-    p = Path(str(input_path).rstrip("/"))
-    name = p.name
-    while name.lower().endswith(LOG_SUFFIXES):
-        name = name[: name.rfind(".")]
-    if name.lower() in GENERIC_NAMES and p.parent.name:
-        name = p.parent.name
-    name = re.sub(r"[^A-Za-z0-9._=+-]+", "_", name) or "input"
-    if not overrides:
-        return name
-    if len(name) + 1 + len(overrides) > MAX_JOB_NAME:
-        # An Optuna trial's ten floats do not fit a file name: a hash stands for them (the job's
-        # .hydra/overrides.yaml and report.json keep the values).
-        overrides = "overrides-" + hashlib.sha256(overrides.encode()).hexdigest()[:12]
-    return f"{name},{overrides}"
-
-
-OmegaConf.register_new_resolver("slam_ann.job_name", job_name, replace=True)
-
-
 # ---------------------------------------------------------------------------------------------
 # Hydra app
-
-
-def _threads_for(hc, cfg_threads: int | None) -> int | None:
-    # A parallel launcher runs several jobs per node: one torch thread each unless told.
-    if cfg_threads is not None:
-        return cfg_threads
-    target = str(OmegaConf.select(hc, "launcher._target_", default="") or "")
-    parallel = any(k in target.lower() for k in ("joblib", "ray", "submitit"))
-    return 1 if parallel else None
 
 
 def _task(cfg: DictConfig) -> float:
@@ -107,7 +67,7 @@ def _task(cfg: DictConfig) -> float:
                 )
         app: EvaluateAppConfig = to_object(cfg)
         if multirun:
-            app = dataclasses.replace(app, threads=_threads_for(hc, app.threads))
+            app = dataclasses.replace(app, threads=launcher_threads(hc, app.threads))
         res = run_evaluate(app, out)
     except Exception as err:
         if not multirun:

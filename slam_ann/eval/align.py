@@ -29,6 +29,7 @@ import numpy as np
 from slam_ann.errors import DataError
 from slam_ann.eval.config import AlignConfig, MapScoreConfig
 from slam_ann.eval.occupancy_metrics import dilate
+from slam_ann.geometry import wrap_angle
 from slam_ann.grid.spec import OccupancyMap
 
 # Tolerance (cells) of the reported agreement score: the same one-cell tolerance as the
@@ -309,6 +310,6 @@ def align_maps(
     # truth = R (p - c) + c + t = R p + (c + t - R c)
     rc = _rotate(centroid[None, :], yaw)[0]
     trans = centroid + t - rc
-    yaw_w = (yaw + math.pi) % (2 * math.pi) - math.pi
+    yaw_w = wrap_angle(yaw)
     pose = (float(trans[0]), float(trans[1]), float(yaw_w))
     return Alignment(pose, score_alignment(estimate, truth, pose, map_config), "automatic", val)

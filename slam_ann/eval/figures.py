@@ -22,6 +22,7 @@ from slam_ann.eval.markdown import render_markdown
 from slam_ann.eval.results import MAPSCORE_KEYS, MapLoader, Report, default_load_map
 from slam_ann.grid.spec import OccupancyMap
 from slam_ann.io.atomic import atomic_path
+from slam_ann.io.tensorboard import summary_writer
 
 
 def _figure(ncols: int, nrows: int = 1, size=(4.0, 3.6)):
@@ -114,16 +115,7 @@ def write_figures(
 def write_tensorboard(report: Report, log_dir) -> Path:
     """Log per-trial scores as TensorBoard scalars (``<condition>/<metric>``, step = trial index)
     and report.md as text. Needs the ``tensorboard`` package (a slam-ann dependency)."""
-    try:
-        from torch.utils.tensorboard import SummaryWriter
-    except ImportError as err:  # pragma: no cover - tensorboard is a declared dependency
-        from slam_ann.errors import MissingDependencyError
-
-        raise MissingDependencyError(
-            f"TensorBoard logging needs `pip install tensorboard` ({err})"
-        ) from None
-    writer = SummaryWriter(log_dir=str(log_dir))
-    try:
+    with summary_writer(log_dir) as writer:
         for name in report.ordered_names():
             for k, t in enumerate(report.conditions[name].trials):
                 for key in MAPSCORE_KEYS:
@@ -135,6 +127,4 @@ def write_tensorboard(report: Report, log_dir) -> Path:
                 if t.occupancy is not None and not math.isnan(t.occupancy.f1):
                     writer.add_scalar(f"{name}/occupied_f1", t.occupancy.f1, k)
         writer.add_text("report", render_markdown(report))
-    finally:
-        writer.close()
     return Path(log_dir)

@@ -32,11 +32,10 @@ from slam_ann.io.log import ScanLog
 
 # Scans cast and rasterised per batch (bounds the (scans x beams x samples) temporaries).
 SCANS_PER_BATCH = 64
-# What gt_mode=auto picks for a world and a log with true poses. observed_processed: measured on
-# the pipeline's corridor_loop run (lds01 unit 0, 5004 scans, 411 processed, 3 trials x 30
-# particles), 18 % of `observed`'s known cells are cells no map of the run can hold (seen only
-# along no-return beams or between processed scans): coverage 0.781 vs 0.927, and the unknown
-# penalty was 2/3 of the free-cell MapScore error (README "Ground truth").
+# What gt_mode=auto picks for a world and a log with true poses: observed_processed, because
+# `observed` marks known cells no map of the run can hold (seen only along no-return beams or
+# between processed scans), whose unknown penalty then dominates the free-cell MapScore error
+# (docs/evaluation.md measures both truths on one run).
 AUTO_OBSERVED_MODE = "observed_processed"
 GT_NOTE = (
     "a simulator world's raw raster marks solid interiors and unseen rooms occupied/free, which "

@@ -23,24 +23,11 @@ occupied cell in its ``(2k+1)^2`` window nearest to its centre, or no target. A 
 ``p`` then scores ``exp(-|p - target|^2 / sigma)`` with one lookup, and the mean hit points give
 the sub-cell precision GMapping gets from them.
 
-GMapping's own mean (``match_target: gmapping_mean``): its ``PointAccumulator`` keeps per cell a
-float sum of hit points and an uncapped hit count, the mean being sum / n. That mode adds to every
-pool row an accumulator plane ``acc (1024, 3)`` int32 per tile: ``(sum x, sum y, n)``, each hit's
-position taken from the cell's centre in 1/2^ACC_SHIFT cell (``acc_units``), n counting every hit
-(halved with the sums only past ``ACC_MAX``, which keeps the mean). Integer sums are exact and add
-in any order, so both backends agree bit for bit on any device. Equivalent to GMapping's float mean
-within 2^-17 cell: each hit (under ``count: scan`` each scan's mean) is rounded to the nearest
-1/65536 cell (< 0.4 um at 5 cm cells), the sums add exactly, and only the float32 sum / n that reads
-the mean rounds again (relative 6e-8), while GMapping sums absolute world coordinates in float32,
-each addition rounding by up to 6e-8 of the running sum (n hits at d m from the origin: n * d), so
-its own mean drifts by up to ~3e-8 * n * d (0.15 mm for 100 hits at 50 m). The word's target bit and
-tx/ty still pick the cell (``acc_target`` quantises the mean); scoring reads the point from the
-accumulator of the occupied cell they name.
-
-Tiles (32x32 cells, 4 KiB: one memory page): an empty cell is the all-zero word, so a tile a map
-never wrote needs no storage at all (it reads as empty), and the pool is lazily zeroed memory on
-CPU. Memory follows the area mapped and what particles changed since they diverged, not the map's
-bounding box times the particle count.
+GMapping's own mean (``match_target: gmapping_mean``, its ``PointAccumulator``) adds to every pool
+row an accumulator plane ``acc (1024, 3)`` int32 per tile: ``(sum x, sum y, n)`` of the hits in
+1/2^ACC_SHIFT cell from the cell's centre. The word's target still picks the cell; scoring reads
+the point from the accumulator of the occupied cell it names. How close that is to GMapping's
+float mean: docs/slam.md.
 """
 
 from __future__ import annotations
@@ -50,9 +37,14 @@ from dataclasses import dataclass
 
 import torch
 
+# 32 x 32 cells of 4 bytes: a tile is one 4 KiB memory page, the unit the CPU pool leaves
+# unallocated until written (lazily zeroed memory) and the unit copy on write copies; GMapping
+# shares patches of the same size.
 TILE_SHIFT = 5
 TILE = 1 << TILE_SHIFT  # cells per tile side
 TILE_CELLS = TILE * TILE
+# Counts on top, so reading the occupancy needs only the word's top bytes (occupancy() below);
+# the target in the low 16 bits, one signed byte per axis.
 VISITS_SHIFT = 24
 HITS_SHIFT = 20
 TARGET_SHIFT = 16
@@ -60,14 +52,19 @@ TARGET_BIT = 1 << TARGET_SHIFT
 TX_SHIFT = 8  # tx byte; ty is the low byte
 BYTE = 0xFF
 SIGN_BIT = 0x80  # of a target byte: (b ^ 0x80) - 0x80 sign-extends it
+# 8 bits of visits and 4 of hits: when either would overflow both halve, which keeps their ratio
+# (the occupancy) and leaves room in the word for a target.
 MAX_VISITS = 255
 MAX_HITS = 15
+# Targets in 1/32 cell: 8 signed bits reach +-4 cells, enough for a window of k <= 3 plus the
+# half cell to the target point.
 SUBCELL_SHIFT = 5
 SUBCELL = 1 << SUBCELL_SHIFT  # target units per cell
 # A point inside a cell quantises to [-SUBCELL/2, SUBCELL/2 - 1] units from its centre (the top
 # half unit folds down), so ``target_cell`` maps every target of a cell to that cell: +SUBCELL/2
 # would read as the next cell over (1/64 of a cell per axis, a +x/+y bias).
 Q_MIN, Q_MAX = -(SUBCELL // 2), SUBCELL // 2 - 1
+# All-zero is the empty cell, so a never-written tile reads as empty from a shared zero page.
 EMPTY_WORD = 0
 # Accumulator plane (match_target: gmapping_mean): (sum x, sum y, n) int32 per cell.
 ACC_FIELDS = 3
@@ -100,6 +97,8 @@ def tiles_for(width: int, height: int) -> tuple[int, int]:
 
 def flat_index(ix: torch.Tensor, iy: torch.Tensor, tiles_x: int) -> torch.Tensor:
     """Word index inside one map of the cell ``(ix, iy)`` (int64 tensors)."""
+    # Tile-major: the words of one tile are contiguous, so a map's row of the tile table names
+    # whole pages and copy on write moves 4 KiB blocks.
     tile = (iy >> TILE_SHIFT) * tiles_x + (ix >> TILE_SHIFT)
     return (tile << (2 * TILE_SHIFT)) | ((iy & (TILE - 1)) << TILE_SHIFT) | (ix & (TILE - 1))
 
@@ -128,6 +127,7 @@ def is_occupied(
     visits: torch.Tensor, hits: torch.Tensor, fullness_threshold: float
 ) -> torch.Tensor:
     """GMapping's test ``hits / visits > fullness_threshold`` (unknown cells are not occupied)."""
+    # Compared as hits > threshold * visits, not as a ratio: no division, and no NaN for 0 / 0.
     return (visits > 0) & (hits.to(torch.float32) > fullness_threshold * visits.to(torch.float32))
 
 
@@ -137,6 +137,8 @@ def dense(
     """One map's tiled words ``(TH*TW*1024,)`` as a dense ``(H, W)`` grid (row 0 = bottom); with
     ``tiles = (tx0, ty0, tx1, ty1)`` only that block of tiles, ``((ty1-ty0)*32, (tx1-tx0)*32)``."""
     tw, th = tiles_for(width, height)
+    # (tile row, tile column, row in tile, column in tile) -> (row, column): one permute, and the
+    # reshape copies once; the grid's last partial tiles are cut off at the end.
     blocks = words.view(th, tw, TILE, TILE)
     if tiles is not None:
         tx0, ty0, tx1, ty1 = tiles
@@ -199,7 +201,9 @@ def field_table(
     k = int(kernel_size)
     if not 0 <= k <= 3:
         raise ValueError(f"kernel_size must be in 0..3 (the 8-bit target offsets), got {k}")
+    # dx outer, dy inner: GMapping's order over the window (ScanMatcher::score's two loops).
     pairs = [(dx, dy) for dx in range(-k, k + 1) for dy in range(-k, k + 1)]
+    # Distances are kept in cells; one squared cell size turns them into GMapping's m^2.
     cell2 = resolution * resolution
     return FieldTable(
         offsets=torch.tensor(pairs, dtype=torch.int64),
@@ -218,6 +222,8 @@ def quantize(frac: torch.Tensor) -> torch.Tensor:
     """Sub-cell position ``frac`` in [0, 1) (cell units from the cell's low corner) -> the target
     offset from the centre in 1/SUBCELL cell, as int32 in ``[Q_MIN, Q_MAX]``; rounds half up (the
     top half unit, which would round to +SUBCELL/2 and read as the next cell, folds to Q_MAX)."""
+    # floor(x + 0.5): round half up, the same rule in torch and in kernels.c (rint would round
+    # half to even and differ at exact halves).
     q = torch.floor((frac - 0.5) * SUBCELL + 0.5).to(torch.int32)
     return q.clamp(Q_MIN, Q_MAX)
 
@@ -233,6 +239,8 @@ def acc_units(frac: torch.Tensor) -> torch.Tensor:
 def acc_target(sums: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
     """The target offset ``[Q_MIN, Q_MAX]`` (1/SUBCELL cell, int32) of the mean ``sums / n`` of
     accumulated ``acc_units`` (int tensors; ``n >= 1``): rounded half up, as ``quantize``."""
+    # Integer rounding of sums / (n * step), all in int64: exact, so both backends pick the same
+    # cell for the same accumulators.
     step = 1 << (ACC_SHIFT - SUBCELL_SHIFT)
     s, d = sums.to(torch.int64), n.to(torch.int64).clamp(min=1)
     q = torch.div(s + d * (step // 2), d * step, rounding_mode="floor")
@@ -242,5 +250,6 @@ def acc_target(sums: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
 def acc_offset(sums: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
     """The mean ``sums / n`` as a float32 offset from the cell's centre in cells (``n`` 0 reads
     as 1): ``float(sum) / float(n)``, then the exact power-of-two scale, as kernels.c computes."""
+    # The float32 division and power-of-two scale in the order kernels.c uses, so scores agree.
     mean = sums.to(torch.float32) / n.clamp(min=1).to(torch.float32)
     return mean * (1.0 / (1 << ACC_SHIFT))

@@ -1,13 +1,10 @@
 """Finished trials' maps held losslessly compressed until they are written.
 
 A run of K trials in batches (``slam_ann.rbpf.batches``) keeps every finished trial's best map
-while the next batch runs, and all K while the outputs are written. As float32 arrays those grow
-with K: on the generated 100 x 100 m floor each map is 2048 x 2016 cells, 15.75 MiB, so a
-10-trial run held 4 of them (62 MiB) next to the second batch's tile pool, and all 10 (158 MiB)
-while saving. The probabilities are a few hits/visits ratios between large runs of 0 and NaN, so
-zlib at level 1 packs that map into 0.33 MiB in 44 ms and unpacks it in 26 ms (this machine);
-level 6 saves another 0.13 MiB for three times the time. Packing is exact: unpacked maps are
-the same bytes.
+while the next batch runs, and all K while the outputs are written; as float32 arrays they would
+grow with K. The probabilities are a few hits/visits ratios between long runs of 0 and NaN, so
+zlib packs them to a small fraction (sizes and times: docs/benchmarks.md, "Memory"). Packing is
+exact: unpacked maps are the same bytes.
 """
 
 from __future__ import annotations
@@ -20,7 +17,7 @@ import numpy as np
 
 from slam_ann.grid.spec import GridSpec, OccupancyMap
 
-#: zlib level: the fastest, already ~48 x on a building-sized map (see the module docstring).
+#: zlib level: the fastest; higher levels save little for several times the time.
 ZLIB_LEVEL = 1
 
 

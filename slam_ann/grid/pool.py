@@ -1,8 +1,8 @@
 """Copy-on-write map tiles shared by every particle of every trial (GMapping's shared patches).
 
-GMapping keeps 30 particles in about 100 MiB because particles share 32x32-cell patches: a
-particle owns only the patches it changed since its lineage split from the others. ``TileMaps``
-does the same for a whole batch of K trials x N particles (``P = K * N`` maps):
+A particle owns only the 32x32-cell tiles it changed since its lineage split from the others, as
+GMapping's particles share patches. ``TileMaps`` holds a batch of K trials x N particles
+(``P = K * N`` maps):
 
 - ``tiles (C, 1024)`` int32: the pool, one 32x32 tile of cell words per row (word layout:
   ``slam_ann.grid.cells``); the match-field target bits live in the same words, so they are
@@ -48,8 +48,8 @@ CELL_BITS = 2 * TILE_SHIFT  # logical index -> (table entry, word in tile)
 CUDA_INITIAL_TILES = 4096
 # Released rows stay resident until reused. When more than this share of the rows ever used (and
 # at least TRIM_MIN_ROWS) sit on the free stack, their pages go back to the OS (madvise): a
-# resampling that drops many particles frees their private tiles, and K = 10 trials on MIT CSAIL
-# kept ~30 % of the pool's pages as free rows at the end of the run.
+# resampling that drops many particles frees their private tiles at once (docs/benchmarks.md,
+# "Memory").
 TRIM_FREE_SHARE = 0.2
 TRIM_MIN_ROWS = 1024
 
@@ -60,6 +60,8 @@ def zero_words(shape: tuple[int, ...], device: torch.device) -> torch.Tensor:
     cell is the all-zero word, see ``slam_ann.grid.cells``)."""
     if device.type == "cpu":
         count = int(np.prod(shape))
+        # MAP_NORESERVE: the address space of a pool sized for every particle owning every tile
+        # is not committed swap; only pages written count against memory.
         flags = mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | getattr(mmap, "MAP_NORESERVE", 0)
         buf = mmap.mmap(-1, max(1, count) * 4, flags=flags)
         words = torch.from_numpy(np.frombuffer(buf, dtype=np.int32, count=count).reshape(shape))
@@ -95,7 +97,10 @@ class TileMaps:
         self.device = torch.device(device)
         self.grid = grid
         tw, th = tiles_for(grid.width, grid.height)
+        # Every map starts empty: no tile written, none allocated.
         self.table = torch.full((maps, tw * th), NEVER_WRITTEN, dtype=torch.int32, device=device)
+        # On CPU the capacity can be the worst case (every map owning every tile): it is address
+        # space only, so the pool never has to move during a run.
         if capacity is None:
             capacity = maps * tw * th if self.device.type == "cpu" else CUDA_INITIAL_TILES
         capacity = max(int(capacity), 64)
@@ -105,6 +110,8 @@ class TileMaps:
         self._acc_buffer = None if self.acc is None else _mapping(self.acc)
         self.refcount = zero_words((capacity,), self.device)
         self.free = zero_words((capacity,), self.device)
+        # A CPU tensor even on CUDA: the counters are read by Python after every allocation and
+        # by the C kernels through a pointer.
         self.header = torch.zeros(4, dtype=torch.int64)
         self.header[CAPACITY] = capacity
         self.peak_tiles = 0
@@ -155,6 +162,8 @@ class TileMaps:
     def read(self, logical: torch.Tensor) -> torch.Tensor:
         """Words at ``logical`` int64 indices (any shape); never-written tiles read as 0."""
         t = self.table.view(-1)[logical >> CELL_BITS].to(torch.int64)
+        # Read row 0 for a never-written tile (a valid address) and mask it: no branch, so the
+        # read is one gather on any device.
         w = self.tiles.view(-1)[(t.clamp(min=0) << CELL_BITS) | (logical & (TILE_CELLS - 1))]
         return torch.where(t >= 0, w, torch.zeros_like(w))
 
@@ -203,6 +212,7 @@ class TileMaps:
     def reserve(self, rows: int) -> None:
         """Make sure ``rows`` more pool rows can be handed out without growing (the C kernels
         allocate inside a parallel loop and cannot move the pool)."""
+        # Free rows come from the stack and from the never-used tail of the pool.
         available = self.free_count + self.capacity - self.next_fresh
         if available < rows:
             need = self.next_fresh + rows - self.free_count
@@ -218,6 +228,8 @@ class TileMaps:
         counts = torch.where(
             held, self.refcount[t.clamp(min=0)], torch.zeros_like(t, dtype=torch.int32)
         )
+        # A tile the map owns alone (refcount 1) is written in place; only a never-written or a
+        # shared one needs a row of its own.
         need = torch.nonzero(~held | (counts > 1)).flatten()
         if need.numel() == 0:
             return
@@ -231,6 +243,8 @@ class TileMaps:
             self.acc[new] = torch.where(had[:, None], arows, torch.zeros_like(arows))
         tf[sel] = new.to(torch.int32)
         self.refcount[new] = 1
+        # The shared rows this map stopped naming lose one reference; a row whose last holder
+        # left (another map copied it away in the same call) goes back on the free stack.
         dropped = old[had]
         if dropped.numel():
             self.refcount.index_add_(0, dropped, torch.full_like(dropped, -1, dtype=torch.int32))
@@ -240,6 +254,7 @@ class TileMaps:
 
     def _allocate(self, n: int) -> torch.Tensor:
         """``(n,)`` int64 pool rows: the free stack's top first, then never-used rows."""
+        # Released rows first, so the pool's high-water mark grows only when none is left.
         fc, nf = self.free_count, self.next_fresh
         take = min(n, fc)
         rest = n - take
@@ -294,6 +309,8 @@ class TileMaps:
         (``idx (K, N)`` int64, ``K * N == P``). Only tables move; tiles stay where they are."""
         K, N = idx.shape
         TT = self.tiles_per_map
+        # A copied particle's table row names the same pool rows as its parent's: the tiles are
+        # shared until one of them writes (copy on write), as GMapping's patches are.
         tab = self.table.view(K, N, TT)
         self.table = torch.gather(tab, 1, idx[..., None].expand(K, N, TT)).reshape(K * N, TT)
         self.recount()
@@ -301,9 +318,9 @@ class TileMaps:
     def recount(self) -> None:
         """Rebuild reference counts from the tables and the free stack from rows nobody holds."""
         nf = self.next_fresh
-        # bincount over rows ever used (entry + 1, so NEVER_WRITTEN lands in bin 0), in int32:
-        # one table-sized temporary of the table's own size (int64 entries took two of twice
-        # that: 23 MiB at each resampling of 4 trials on a 100 x 100 m floor).
+        # Counted from scratch rather than adjusted: after a gather any row may have gained or
+        # lost holders. bincount over rows ever used (entry + 1, so NEVER_WRITTEN lands in bin 0),
+        # on the int32 table: one temporary of the table's own size, not two of twice that.
         counts = torch.bincount(self.table.view(-1) + 1, minlength=nf + 1)
         self.refcount[:nf] = counts[1 : nf + 1].to(torch.int32)
         unused = torch.nonzero(counts[1 : nf + 1] == 0).flatten()
@@ -318,7 +335,7 @@ class TileMaps:
         (its table entries NEVER_WRITTEN), the rows no kept map holds go to the free stack, and
         their pages back to the OS. For the end of a run, when only the best particle of each
         trial is read: its maps are then built next to K maps' tiles, not next to the K * N
-        maps' pool (MIT CSAIL, K = 10: 63k live tiles, 248 MiB, down to the best maps')."""
+        maps' pool (docs/benchmarks.md, "Memory")."""
         drop = torch.ones(self.maps, dtype=torch.bool, device=self.device)
         drop[keep.to(self.device)] = False
         self.table[drop] = NEVER_WRITTEN
@@ -354,6 +371,8 @@ class TileMaps:
         tw, th = self.tiles_x, self.tiles_y
         ntw, nth = tiles_for(grid.width, grid.height)
         P = self.maps
+        # The grid grows in whole tiles, so every old tile keeps its content and only moves in
+        # the table; no cell is rewritten.
         table = torch.full((P, nth, ntw), NEVER_WRITTEN, dtype=torch.int32, device=self.device)
         table[:, bottom : bottom + th, left : left + tw] = self.table.view(P, th, tw)
         self.table = table.view(P, nth * ntw)
@@ -395,6 +414,8 @@ class TileMaps:
 def tile_box_count(ix0: int, iy0: int, ix1: int, iy1: int, halo: int) -> int:
     """Tiles a cell box ``[ix0, ix1) x [iy0, iy1)`` grown by ``halo`` cells touches: the most one
     map can newly own after one scan (writes stay within the window of touched cells)."""
+    # An upper bound, reserved before the C kernels run: they hand out rows inside a parallel
+    # loop and cannot grow the pool there.
     tx = ((ix1 - 1 + halo) >> TILE_SHIFT) - ((ix0 - halo) >> TILE_SHIFT) + 1
     ty = ((iy1 - 1 + halo) >> TILE_SHIFT) - ((iy0 - halo) >> TILE_SHIFT) + 1
     return max(1, tx) * max(1, ty)

@@ -15,7 +15,7 @@ Messages used (one per line, fields separated by blanks; ``#`` lines are comment
 
 Other message types (RAWLASER*, RLASER, NEFF, SYNC, ...) are counted in ``meta["skipped"]``.
 
-Beam angles of a FLASER line follow GMapping (see ../shared/GMAPPING.md): ``n`` odd (181, 361)
+Beam angles of a FLASER line follow GMapping's CARMEN reader: ``n`` odd (181, 361)
 is ``n`` even steps over [-90°, +90°]; ``n`` even (180, 360) is laid out symmetrically skipping 0°,
 i.e. ``±res, ±2 res, ..., ±90°`` with ``res = 180° / n``. Readings above ``max_range`` (81.91 m
 means "no return" on a SICK LMS) become 0.0, invalid.
@@ -24,9 +24,8 @@ Odometry (``odometry=``): ``"flaser"`` (default, as GMapping) takes the robot po
 laser line and its ipc timestamp; ``"odom"`` interpolates the ``ODOM`` lines at the scan stamps.
 ``time_offset`` (s) is how far the odometry lags the laser: the pose of scan ``t`` is the raw
 odometry at ``stamps[t] + time_offset``, interpolated (positive = odometry stamps are late, i.e.
-the odometry is shifted earlier; the CSAIL log needs about -0.1 s: measured ATE 0.11 m vs one
-diverged seed of five at 0); ``"auto"`` estimates it from the log (``slam_ann.io.lag``: -0.128 s
-on CSAIL). With ``"flaser"``
+the odometry is shifted earlier; the CSAIL log needs about -0.1 s); ``"auto"`` estimates it from
+the log (``slam_ann.sync.lag``). With ``"flaser"``
 every scan is kept and a query past either end of the stream takes the end pose (clamped);
 with ``"odom"`` scans outside the ODOM time span are dropped (counted in ``meta``).
 """
@@ -47,8 +46,9 @@ import numpy as np
 
 from slam_ann.errors import ConfigError, LogFormatError
 from slam_ann.geometry import interpolate_poses, relative
-from slam_ann.io.lag import LagOptions, resolve_time_offset
 from slam_ann.io.log import LaserInfo, ScanLog
+from slam_ann.sync.lag import LagOptions
+from slam_ann.sync.offset import resolve_time_offset
 
 log = logging.getLogger(__name__)
 
@@ -320,7 +320,7 @@ def read_carmen(
     ``max_range`` (m): readings above it become 0.0 (invalid) and it is the laser's
     ``range_max``. ``odometry``: ``"flaser"`` or ``"odom"``. ``time_offset`` (s): odometry lag,
     positive reads the odometry that much later than each scan stamp; ``"auto"`` estimates it
-    from the log (``slam_ann.io.lag``, tuned by ``lag``; ``meta["time_offset"]`` records how it
+    from the log (``slam_ann.sync.lag``, tuned by ``lag``; ``meta["time_offset"]`` records how it
     was set). ``out_of_order``: what to do
     with a laser line whose timestamp does not exceed every earlier one: ``"error"`` (default) or
     ``"drop"`` (counted in ``meta``). Shapes: ``stamps (T,)``, ``ranges (T, B)``, ``angles (B,)``,

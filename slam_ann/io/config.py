@@ -10,8 +10,9 @@ from dataclasses import dataclass, field
 
 from slam_ann.errors import ConfigError
 from slam_ann.io.carmen import ODOMETRY_SOURCES, OUT_OF_ORDER
-from slam_ann.io.lag import LagOptions, parse_time_offset
 from slam_ann.io.rosbag import NONFINITE, BagTopics
+from slam_ann.sync.lag import LagOptions
+from slam_ann.sync.offset import parse_time_offset
 
 LOG_FORMATS = ("auto", "ros2", "ros1", "carmen")
 
@@ -52,7 +53,7 @@ class InputConfig:
     ``topics``: bag topic and frame names. ``nonfinite``: ``error`` or ``invalid`` (NaN/inf/
     negative bag ranges become 0.0). ``time_offset`` (s): how far the odometry lags the laser; the
     pose of scan ``t`` is the odometry at ``stamps[t] + time_offset`` (bags and CARMEN alike);
-    ``"auto"`` (default) estimates it from the log (``slam_ann.io.lag``, tuned by ``lag``), a
+    ``"auto"`` (default) estimates it from the log (``slam_ann.sync.lag``, tuned by ``lag``), a
     number turns estimation off. A float-or-string union, which OmegaConf 2.3 types and checks:
     ``input_opts.time_offset=-0.1`` arrives as a float, ``=auto`` as a string.
     ``laser_profile``: the sensor profile name of a bag's laser (``None``: what the bag recorded,

@@ -14,14 +14,16 @@ YAML keys: ``image`` (relative to the YAML's folder, or absolute), ``resolution`
 * ``raw``: the pixel is the occupancy in percent (0..100), anything above is unknown.
 
 PGM row 0 is the top of the map (largest y); ``OccupancyMap`` row 0 is the bottom, so rows are
-flipped at this boundary. Read through Pillow: binary P5 (8 or 16 bit) and ASCII P2 PGMs, pixel
-values as stored (any maxval), and other images (PNG, ...). Written: binary P5, 8 bit.
+flipped at this boundary. Read: binary P5 (8 or 16 bit) and ASCII P2 PGMs, parsed here (pixel
+values as stored, any maxval), and other images (PNG, ...) through Pillow. Written: binary P5,
+8 bit.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -49,58 +51,84 @@ def _read_magic(path: Path) -> bytes:
         return f.read(2)
 
 
+#: Bytes read at a time while looking for the end of a PGM header (comments may make it long).
+HEADER_CHUNK = 4096
+#: One header token, after any whitespace and ``#`` comments (which run to the end of the line).
+PGM_TOKEN = re.compile(rb"(?:\s|#[^\r\n]*)*([^\s#]+)")
+
+
+def _pgm_header(path: Path, magic: bytes) -> tuple[int, int, int, int]:
+    """``(width, height, maxval, raster offset)`` of a PGM: 4 header tokens (magic, width,
+    height, maxval) and exactly one whitespace byte before the raster (netpbm's pgm(5))."""
+    with open(path, "rb") as f:
+        data = f.read(HEADER_CHUNK)
+        while True:
+            tokens, pos = [], 0
+            while len(tokens) < 4 and (m := PGM_TOKEN.match(data, pos)) is not None:
+                tokens.append(m[1])
+                pos = m.end()
+            if len(tokens) == 4 and pos < len(data):
+                break  # a token that ends where the data ends may go on in the next chunk
+            more = f.read(HEADER_CHUNK)
+            if not more:
+                break
+            data += more
+    numbers = tokens[1:]
+    if (
+        len(tokens) < 4
+        or pos >= len(data)
+        or not data[pos : pos + 1].isspace()
+        or tokens[0] != magic
+        or not all(t.isdigit() for t in numbers)
+        or int(numbers[0]) < 1
+        or int(numbers[1]) < 1
+        or not 0 < int(numbers[2]) < 65536
+    ):
+        raise LogFormatError(
+            f"{path}: PGM header is truncated or malformed; expected width, height >= 1 and "
+            "0 < maxval < 65536"
+        )
+    width, height, maxval = (int(t) for t in numbers)
+    return width, height, maxval, pos + 1
+
+
 def _read_pgm(path: Path) -> tuple[np.ndarray, int]:
-    """``(pixels (H, W) int64 as stored in the file, maxval)`` of a P5 (8 or 16 bit) or P2 PGM,
-    decoded by Pillow; every failure is a one-line ``LogFormatError`` naming the file."""
+    """``(pixels (H, W) int64 as stored in the file, maxval)`` of a P5 (8 or 16 bit, big endian)
+    or P2 PGM; every failure is a one-line ``LogFormatError`` naming the file. The raster size is
+    checked against the file's before anything is allocated, so a building-sized map needs no
+    image library's size guard and a lying header no memory."""
     magic = _read_magic(path)
     if magic not in PGM_MAGICS:
         raise LogFormatError(f"{path}: not a PGM image (magic {magic!r}, expected P5 or P2)")
-    PpmImageFile = _pillow_pgm()
-    try:
-        # The plugin class, not Image.open: Image.open refuses images over ~179 Mpixel (a
-        # "decompression bomb"), which a building-sized map may be; the raster size is checked
-        # against the file's below instead, before anything is allocated.
-        with PpmImageFile(str(path)) as im:
-            width, height = im.size
-            maxval, offset = _pgm_layout(im)
-            _check_raster_size(path, magic, width, height, maxval, path.stat().st_size - offset)
-            try:
-                im.load()
-            except (OSError, ValueError) as err:
-                if "not enough image data" in str(err):  # Pillow's words for a short P2 raster
-                    raise LogFormatError(
-                        f"{path}: ASCII PGM holds fewer than {width * height} pixel values "
-                        f"({width}x{height})"
-                    ) from None
-                raise LogFormatError(
-                    f"{path}: PGM pixel values are malformed ({width}x{height}, maxval {maxval}; "
-                    f"{_one_line(err)}); they must be integers in 0..{maxval}"
-                ) from None
-            img = np.asarray(im, dtype=np.int64)
-            out_max = MAXVAL_8 if im.mode == "L" else MAXVAL_16
-    except LogFormatError:
-        raise
-    except (OSError, SyntaxError, ValueError) as err:
-        # Pillow: ValueError for a short or malformed header, SyntaxError for width/height 0
+    width, height, maxval, offset = _pgm_header(path, magic)
+    _check_raster_size(path, magic, width, height, maxval, path.stat().st_size - offset)
+    n = width * height
+    if magic == b"P5":
+        dtype = np.uint8 if maxval < 256 else np.dtype(">u2")
+        img = np.fromfile(path, dtype=dtype, count=n, offset=offset).astype(np.int64)
+    else:
+        img = _read_p2_values(path, offset, width, height, maxval)
+    return img.reshape(height, width), maxval
+
+
+def _read_p2_values(path: Path, offset: int, width: int, height: int, maxval: int) -> np.ndarray:
+    # ASCII raster: decimal values separated by whitespace (comments allowed, as in the header).
+    with open(path, "rb") as f:
+        f.seek(offset)
+        text = f.read()
+    words = b" ".join(line.split(b"#", 1)[0] for line in text.splitlines()).split()
+    n = width * height
+    if len(words) < n:
         raise LogFormatError(
-            f"{path}: PGM header is truncated or malformed ({_one_line(err)}); expected "
-            "width, height >= 1 and 0 < maxval < 65536"
-        ) from None
-    if maxval != out_max:
-        # Pillow rescales v to round(v / maxval * out_max); with maxval < out_max that is one to
-        # one, and this gives back the stored v exactly (the error is under half a step).
-        img = np.rint(img * (maxval / out_max)).astype(np.int64)
-    return img, maxval
-
-
-def _pgm_layout(im: Any) -> tuple[int, int]:
-    # Pillow keeps the file's maxval and the raster's byte offset only in the image's tile:
-    # (decoder, extents, offset, args), args (rawmode, maxval), or a bare rawmode ("L" or
-    # "I;16B") when maxval is 255 or 65535 and the raster is copied as it is.
-    _, _, offset, args = im.tile[0]
-    if isinstance(args, tuple):
-        return int(args[-1]), int(offset)
-    return (MAXVAL_8 if args == "L" else MAXVAL_16), int(offset)
+            f"{path}: ASCII PGM holds fewer than {n} pixel values ({width}x{height})"
+        )
+    words = words[:n]
+    if not all(w.isdigit() for w in words) or any(int(w) > maxval for w in words):
+        raise LogFormatError(
+            f"{path}: PGM pixel values are malformed ({width}x{height}, maxval {maxval}); "
+            f"they must be integers in 0..{maxval}"
+        )
+    return np.array([int(w) for w in words], dtype=np.int64)
 
 
 def _check_raster_size(
@@ -118,18 +146,6 @@ def _check_raster_size(
         raise LogFormatError(
             f"{path}: ASCII PGM holds fewer than {n} pixel values ({width}x{height})"
         )
-
-
-def _pillow_pgm() -> Any:
-    try:
-        from PIL.PpmImagePlugin import PpmImageFile
-    except ImportError:
-        raise MissingDependencyError("map images need Pillow: pip install pillow") from None
-    return PpmImageFile
-
-
-def _one_line(err: BaseException) -> str:
-    return f"{type(err).__name__}: {' '.join(str(err).split())}"
 
 
 def _read_other_image(path: Path) -> tuple[np.ndarray, int, np.ndarray | None]:
@@ -389,9 +405,8 @@ def save_map_png(
     strip below holding a metric scale bar, the origin and the ``title``. Written atomically;
     returns ``path``.
 
-    Drawn with Pillow, not matplotlib: a matplotlib figure of the 2289 x 2294-cell MIT CSAIL map
-    held ~110 bytes per pixel (240 MiB at one pixel per cell, 140 MiB at 1145 pixels; measured
-    with ``VmHWM``), more than the SLAM run itself; this costs about 4 bytes per pixel.
+    Drawn with Pillow, not matplotlib: about 4 bytes per pixel where a matplotlib figure held
+    ~110, more than a SLAM run itself (docs/benchmarks.md, "Memory").
     """
     from PIL import Image, ImageDraw
 

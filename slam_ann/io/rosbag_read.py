@@ -33,9 +33,10 @@ from slam_ann.io.bag_common import (
     quaternion_to_yaw,
     topic_listing,
 )
-from slam_ann.io.lag import LagOptions, resolve_time_offset
 from slam_ann.io.log import LaserInfo, ScanLog
 from slam_ann.io.rosbags_compat import reader_custom_data
+from slam_ann.sync.lag import LagOptions
+from slam_ann.sync.offset import resolve_time_offset
 
 log = logging.getLogger("slam_ann.io.rosbag")
 
@@ -126,7 +127,7 @@ def read_bag(
     on ``topics.odom``, or ``/tf`` when ``topics.odom == "/tf"``) is interpolated at each scan
     stamp; ``time_offset`` (s) is how far the odometry lags the laser: the pose of scan ``t`` is
     the odometry at ``stamps[t] + time_offset`` (positive = odometry stamps are late; ``"auto"``
-    estimates it from the bag, ``slam_ann.io.lag`` tuned by ``lag``, and ``meta["time_offset"]``
+    estimates it from the bag, ``slam_ann.sync.lag`` tuned by ``lag``, and ``meta["time_offset"]``
     records how it was set). Scans outside
     the odometry time span (and outside the ground-truth span, when ``topics.ground_truth`` is in
     the bag) are dropped, counted in ``meta`` and logged as a warning. The mount comes from the

@@ -1,4 +1,4 @@
-"""Self-calibration of the range corrector from a recorded run, without a wall (issue 12).
+"""Self-calibration of the range corrector from a recorded run, without a wall.
 
 SLAM's best map and path stand in for the wall and the tape measure: every usable beam is cast
 into the map from its pose, and where the expected range is well defined the pair (reading,

@@ -146,12 +146,16 @@ def beam_laser_poses(
     B = log.num_beams
     mount = np.asarray(log.laser.mount, dtype=np.float64)
     out = np.empty((frames.shape[0], B, 3))
+    # One Python step per processed scan (a few hundred), each vectorised over its beams.
     for i, t in enumerate(frames):
         velocity = None
+        # The velocity over the odometry interval before the scan, as the filter de-skews: the
+        # map was built from beams placed this way, so they must be cast from the same poses.
         if t > 0:
             dt = log.stamps[t] - log.stamps[t - 1]
             if dt > 0:
                 velocity = relative(log.odom[t - 1], log.odom[t]) / dt
+        # Beam offsets are in the base frame at the stamp; the mount then takes each to the laser.
         offs = beam_offsets(B, log.laser.time_increment, velocity, deskew)
         out[i] = compose(poses[i][None, :], compose(offs, mount[None, :]))
     return out
@@ -171,6 +175,8 @@ def mad_tails(
     out = np.zeros(expected.shape[0], dtype=bool)
     if not expected.size:
         return out
+    # Per range bin, because the noise grows with range (the LDS-01's std is 0.007 + 0.0015 d m):
+    # one cut for all ranges would trim the far bins' honest noise or keep the near bins' outliers.
     b = np.floor(expected / bin_width).astype(np.int64)
     gmed = np.median(residual)
     gmad = np.median(np.abs(residual - gmed))
@@ -180,6 +186,7 @@ def mad_tails(
         if s.sum() >= min_rows:
             med = np.median(residual[s])
             mad = np.median(np.abs(residual[s] - med))
+        # The floor keeps a near-noiseless bin (simulated, rounded to 1 mm) from cutting rounding.
         out[s] = np.abs(residual[s] - med) > k * max(MAD_TO_STD * mad, floor)
     return out
 
@@ -207,6 +214,8 @@ def select_pairs(
     grid = occupancy.grid
     frames = np.asarray(frames, dtype=np.int64)
     F, B = frames.shape[0], used.num_beams
+    # Every beam's laser pose (F, B, 3) and its world direction: the geometry the map was built
+    # with. Ranges: the log SLAM ran on places the endpoints, the raw log gives the reading.
     lp = beam_laser_poses(used, frames, poses, deskew)
     ang = lp[..., 2] + used.angles[None, :]
     r_used = used.ranges[frames].astype(np.float64)
@@ -220,15 +229,21 @@ def select_pairs(
     ends = lp[..., :2] + r_used[..., None] * u
     scan_ids = np.broadcast_to(np.arange(F)[:, None], (F, B))
 
+    # Per cell: how many scans ended a beam in it and the moments of those endpoints, the raw
+    # material of the local line fits (slam_ann.selfcal.surface).
     stats = endpoint_moments(grid, ends[valid], scan_ids[valid])
     thresh = occ_thresh if cfg.occ_thresh is None else cfg.occ_thresh
     p = occupancy.occupancy
     known = ~np.isnan(p)
     occupied = known & (np.nan_to_num(p, nan=0.0) > thresh)
+    # A surface cell is occupied in the map and holds endpoints; the window pools its
+    # neighbours' moments so one line is fitted to a few cells of wall, not to one cell's points.
     surface = occupied & (stats.hits > 0)
     pooled = pool_window(stats.moments, surface, cfg.window)
     support = pool_window(np.ones(grid.shape + (1,)), surface, cfg.window)[..., 0]
 
+    # One reason per beam; the first test a beam fails names it, so the tests run in REASONS
+    # order and each touches only the beams no earlier test rejected (reject() below).
     reason = np.full(F * B, len(REASONS), dtype=np.int64)  # "not yet judged"
     code = {name: i for i, name in enumerate(REASONS)}
     vflat = valid.reshape(-1)
@@ -236,6 +251,8 @@ def select_pairs(
     idx = np.flatnonzero(vflat)
     o = lp[..., :2].reshape(-1, 2)[idx]
     a = ang.reshape(-1)[idx]
+    # Cast 4 cells past the band's end: the wall cell of a reading near the band's end can lie a
+    # cell or two beyond it in the map (cells, pose error), and missing it would read as no_hit.
     rays = cast_grid(grid, occupied, known, o, a, hi + 4 * grid.resolution)
 
     def reject(mask: np.ndarray, name: str) -> None:
@@ -252,6 +269,8 @@ def select_pairs(
     reject(hit & (stats.scans[hy, hx] < cfg.min_scans), "rarely_seen")
     reject(hit & (support[hy, hx] < cfg.min_support), "surface_edge")
 
+    # Moments are about the map origin, as slam_ann.selfcal.surface keeps them: the covariance
+    # sum(x^2)/n - mean^2 loses precision when the coordinates are large.
     origin = np.array([grid.origin_x, grid.origin_y])
     mom = pooled[hy, hx].copy()
     if cfg.leave_one_out:
@@ -269,27 +288,40 @@ def select_pairs(
             & (np.abs(ey - hy) <= cfg.window)
         )
         mom[mine] -= point_moments(own[mine] - origin)
+    # Total least squares: the line through the pooled endpoints' mean along the principal
+    # direction of their scatter; a line needs 3 points to say anything about its spread.
     fit = fit_lines(mom)
     reject(hit & ~(fit.n >= 3), "surface_edge")
+    # Spread across the line over spread along it: near 0 on a wall, near 1 at a corner or a
+    # round pillar, where no single line gives the expected range.
     with np.errstate(invalid="ignore", divide="ignore"):
         flat = fit.spread[:, 1] / fit.spread[:, 0]
     reject(hit & ~(flat <= cfg.max_flatness), "not_flat")
     uu = np.stack([np.cos(a), np.sin(a)], axis=1)
     nu = np.sum(fit.normal * uu, axis=1)
+    # |cos| of the angle between beam and normal: the line's normal has no preferred sign.
     incidence = np.arccos(np.clip(np.abs(nu), 0.0, 1.0))
     reject(hit & ~(incidence <= np.deg2rad(cfg.max_incidence_deg)), "grazing")
+    # Ray meets line: n . (o + t u - p) = 0  ->  t = n . (p - o) / (n . u), in metres along the
+    # beam from the laser (o and p both relative to the map origin).
     with np.errstate(invalid="ignore", divide="ignore"):
         expected = np.sum(fit.normal * (fit.point - (o - origin)), axis=1) / nu
     ok = np.isfinite(expected)
     expected = np.where(ok, expected, -1.0)  # no line (NaN fit): fails every test below
     meet = o + expected[:, None] * uu
     mx, my = grid.world_to_cell(meet[:, 0], meet[:, 1])
+    # The meeting point must lie in the window the line was fitted on: a line extrapolated
+    # beyond its cells says nothing about where this ray ends.
     near = (np.abs(mx - hx) <= cfg.window) & (np.abs(my - hy) <= cfg.window) & (expected > 0)
     reject(hit & ~near, "surface_miss")
     reject(hit & ~((expected >= lo) & (expected <= hi)), "out_of_band")
+    # The residual is of the reading the map was built with: a previous iteration's corrector
+    # already moved it, and the tail cut judges what is left.
     r_u = r_used.reshape(-1)[idx]
     residual = r_u - expected
     reject(hit & ~(np.abs(residual) <= cfg.max_residual), "gross_residual")
+    # The tail cut runs last and only over the survivors: its median and MAD must describe the
+    # pairs that are kept, not the gross misses already rejected.
     still = reason[idx] == len(REASONS)
     tails = np.zeros(idx.size, dtype=bool)
     tails[still] = mad_tails(

@@ -1,8 +1,8 @@
 """The SLAM solution's length scale against odometry: the one reference a range scale lacks.
 
 A range error ``b(d) = s d`` scales every scan about its origin; a map and a path both scaled by
-``1 + s`` explain such scans perfectly, so the map cannot tell it (issue 12: "a pure range scale
-factor trades against an odometry scale error"). Wheel odometry measures length independently:
+``1 + s`` explain such scans perfectly, so the map cannot tell it: a pure range scale factor
+trades against an odometry scale error. Wheel odometry measures length independently:
 the ratio of the SLAM path's length to the odometry's over the same stretches is the scale the
 map carries, ``lambda``, and ``expected / lambda`` is the range in odometry's metres. This trades
 the range scale for the odometry's own scale error (on a Turtlebot3 the wheel radius, ~0.1-1 %),

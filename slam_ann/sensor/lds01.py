@@ -92,7 +92,7 @@ class RangeErrorModel:
         if g == 0.0:
             out = d * 0.0
         else:
-            # |b1| <= e (tanh <= 1) and 1.0 * x == x: gain 1 is the old curve, bit for bit.
+            # |b1| <= e (tanh <= 1) and 1.0 * x == x: gain 1 is the unit's curve exactly.
             env = self.accuracy_envelope(d)
             out = xp.clip(g * self.unit_bias(d), -env, env)
         if angle is not None and n.angle_bias_amp != 0.0:

@@ -26,10 +26,9 @@ class NoiseConfig:
     with the coefficients drawn once per unit from the ``*_range`` intervals (seeded by the sensor's
     ``unit``), squashed smoothly into the datasheet accuracy envelope: ``b1 = e(d) tanh(u / e(d))``.
     ``bias_gain`` ``g`` sizes it: ``b(d) = clip(g * b1(d), -e(d), e(d))`` (0: no bias, 1: the
-    unit's own curve, bit for bit as before the knob existed; large gains saturate at the
-    envelope ``e``). ``bias_enabled: false`` is the same as ``bias_gain: 0`` (kept so older
-    configs read the same). The optional beam-angle term ``angle_bias_amp`` is its own knob and
-    is not scaled.
+    unit's own curve, exactly; large gains saturate at the envelope ``e``). ``bias_enabled:
+    false`` is the same as ``bias_gain: 0``. The optional beam-angle term ``angle_bias_amp`` is
+    its own knob and is not scaled.
     """
 
     std0: float = 0.01

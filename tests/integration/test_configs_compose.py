@@ -12,7 +12,7 @@ from hydra import compose, initialize_config_module
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import open_dict
 
-from slam_ann.cli.common import to_object, writable_schemas
+from slam_ann.cli.common import to_object
 
 # app config -> (module that registers its schema, overrides filling its required values)
 APPS = {
@@ -87,11 +87,8 @@ def hydra_configs():
     for module, _ in APPS.values():
         importlib.import_module(module)
     GlobalHydra.instance().clear()
-    # Hydra's compose API outside an app entry: the apps compose inside writable_schemas too.
-    with (
-        writable_schemas(),
-        initialize_config_module(config_module="slam_ann_configs", version_base=None),
-    ):
+    # Hydra's compose API outside an app entry, on the schemas the apps register.
+    with initialize_config_module(config_module="slam_ann_configs", version_base=None):
         yield
     GlobalHydra.instance().clear()
 
@@ -153,7 +150,7 @@ def test_launcher_options_compose_into_their_plugin(hydra_configs, app, option):
     to_object(cfg)
 
 
-#: The apps that compute (README: "Every app that computes ... takes device=auto|cpu|cuda[:i]").
+#: The apps that compute (docs/usage.md: "Every app that computes ... takes device=...").
 COMPUTING_APPS = {
     **APPS,
     "calibrate": ("slam_ann.cli.calibrate", []),

@@ -21,8 +21,8 @@ import torch
 from hydra import compose, initialize_config_module
 
 from slam_ann.cli.common import to_object
-from slam_ann.cli.evaluate import job_name
 from slam_ann.cli.evaluate_summary import main as summary_main
+from slam_ann.cli.runs import job_name
 from slam_ann.errors import DataError
 from slam_ann.eval.comparison import (
     EvaluateAppConfig,

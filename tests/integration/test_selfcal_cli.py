@@ -3,8 +3,8 @@
 The run: 60 s of turtlebot3_world with the lds01 unit 0 (seed 1); SLAM with 5 particles; two
 iterations of a 5-neuron corrector with a capped LM; a small wall table of the same unit for the
 comparison. The test checks the outputs and their contracts (schema, metadata, report), not the
-accuracy, which needs a long drive (README "Self-calibration" says what it reaches and how it was
-measured).
+accuracy, which needs a long drive (docs/benchmarks.md "Self-calibration" says what it reaches and
+how it was measured).
 """
 
 from __future__ import annotations
@@ -167,13 +167,10 @@ def test_the_config_composes_into_its_schema(overrides):
     from hydra.core.global_hydra import GlobalHydra
 
     import slam_ann_training.selfcal  # noqa: F401 - registers the schema
-    from slam_ann.cli.common import to_object, writable_schemas
+    from slam_ann.cli.common import to_object
 
     GlobalHydra.instance().clear()
-    with (
-        writable_schemas(),
-        initialize_config_module(config_module="slam_ann_configs", version_base=None),
-    ):
+    with initialize_config_module(config_module="slam_ann_configs", version_base=None):
         cfg = compose(config_name="selfcal", overrides=["input=x.bag", *overrides])
         obj = to_object(cfg)
     GlobalHydra.instance().clear()

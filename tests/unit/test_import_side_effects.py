@@ -1,5 +1,6 @@
-"""Importing the CLI helpers and the training figure modules changes no global state: the
-matplotlib backend and OmegaConf's functions are as they were; the figures draw without pyplot."""
+"""Importing the CLI helpers and the training figure modules leaves the matplotlib backend and
+OmegaConf's functions as they were; the figures draw without pyplot. (The one process-wide change
+an import makes, ``OMP_WAIT_POLICY``, is tested in test_omp_wait_policy.py.)"""
 
 import json
 import subprocess
@@ -36,20 +37,6 @@ def test_import_leaves_matplotlib_and_omegaconf_alone(module):
     before, after, pyplot = json.loads(r.stdout)
     assert after == before == ["svg", True]
     assert not pyplot
-
-
-def test_writable_schemas_is_scoped():
-    import omegaconf._utils as u
-    import omegaconf.dictconfig as d
-
-    from slam_ann.cli.common import writable_schemas
-
-    with writable_schemas():
-        assert d.is_structured_config_frozen is not u.is_structured_config_frozen
-    assert d.is_structured_config_frozen is u.is_structured_config_frozen
-    with pytest.raises(RuntimeError), writable_schemas():
-        raise RuntimeError
-    assert d.is_structured_config_frozen is u.is_structured_config_frozen
 
 
 def test_sweep_plot_draws_without_pyplot(tmp_path):

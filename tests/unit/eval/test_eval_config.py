@@ -33,11 +33,11 @@ def test_default_yaml_equals_schema_defaults():
 def test_default_yaml_composes_with_the_structured_schema():
     from omegaconf import OmegaConf
 
-    from slam_ann.cli.common import _clear_readonly
+    from slam_ann.typed_config import frozen_object, mutable_schema
 
-    schema = _clear_readonly(OmegaConf.structured(EvalConfig))
+    schema = OmegaConf.structured(mutable_schema(EvalConfig))
     merged = OmegaConf.merge(schema, OmegaConf.create(yaml.safe_load(YAML.read_text())))
-    assert OmegaConf.to_object(merged) == EvalConfig()
+    assert frozen_object(OmegaConf.to_object(merged)) == EvalConfig()
 
 
 @pytest.mark.parametrize(

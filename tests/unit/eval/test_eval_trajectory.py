@@ -16,13 +16,11 @@ from slam_ann.eval.trajectory_metrics import (
     ate,
     interpolate_reference,
     match_by_timestamp,
-    read_reference_table,
-    read_reference_trajectory,
-    read_relations,
     relations_error,
     rpe,
 )
 from slam_ann.geometry import compose, inverse
+from slam_ann.io.reference import read_reference_table, read_reference_trajectory, read_relations
 from slam_ann.trajectory import Trajectory
 
 # ../shared relative to the repository root (tests/unit/eval/ -> parents[3]), as on every checkout.

@@ -331,3 +331,17 @@ def test_open_band_exports_and_masks_only_zeros_and_nonfinite(tmp_path):
     ref = model.correct(torch.from_numpy(r[:3])).numpy()
     assert out[0] == 0.0 and np.abs(out[1:3] - ref[1:3]).max() <= TOL
     assert out[3] == 0.0 and out[4] == 0.0
+
+
+def test_config_hash_of_an_unreadable_checkpoint_is_an_error(tmp_path):
+    # A load error must not read as "no config" (a hash that silently goes missing).
+    (tmp_path / "junk.ckpt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ModelFileError, match="junk.ckpt: cannot read the checkpoint"):
+        config_hash(tmp_path / "junk.ckpt")
+    torch.save([1, 2], tmp_path / "list.ckpt")
+    with pytest.raises(ModelFileError, match="checkpoint must be a dict, found list"):
+        config_hash(tmp_path / "list.ckpt")
+    save_corrector(make_corrector(), tmp_path / "best.ckpt")
+    (tmp_path / "best.json").write_text("{unclosed")
+    with pytest.raises(ModelFileError, match="best.json: cannot read"):
+        config_hash(tmp_path / "best.ckpt")

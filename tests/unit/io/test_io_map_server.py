@@ -199,3 +199,12 @@ def test_bad_pgm_is_one_line_naming_the_file(tmp_path, data, match):
     with pytest.raises(LogFormatError, match=match) as err:
         read_map(tmp_path / "b.yaml")
     assert str(err.value).startswith(str(tmp_path / "bad.pgm")) and "\n" not in str(err.value)
+
+
+def test_pgm_header_comments_longer_than_one_read(tmp_path):
+    # The header is read in chunks: a token or comment across a chunk's end still parses.
+    comment = b"# " + b"x" * (2 * map_server.HEADER_CHUNK) + b"\n"
+    (tmp_path / "m.pgm").write_bytes(b"P5\n" + comment + b"3 1\n" + comment + b"255\n\x00\xfe\xcd")
+    write_yaml(tmp_path / "m.yaml", "m.pgm")
+    occ = read_map(tmp_path / "m.yaml").occupancy
+    np.testing.assert_array_equal(occ, np.array([[1, 0, np.nan]], np.float32))

@@ -67,11 +67,11 @@ def test_unknown_and_missing(tmp_path):
 
 @pytest.mark.parametrize("option", sorted(p.stem for p in CONFIG_DIR.glob("*.yaml")))
 def test_input_opts_yaml_matches_schema(option):
-    from slam_ann.cli.common import _clear_readonly
+    from slam_ann.typed_config import frozen_object, mutable_schema
 
-    schema = _clear_readonly(OmegaConf.structured(InputConfig))
+    schema = OmegaConf.structured(mutable_schema(InputConfig))
     merged = OmegaConf.merge(schema, OmegaConf.load(CONFIG_DIR / f"{option}.yaml"))
-    cfg = OmegaConf.to_object(merged)
+    cfg = frozen_object(OmegaConf.to_object(merged))
     assert isinstance(cfg, InputConfig) and isinstance(cfg.topics, BagTopics)
     if option == "default":
         assert cfg == InputConfig()  # the YAML spells out the defaults

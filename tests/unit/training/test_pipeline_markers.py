@@ -7,7 +7,7 @@ import logging
 
 import pytest
 
-from slam_ann_training.pipeline import StageRunner
+from slam_ann_training.stages import StageRunner
 
 
 def _runner(tmp_path):
@@ -54,7 +54,7 @@ def test_an_unusable_marker_reruns_the_stage_with_a_warning(tmp_path, caplog, co
     assert json.loads(marker.read_text())["outputs"] == {"paths": [], "value": 1}
     marker.write_bytes(content)
     again = _runner(tmp_path)
-    with caplog.at_level(logging.WARNING, logger="slam_ann_training.pipeline"):
+    with caplog.at_level(logging.WARNING, logger="slam_ann_training.stages"):
         rec = again.run("calibrate", {"a": 1}, _stage(calls))
     again.close()
     assert calls == [1, 1] and not rec.skipped

@@ -1,10 +1,10 @@
 """Laser-odometry lag estimation: find ``time_offset`` from the log itself.
 
-A log's odometry and laser clocks can disagree: on the MIT CSAIL log the pose of scan ``t`` is the
-odometry about 0.1 s before the scan's stamp (../shared/datasets/README.md). The lag shows where the
-robot's rotation rate changes (starting or stopping a turn): the odometry's rotation between two
-scans then disagrees with the rotation the scans themselves see, unless the odometry is read at the
-right offset. ``estimate_time_offset`` therefore
+A log's odometry and laser clocks can disagree (on the MIT CSAIL log the pose of scan ``t`` is the
+odometry about 0.1 s before the scan's stamp). The lag shows where the robot's rotation rate
+changes (starting or stopping a turn): the odometry's rotation between two scans then disagrees
+with the rotation the scans themselves see, unless the odometry is read at the right offset.
+``estimate_time_offset`` therefore
 
 1. estimates the rotation between consecutive scans from the scans alone, by circular
    cross-correlation of their *angle histograms* (the directions of short segments between
@@ -12,20 +12,16 @@ right offset. ``estimate_time_offset`` therefore
    a rotation of the robot by ``d`` shifts every direction seen in the laser frame by ``-d``, and a
    translation shifts none, so no pose guess and no ICP are needed;
 2. for every candidate offset ``c`` on a grid over ``[-search_s, +search_s]`` re-interpolates the
-   *raw* odometry yaw at ``stamps + c`` (plus the scan's mean beam time for a spinning head, whose
-   rotation estimate refers to the middle of the sweep, not its first beam) and scores the
-   disagreement of the two rotation increments with a Huber loss (convex, so a wrong correlation
-   peak costs linearly, and the minimum does not move with the loss scale: on CSAIL -0.13 s for
-   every scale from 0.25 to 4 deg, where a bounded Geman-McClure loss moved from -0.10 to -0.14 s
-   with its scale);
+   *raw* odometry yaw at ``stamps + c`` and scores the disagreement of the two rotation
+   increments with a Huber loss;
 3. takes the best candidate and refines it by a parabola through it and its two neighbours;
 4. applies it only when it is distinguishable from 0: ``|estimate| > z * standard error``, the
-   standard error a block bootstrap over the informative scan pairs plus the estimator's
-   measured bias floor (``LagOptions``); else 0.0 is applied and the raw estimate is recorded.
+   standard error a block bootstrap over the informative scan pairs plus the estimator's own
+   bias floor; else 0.0 is applied and the raw estimate is recorded.
 
 The sign is that of ``InputConfig.time_offset``: the pose of scan ``t`` is the odometry at
-``stamps[t] + time_offset`` (CSAIL: about -0.1 s). Pure numpy; a few tens of milliseconds on the
-whole CSAIL log.
+``stamps[t] + time_offset``. Pure numpy. How the defaults were chosen: docs/inputs.md and
+docs/benchmarks.md ("Lag estimation").
 """
 
 from __future__ import annotations
@@ -42,78 +38,53 @@ from slam_ann.errors import ConfigError, ShapeError
 
 log = logging.getLogger(__name__)
 
-TIME_OFFSET_AUTO = "auto"
-
 
 @dataclass(frozen=True)
 class LagOptions:
     """Tunables of ``estimate_time_offset`` (the ``input_opts.lag`` config block).
 
-    ``search_s`` (s): candidate offsets span ``[-search_s, +search_s]`` (issue 11: lags of real
-    logs are a few tenths of a second at most). ``step_s`` (s): candidate spacing; the parabola
-    refines below it. ``bin_deg``: angle-histogram bin width. ``smooth_deg``: Gaussian smoothing of
-    the histogram (std), which makes the correlation peak smooth enough for a sub-bin parabola.
-    ``segment_deg``: angular span between the two beams of one direction segment; a longer span
-    averages range noise. Measured (benchmarks/lag.py's logs): 2 deg left the ~1 cm noise of a
-    1-deg LDS-01 at 3 cm segments and the simulated bags at -0.02..-0.03 s; 6 deg brings every
-    simulated bag within 0.015 s of 0, while CSAIL stays at -0.127..-0.130 s for 2..6 deg.
-    ``max_segment_m``: segments longer
-    than this join two different surfaces and are dropped. ``max_rotation_deg``: the largest
-    rotation between two scans searched for (a Turtlebot3 turning at 1.5 rad/s turns 17 deg in
-    0.2 s). ``max_gap_s``: scan pairs further apart in time are skipped (a gap in the log).
-    ``huber_deg``: where the Huber loss turns from quadratic to linear (about the noise of one
-    scan-pair rotation: the histogram estimate differs from a point-to-line ICP's by 0.43 deg
-    median on CSAIL); also the smallest change of an odometry increment over the candidates that
-    makes a pair informative. ``min_peak``: a scan
-    pair whose normalised correlation peak is below it is skipped (too little structure).
-    ``min_informative_pairs``: below this many pairs whose odometry increment changes with the
-    offset, the log cannot show a lag and 0.0 is used (with a warning). ``window_s`` (s): the log
-    is also split into windows of this length, each estimated alone; their spread is reported.
-
-    Significance (is the estimate distinguishable from 0?): the standard error of the minimum is
-    a block bootstrap over the informative pairs: the pairs are grouped into blocks of
-    ``block_s`` (s; one turn's start or stop gives several neighbouring pairs whose errors are
-    not independent, so they are resampled together), ``bootstrap_samples`` resamples of the
-    blocks (with replacement, seeded by ``bootstrap_seed``: the same log gives the same record)
-    are minimised like the whole log, and the standard error is half the 15.9..84.1 % spread of
-    their minima. The estimate is applied only when ``|estimate| > z * standard error`` and at
-    least ``min_blocks`` blocks hold informative pairs; otherwise 0.0 is used (INFO). The
-    standard error adds ``systematic_s`` in quadrature to the bootstrap's: the estimator's own bias,
-    which no resampling of one log shows. Measured (benchmarks/lag.py, seed 0): the no-lag
-    simulated bags estimate -0.0196 s (corridor_loop lds01), +0.0074 s (corridor_loop gazebo),
-    -0.0088 s (turtlebot3_world lds01), -0.0114 s (turtlebot3_world gazebo) and -0.0121 s (the
-    60-s turtlebot3_world gazebo bag of tests/integration), with bootstrap errors of only
-    0.002..0.008 s; the same offsets come back when the *true* poses replace the odometry, so they
-    are the histogram rotations' bias, not odometry error, and grow significant on a long enough
-    log. ``systematic_s`` = 0.0125 s is their RMS. ``z`` = 3: every no-lag bag then stays below
-    1.5 standard errors, and CSAIL (-0.127 s, bootstrap 0.004 s, 80 blocks) is 9.6 above; lags
-    injected into the simulated bags' odometry (-0.1, +0.07 s) are applied on every bag with
-    enough blocks; the price is that a lag below about 0.04 s is not applied. ``block_s`` = 5 s:
-    about one turn-in-place of a Turtlebot3 (start, turn, stop). ``min_blocks`` = 4: the
-    corridor_loop routes (four corners in 900 s) give 4-5 blocks and a clearly estimated
-    injected lag (-0.099 / -0.117 s for -0.1 s); fewer blocks leave a bootstrap without a spread
-    (3 blocks have 10 distinct resamples). ``bootstrap_samples`` = 200: a percentile spread to a
-    few per cent, in about 10 ms on CSAIL.
+    Search: candidate offsets every ``step_s`` over ``[-search_s, +search_s]`` (s). Histograms:
+    ``bin_deg`` bins smoothed by a Gaussian of ``smooth_deg`` (std), over segments spanning
+    ``segment_deg`` and shorter than ``max_segment_m``; rotations up to ``max_rotation_deg``
+    between scans at most ``max_gap_s`` apart, from pairs whose correlation peak reaches
+    ``min_peak``. Loss: Huber, quadratic up to ``huber_deg``. At least ``min_informative_pairs``
+    pairs must depend on the offset. ``window_s``: windows estimated alone, to report the spread.
+    Significance: blocks of ``block_s`` s, ``bootstrap_samples`` resamples (``bootstrap_seed``),
+    ``systematic_s`` added in quadrature, applied above ``z`` standard errors with at least
+    ``min_blocks`` blocks. Why each default: docs/inputs.md.
     """
 
+    # Real logs lag by a few tenths of a second at most; the parabola refines below step_s.
     search_s: float = 0.3
     step_s: float = 0.01
+    # Smoothing makes the correlation peak a hump a parabola can place between bins.
     bin_deg: float = 0.5
     smooth_deg: float = 1.0
+    # A segment spanning 6 degrees of beams averages the ~1 cm range noise of a 1-degree LDS-01;
+    # a longer one joins two different surfaces (docs/inputs.md).
     segment_deg: float = 6.0
     max_segment_m: float = 0.5
+    # A Turtlebot3 turning at 1.5 rad/s turns 17 degrees in the 0.2 s between scans; a pair
+    # further apart than max_gap_s straddles a gap in the log.
     max_rotation_deg: float = 30.0
     max_gap_s: float = 1.0
+    # About the noise of one scan pair's rotation estimate; also the least change of an odometry
+    # increment over the candidates that makes a pair informative.
     huber_deg: float = 0.5
     min_peak: float = 0.3
     min_informative_pairs: int = 20
     window_s: float = 60.0
-    z: float = 3.0  # applied when |estimate| > z * standard error (no-lag bags: below 1.5)
-    systematic_s: float = 0.0125  # s, RMS of the no-lag simulated bags' estimates (bias floor)
-    block_s: float = 5.0  # s, bootstrap block: about one turn-in-place (start, turn, stop)
+    # Significance: the no-lag simulated bags stay below 1.5 standard errors and CSAIL's lag is
+    # ~10 above, so z = 3 separates them; systematic_s, the RMS of the no-lag bags' estimates,
+    # is the estimator's own bias, which no bootstrap of one log shows (docs/benchmarks.md).
+    z: float = 3.0
+    systematic_s: float = 0.0125
+    # A block is about one turn in place (start, turn, stop), whose neighbouring pairs share
+    # their errors; corridor_loop's four corners give 4-5 blocks.
+    block_s: float = 5.0
     bootstrap_samples: int = 200
     bootstrap_seed: int = 0
-    min_blocks: int = 4  # corridor_loop's four corners give 4-5 blocks
+    min_blocks: int = 4
 
     def __post_init__(self) -> None:
         positive = (
@@ -163,22 +134,15 @@ class LagOptions:
 
 @dataclass(frozen=True)
 class LagEstimate:
-    """What ``estimate_time_offset`` found.
+    """What ``estimate_time_offset`` found (times in s, sign of ``InputConfig.time_offset``).
 
-    ``value_s``: the offset applied (s; sign of ``InputConfig.time_offset``): ``best_s`` when
-    ``applied``, else 0.0. ``best_s``: the raw estimate, the refined minimum of the objective
-    (None when the log could not be scored). ``standard_error_s``: its standard error,
-    ``bootstrap_error_s`` (the block bootstrap's) and ``LagOptions.systematic_s`` added in
-    quadrature (both None with fewer than two blocks or no estimate); ``blocks``: blocks of
-    informative pairs. ``applied``: the estimate is significant
-    (``|best_s| > z * standard_error_s``, at least ``min_blocks`` blocks; ``LagOptions``) and used.
-    ``pairs``: scan pairs scored; ``informative_pairs``: those whose odometry increment depends on
-    the offset. ``cost_best`` / ``cost_zero``: mean Huber loss (rad) at the estimate and at
-    offset 0 (None without an estimate).
-    ``at_bound``: the minimum lies on the edge of the search range (the lag may be larger).
-    ``window_s_values``: per-window estimates; ``window_median_s`` / ``window_mad_s`` their median
-    and median absolute deviation (None with fewer than two windows). ``fallback``: why 0.0 was
-    used instead of an estimate (None when the estimate is applied). ``seconds``: time taken.
+    ``value_s`` the offset applied: ``best_s`` (the refined minimum, None when the log could not
+    be scored) when ``applied``, else 0.0 with ``fallback`` saying why. ``standard_error_s``: the
+    block bootstrap's ``bootstrap_error_s`` and ``LagOptions.systematic_s`` in quadrature, over
+    ``blocks`` blocks. ``pairs`` scored, ``informative_pairs`` depending on the offset;
+    ``cost_best`` / ``cost_zero`` the mean Huber loss (rad) at the estimate and at 0; ``at_bound``
+    the minimum is on the search range's edge; ``window_*`` per-window estimates, their median
+    and MAD; ``seconds`` the time taken.
     """
 
     value_s: float
@@ -205,31 +169,6 @@ class LagEstimate:
         return out
 
 
-def fixed_time_offset_meta(value_s: float) -> dict[str, Any]:
-    """``ScanLog.meta["time_offset"]`` for a configured number: ``{"mode": "fixed", ...}``."""
-    return {"mode": "fixed", "value_s": float(value_s)}
-
-
-def parse_time_offset(value: Any, where: str = "input_opts.time_offset") -> float | str:
-    """``"auto"`` or a finite float from a config value (a number or its string); else a one-line
-    ``ConfigError`` naming ``where`` and the value."""
-    if isinstance(value, str):
-        text = value.strip()
-        if text.lower() == TIME_OFFSET_AUTO:
-            return TIME_OFFSET_AUTO
-        try:
-            number = float(text)
-        except ValueError:
-            number = math.nan
-    elif isinstance(value, (int, float)) and not isinstance(value, bool):
-        number = float(value)
-    else:
-        number = math.nan
-    if not math.isfinite(number):
-        raise ConfigError(f"{where} must be 'auto' or a finite number of seconds, got {value!r}")
-    return number
-
-
 def angle_histograms(
     ranges: np.ndarray, valid: np.ndarray, angles: np.ndarray, options: LagOptions
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -244,20 +183,25 @@ def angle_histograms(
     """
     T, B = ranges.shape
     nbins = int(round(360.0 / options.bin_deg))
+    # The median spacing, so one odd beam angle (a driver's rounding) does not change k.
     res = float(np.median(np.diff(angles))) if B > 1 else 1.0
     k = max(1, int(round(math.radians(options.segment_deg) / abs(res))))
     if k >= B:
         raise ShapeError(f"a scan of {B} beams is too narrow for segments of {k} beams")
+    # Endpoints in the laser frame: no pose is needed, a translation moves no direction.
     x = ranges * np.cos(angles)[None, :]
     y = ranges * np.sin(angles)[None, :]
     dx, dy = x[:, k:] - x[:, :-k], y[:, k:] - y[:, :-k]
     ok = valid[:, k:] & valid[:, :-k] & (np.hypot(dx, dy) < options.max_segment_m)
     direction = np.arctan2(dy, dx)  # (T, B - k) rad
+    # Soft binning (each direction split between its two nearest bins by distance): a hard bin
+    # edge would make the histogram, and the correlation peak, jump as a wall turns across it.
     pos = (direction % (2 * math.pi)) / (2 * math.pi) * nbins
     lo = np.floor(pos).astype(np.int64)
     frac = pos - lo
     row = np.broadcast_to(np.arange(T)[:, None] * nbins, lo.shape)
     w = ok.astype(np.float64)
+    # One flat array of T histograms, so one np.add.at call bins every scan (no Python loop).
     flat = np.zeros(T * nbins)
     np.add.at(flat, (row + lo % nbins)[ok], (w * (1 - frac))[ok])
     np.add.at(flat, (row + (lo + 1) % nbins)[ok], (w * frac)[ok])
@@ -265,10 +209,13 @@ def angle_histograms(
     count = ok.sum(axis=1)
     centre = np.arange(B - k) + 0.5 * k  # beam index halfway along each segment
     mean_beam = np.divide(ok @ centre, count, out=np.full(T, np.nan), where=count > 0)
-    # circular Gaussian smoothing in the Fourier domain
+    # Circular Gaussian smoothing in the Fourier domain (a product with the Gaussian's
+    # transform; the histogram wraps at 360 degrees, which the FFT's periodicity gives for free).
     freq = np.fft.rfftfreq(nbins, d=options.bin_deg)  # cycles per degree
     kernel = np.exp(-2.0 * (math.pi * options.smooth_deg * freq) ** 2)
     hist = np.fft.irfft(np.fft.rfft(hist, axis=1) * kernel, n=nbins, axis=1)
+    # Zero mean and unit norm: a dot product of two histograms is then their correlation
+    # coefficient, comparable between scans that see many walls and few.
     hist -= hist.mean(axis=1, keepdims=True)
     norm = np.linalg.norm(hist, axis=1, keepdims=True)
     return np.divide(hist, norm, out=np.zeros_like(hist), where=norm > 0), mean_beam
@@ -317,6 +264,8 @@ def scan_rotations(
     best = np.argmax(window, axis=1)
     rows = np.arange(len(best))
     peak = window[rows, best]
+    # Sub-bin refinement by a parabola through the peak and its neighbours; a peak on the edge
+    # of the window has only one neighbour and is taken as it is.
     inner = np.clip(best, 1, len(shifts) - 2)
     ym, y0, yp = window[rows, inner - 1], window[rows, inner], window[rows, inner + 1]
     sub = _parabola_vertex(ym, y0, yp)
@@ -329,6 +278,7 @@ def scan_rotations(
 def _parabola_vertex(ym: np.ndarray, y0: np.ndarray, yp: np.ndarray) -> np.ndarray:
     """Offset (in steps, within [-0.5, 0.5]) of the extremum of the parabola through
     ``(-1, ym), (0, y0), (1, yp)``; 0 where the three are collinear."""
+    # Vertex of y = a x^2 + b x + c through the three points: x = (ym - yp) / (2 (ym - 2 y0 + yp)).
     den = ym - 2 * y0 + yp
     off = np.divide(0.5 * (ym - yp), den, out=np.zeros_like(np.asarray(den, float)), where=den != 0)
     return np.clip(off, -0.5, 0.5)
@@ -336,6 +286,8 @@ def _parabola_vertex(ym: np.ndarray, y0: np.ndarray, yp: np.ndarray) -> np.ndarr
 
 def _huber(residual: np.ndarray, scale: float) -> np.ndarray:
     """Huber loss: ``r^2 / (2 s)`` for ``|r| < s``, else ``|r| - s / 2`` (same unit as ``r``)."""
+    # Convex, so a wrong correlation peak costs linearly rather than quadratically, and unlike a
+    # bounded loss its minimum does not move with the scale (docs/inputs.md).
     a = np.abs(residual)
     return np.where(a < scale, 0.5 * residual**2 / scale, a - 0.5 * scale)
 
@@ -343,6 +295,7 @@ def _huber(residual: np.ndarray, scale: float) -> np.ndarray:
 def _minimise(costs: np.ndarray, candidates: np.ndarray, step: float) -> tuple[float, bool]:
     """Refined argmin of ``costs (C,)`` over ``candidates (C,)``; and whether it is on an edge."""
     i = int(np.argmin(costs))
+    # A minimum on the edge of the search range is reported as such: the lag may be larger.
     if i == 0 or i == len(costs) - 1:
         return float(candidates[i]), True
     off = float(_parabola_vertex(costs[i - 1], costs[i], costs[i + 1]))
@@ -414,8 +367,9 @@ def estimate_time_offset(
     rot, peak, mean_beam = scan_rotations(
         np.asarray(ranges, dtype=np.float64), valid, angles, options
     )
-    # the moment a scan's histogram stands for: the mean time of its segments after the stamp
-    # (measured on a synthetic spinning head: the mean time of all valid beams left 0.006 s)
+    # The moment a scan's histogram stands for: the mean time of its segments after the stamp.
+    # A spinning head's rotation estimate refers to the middle of its sweep, not its first beam
+    # (the mean time of all valid beams instead left a bias: docs/inputs.md).
     if beam_times is None or not np.any(beam_times):
         mid = np.zeros(T)
     else:
@@ -428,6 +382,8 @@ def estimate_time_offset(
     if use.sum() < options.min_informative_pairs:
         return give_up(f"only {int(use.sum())} usable scan pairs", pairs=int(use.sum()))
     t0, t1, rot = t0[use], t1[use], rot[use]
+    # The raw odometry, re-read at every candidate: (C, P) queries in two np.interp calls.
+    # Unwrapped first, so a difference across +-pi is the small rotation it is.
     yaw = np.unwrap(np.asarray(odom_yaw, dtype=np.float64))
     q0 = np.interp(t0[None, :] + candidates[:, None], odom_stamps, yaw)
     q1 = np.interp(t1[None, :] + candidates[:, None], odom_stamps, yaw)
@@ -443,6 +399,8 @@ def estimate_time_offset(
             pairs=int(use.sum()),
             informative_pairs=n_inf,
         )
+    # A pair during a constant turn agrees at every offset and only adds noise to the
+    # objective; the lag shows only where the rotation rate changes.
     residual = odom_rot[:, informative] - rot[None, informative]  # (C, P') rad
     cost = _huber(residual, math.radians(options.huber_deg))
     total = cost.mean(axis=1)
@@ -468,6 +426,8 @@ def estimate_time_offset(
             best,
             options.search_s,
         )
+    # The bootstrap's spread is the estimate's noise; the systematic floor is the estimator's
+    # own bias, independent of it, so the two add in quadrature.
     boot, blocks = _bootstrap_standard_error(cost, when, candidates, options)
     se = None if boot is None else math.hypot(boot, options.systematic_s)
     fallback = None
@@ -509,14 +469,19 @@ def _bootstrap_standard_error(
     """Block-bootstrap standard error (s) of the minimum of ``cost (C, P).mean(axis=1)`` over
     ``candidates (C,)``, the informative pairs taken at times ``when (P,)`` s (increasing), and the
     number of blocks of ``block_s`` that hold pairs. None with fewer than two blocks."""
+    # Neighbouring pairs of one turn's start or stop share their errors, so whole blocks of
+    # block_s are resampled, not single pairs (which would understate the spread).
     index = np.floor((when - when[0]) / options.block_s).astype(np.int64)
     _, block = np.unique(index, return_inverse=True)
     nb = int(block.max()) + 1
     if nb < 2:
         return None, nb
+    # Per-block sums of the loss at every candidate: a resample's mean loss is then a weighted
+    # sum of blocks (weights = how often each was drawn), with no pair-level copying.
     sums = np.zeros((nb, cost.shape[0]))
     np.add.at(sums, block, cost.T)
     counts = np.bincount(block, minlength=nb).astype(np.float64)
+    # Seeded: the same log gives the same record, bit for bit.
     rng = np.random.default_rng(options.bootstrap_seed)
     draw = rng.multinomial(nb, np.full(nb, 1.0 / nb), size=options.bootstrap_samples)  # (S, nb)
     totals = (draw @ sums) / (draw @ counts)[:, None]  # (S, C) mean loss of each resample
@@ -525,48 +490,7 @@ def _bootstrap_standard_error(
     off = _parabola_vertex(totals[rows, i - 1], totals[rows, i], totals[rows, i + 1])
     inner = np.argmin(totals, axis=1) == i  # a minimum on the edge is taken as it is
     minima = candidates[np.argmin(totals, axis=1)] + np.where(inner, off * options.step_s, 0.0)
+    # Half the central 68.3 % spread: the standard error of a Gaussian, robust to a few resamples
+    # whose minimum jumps to another valley.
     lo, hi = np.percentile(minima, [15.87, 84.13])
     return float(0.5 * (hi - lo)), nb
-
-
-def resolve_time_offset(
-    time_offset: float | str,
-    stamps: np.ndarray,
-    ranges: np.ndarray,
-    valid: np.ndarray,
-    angles: np.ndarray,
-    odom_stamps: np.ndarray,
-    odom_yaw: np.ndarray,
-    beam_times: np.ndarray | None = None,
-    options: LagOptions | None = None,
-    source: str = "<memory>",
-) -> tuple[float, dict[str, Any]]:
-    """The offset (s) a reader applies and its ``ScanLog.meta["time_offset"]`` record.
-
-    ``time_offset``: a number (used as is, ``mode: fixed``) or ``"auto"`` (estimated by
-    ``estimate_time_offset`` from the other arguments, whose shapes it documents, and logged at
-    INFO with ``source``). Raises ``ConfigError`` for any other value.
-    """
-    value = parse_time_offset(time_offset)
-    if value != TIME_OFFSET_AUTO:
-        return float(value), fixed_time_offset_meta(float(value))
-    est = estimate_time_offset(
-        stamps, ranges, valid, angles, odom_stamps, odom_yaw, beam_times, options
-    )
-    log.info(
-        "%s: time_offset=auto: %+.4f s applied (scan t takes the odometry at its stamp %+.4f s; "
-        "estimate %s, standard error %s, %d informative scan pairs in %d blocks, window median "
-        "%s, MAD %s; %.2f s)%s",
-        source,
-        est.value_s,
-        est.value_s,
-        "n/a" if est.best_s is None else f"{est.best_s:+.4f} s",
-        "n/a" if est.standard_error_s is None else f"{est.standard_error_s:.4f} s",
-        est.informative_pairs,
-        est.blocks,
-        "n/a" if est.window_median_s is None else f"{est.window_median_s:+.4f} s",
-        "n/a" if est.window_mad_s is None else f"{est.window_mad_s:.4f} s",
-        est.seconds,
-        f"; fallback: {est.fallback}" if est.fallback else "",
-    )
-    return est.value_s, est.to_meta()

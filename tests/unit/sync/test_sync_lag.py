@@ -1,4 +1,4 @@
-"""Laser-odometry lag estimation (``time_offset: auto``, slam_ann.io.lag)."""
+"""Laser-odometry lag estimation (``time_offset: auto``, slam_ann.sync.lag)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ from slam_ann.errors import ConfigError
 from slam_ann.geometry import interpolate_poses
 from slam_ann.io.carmen import read_carmen
 from slam_ann.io.config import InputConfig
-from slam_ann.io.lag import LagOptions, estimate_time_offset, parse_time_offset
+from slam_ann.sync.lag import LagOptions, estimate_time_offset
+from slam_ann.sync.offset import parse_time_offset
 
 REPO = Path(__file__).resolve().parents[3]
 CSAIL_FULL = REPO.parent / "shared" / "datasets" / "mit-csail.clf.gz"
@@ -108,7 +109,7 @@ def test_significance_rule(kind, caplog):
     opts = LagOptions()
     for seed in (0, 1):
         stamps, ranges, angles, o_st, odom = synthetic(0.0, seed=seed, **kw)
-        with caplog.at_level(logging.INFO, logger="slam_ann.io.lag"):
+        with caplog.at_level(logging.INFO, logger="slam_ann.sync"):
             flat = estimate_time_offset(stamps, ranges, ranges > 0, angles, o_st, odom[:, 2])
         assert not flat.applied and flat.value_s == 0.0
         assert abs(flat.best_s) <= SYNTHETIC_TOL_S and flat.blocks >= opts.min_blocks
@@ -155,7 +156,7 @@ def test_no_rotation_falls_back_to_zero_with_a_warning(caplog):
     angles = np.linspace(-math.pi / 2, math.pi / 2, 181)
     poses = np.stack([np.linspace(-3, 3, T), np.zeros(T), np.zeros(T)], -1)  # straight, no turn
     ranges = raycast(poses, angles)
-    with caplog.at_level(logging.WARNING, logger="slam_ann.io.lag"):
+    with caplog.at_level(logging.WARNING, logger="slam_ann.sync"):
         est = estimate_time_offset(stamps, ranges, ranges > 0, angles, stamps + 0.1, poses[:, 2])
     assert est.value_s == 0.0 and est.best_s is None and not est.applied
     assert "rotation rate changes" in est.fallback and "using 0.0 s" in caplog.text
@@ -176,7 +177,7 @@ def test_carmen_reader_estimates_applies_and_records_the_lag(tmp_path, caplog):
     stamps, ranges, _, _, odom = synthetic(lag, seed=1)
     path = tmp_path / "synthetic.clf"
     _write_carmen(path, stamps, ranges, odom)
-    with caplog.at_level(logging.INFO, logger="slam_ann.io.lag"):
+    with caplog.at_level(logging.INFO, logger="slam_ann.sync"):
         log = read_carmen(path, time_offset="auto")
     meta = log.meta["time_offset"]
     assert meta["mode"] == "auto" and abs(meta["value_s"] - lag) <= SYNTHETIC_TOL_S
