@@ -17,7 +17,6 @@ import math
 import time
 from collections import defaultdict
 from contextlib import contextmanager
-from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -33,6 +32,7 @@ from slam_ann.io.log import LaserInfo, ScanLog
 from slam_ann.rbpf import gate
 from slam_ann.rbpf.config import GMappingConfig, MatchTarget, OnOutside
 from slam_ann.rbpf.extent import BORDER_CELLS, extent_around, extent_from_log
+from slam_ann.rbpf.history import History
 from slam_ann.rbpf.kernels import make_kernels
 from slam_ann.rbpf.motion import prior_sigma, sample_motion
 from slam_ann.rbpf.resample import (
@@ -48,21 +48,6 @@ from slam_ann.rbpf.state import FilterState
 from slam_ann.trajectory import Trajectory
 
 STAGES = ("motion", "prepare", "scan_match", "likelihood", "resample", "map_update")
-
-
-@dataclass
-class _History:
-    stamps: list[float]
-    frames: list[int]
-    poses: list[torch.Tensor]  # each (K, N, 3), on the filter's device
-    parents: list[torch.Tensor]  # each (K, N): slot at the previous processed scan
-
-    def on_cpu(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(T, K, N, 3)`` poses and ``(T, K, N)`` parents as numpy, in one copy each."""
-        return (
-            torch.stack(self.poses).cpu().numpy(),
-            torch.stack(self.parents).cpu().numpy(),
-        )
 
 
 class RBPF:
@@ -102,7 +87,7 @@ class RBPF:
         # and a batch gives exactly what K separate runs give (slam_ann.rbpf.rng).
         self.rng = CounterRNG([self.seed + k for k in range(trials)], self.device)
         self.state: FilterState | None = None
-        self.history = _History([], [], [], [])
+        self.history = History()
         self.records: list[ScanRecord] = []
         self.timings: dict[str, float] = defaultdict(float)
         self.readings = 0
@@ -404,15 +389,7 @@ class RBPF:
 
     def trajectory(self, trial: int, particle: int) -> Trajectory:
         """One particle's ancestry as poses at every processed scan (oldest first)."""
-        h = self.history
-        all_poses, parents = h.on_cpu()
-        # Walk the ancestry from the last processed scan back to the first.
-        n = int(particle)
-        poses = []
-        for t in range(len(h.poses) - 1, -1, -1):
-            poses.append(all_poses[t, trial, n])
-            n = int(parents[t, trial, n])
-        return Trajectory(np.array(h.stamps), np.array(poses[::-1]))
+        return self.history.trajectory(trial, particle)
 
     def occupancy_map(self, trial: int, particle: int) -> OccupancyMap:
         """The particle's map as occupancy probability (hits / visits, NaN where unvisited),
