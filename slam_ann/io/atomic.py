@@ -1,8 +1,15 @@
-"""Atomic file writes: write to a temporary name in the same folder, then rename."""
+"""Atomic file writes: write to a temporary name in the same folder, then rename.
+
+Durable as well as atomic: the temporary's data are flushed to disk (``fsync``) before the
+rename, and the folder holding the new name after it, so that a power cut leaves the old file or
+the complete new one, never a renamed empty or half-flushed one (ext4 and XFS may commit a rename
+before the data it points to).
+"""
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import shutil
 import tempfile
@@ -37,6 +44,8 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
     so nothing half-written is left behind. A folder being replaced is first renamed aside and
     only deleted once the new one is in place, so an interruption never leaves neither. A folder
     that cannot be created or written raises ``OutputError`` naming ``path``, before the block.
+    The temporary (every file in it, for a folder) is fsynced before the rename and the parent
+    folder after it (``fsync_tree``, ``fsync_dir``).
     """
     final = Path(path)
     try:
@@ -52,11 +61,59 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
     try:
         yield tmp
         try:
+            fsync_tree(tmp)
             replace_path(tmp, final)
+            fsync_dir(final.parent)
         except OSError as err:
             raise _output_error(final, err) from err
     finally:
         _remove(tmp)
+
+
+def fsync_tree(path: str | os.PathLike) -> None:
+    """Flush ``path`` to disk: a file's data, or every file under a folder and the folders
+    themselves (symbolic links are not followed). A missing ``path`` is left alone."""
+    path = Path(path)
+    if path.is_symlink():
+        return
+    if path.is_file():
+        _fsync_file(path)
+        return
+    if not path.is_dir():
+        return
+    for root, _, files in os.walk(path):
+        for name in files:
+            f = os.path.join(root, name)
+            if not os.path.islink(f):
+                _fsync_file(f)
+        fsync_dir(root)
+
+
+def _fsync_file(path: str | os.PathLike) -> None:
+    # Windows' fsync (_commit) needs a handle open for writing; POSIX flushes any descriptor.
+    flags = (os.O_RDWR | getattr(os, "O_BINARY", 0)) if os.name == "nt" else os.O_RDONLY
+    fd = os.open(path, flags)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def fsync_dir(path: str | os.PathLike) -> None:
+    """Flush the entries of folder ``path`` (a rename into it, a new file) to disk (POSIX).
+    Skipped silently where a folder cannot be opened (Windows) or a file system refuses to fsync
+    one; any other failure (an I/O error) raises ``OSError``."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError as err:
+        if err.errno not in (errno.EINVAL, errno.ENOTSUP, errno.EOPNOTSUPP):
+            raise
+    finally:
+        os.close(fd)
 
 
 def replace_path(src: str | os.PathLike, dst: str | os.PathLike) -> None:

@@ -132,8 +132,9 @@ def write_calibration_table(
 def read_calibration_table(path: str | Path) -> CalibrationTable:
     """Read a table written by ``write_calibration_table`` (or by hand, same columns).
 
-    Raises ``LogFormatError`` for a missing file or missing columns and ``DataError`` for rows
-    that are not finite numbers, naming the file, the row and the column.
+    Raises ``LogFormatError`` for a missing file, missing columns or a row whose field count is
+    not the header's, and ``DataError`` for rows that are not finite numbers and for a table
+    that mixes profiles or units, naming the file, the row or line, the column and the values.
     """
     path = Path(path)
     if not path.is_file():
@@ -145,7 +146,7 @@ def read_calibration_table(path: str | Path) -> CalibrationTable:
         header = list(cols)
         rows = None
     else:
-        header, rows = _read_csv(path)
+        header, rows = _read_csv(path)  # every row has the header's fields
     missing = [c for c in ("true_distance", "reading") if c not in header]
     if missing:
         raise LogFormatError(
@@ -160,13 +161,7 @@ def read_calibration_table(path: str | Path) -> CalibrationTable:
             numeric[name] = np.zeros(len(cols["true_distance"]))
             continue
         numeric[name] = _float_column(path, name, cols[name])
-    profile = str(cols["profile"][0]) if "profile" in cols and len(cols["profile"]) else "unknown"
-    try:
-        unit = int(float(cols["unit"][0])) if "unit" in cols and len(cols["unit"]) else 0
-    except (ValueError, OverflowError):
-        raise DataError(
-            f"{path}: row 2 column 'unit' is not a whole number: {cols['unit'][0]!r}"
-        ) from None
+    profile, unit = _table_identity(path, cols, csv_rows=rows is not None)
     meta = {}
     side = sidecar_path(path)
     if side.is_file():
@@ -223,13 +218,80 @@ def _read_csv(path: Path) -> tuple[list[str], list[list[str]]]:
                 header = [h.strip() for h in next(reader)]
             except StopIteration:
                 raise LogFormatError(f"{path}: empty calibration table (no header)") from None
-            return header, list(reader)
+            rows = list(reader)
     except (UnicodeDecodeError, csv.Error) as err:
         raise LogFormatError(f"{path}: not a CSV calibration table ({_one_line(err)})") from None
+    # A field too many or too few shifts every later column of the row (a reading read as its
+    # angle): refuse it rather than guess which field is the stray one.
+    n = len(header)
+    bad = next((i for i, r in enumerate(rows) if len(r) != n), None)
+    if bad is not None:
+        r = rows[bad]
+        raise LogFormatError(
+            f"{path}: line {_csv_line(path, bad)}: expected {n} fields ({','.join(header)}), "
+            f"found {len(r)}: {','.join(r)!r}"
+        )
+    return header, rows
+
+
+def _csv_line(path: Path, i: int) -> int:
+    # The file line data row i ends on (a quoted field may span lines); read again only for a
+    # message, so the common path keeps list(reader)'s speed.
+    with open(path, newline="", encoding="utf-8") as f:
+        reader = csv.reader(f)
+        for k, _ in enumerate(reader):
+            if k == i + 1:  # row 0 is the header
+                return reader.line_num
+    return i + 2
+
+
+def _table_identity(path: Path, cols: dict[str, list], csv_rows: bool) -> tuple[str, int]:
+    """``(profile, unit)`` of a table, the same on every row (``"unknown"``, 0 without the
+    columns); a corrector is trained for one sensor unit, so a mixed table is refused."""
+
+    def where(i: int) -> str:
+        # CSV: the file line; Parquet: the row as _float_column counts it (header = row 1)
+        return f"line {_csv_line(path, i)}" if csv_rows else f"row {i + 2}"
+
+    profile = "unknown"
+    if "profile" in cols and len(cols["profile"]):
+        values = [str(v) for v in cols["profile"]]
+        profile = values[0]
+        bad = next((i for i, v in enumerate(values) if v != profile), None)
+        if bad is not None:
+            raise DataError(
+                f"{path}: {where(bad)}: profile {values[bad]!r} differs from {profile!r} on "
+                f"{where(0)}; a calibration table holds one sensor profile"
+            )
+    unit = 0
+    if "unit" in cols and len(cols["unit"]):
+        values = cols["unit"]
+        whole = {v: _whole_number(v) for v in set(values)}  # a few distinct texts, many rows
+        bad = next((i for i, v in enumerate(values) if whole[v] is None), None)
+        if bad is not None:
+            raise DataError(
+                f"{path}: {where(bad)} column 'unit' is not a whole number: {values[bad]!r}"
+            )
+        unit = whole[values[0]]
+        bad = next((i for i, v in enumerate(values) if whole[v] != unit), None)
+        if bad is not None:
+            raise DataError(
+                f"{path}: {where(bad)}: unit {values[bad]!r} differs from {values[0]!r} on "
+                f"{where(0)}; a calibration table holds one sensor unit"
+            )
+    return profile, unit
+
+
+def _whole_number(v: Any) -> int | None:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return int(f) if f.is_integer() else None  # is_integer: False for NaN and inf
 
 
 def _column(rows: list[list[str]], j: int) -> list[str]:
-    return [r[j] if j < len(r) else "" for r in rows]  # a short row reads as an empty field
+    return [r[j] for r in rows]  # _read_csv checked every row's field count
 
 
 def _float_column(path: Path, name: str, values: list) -> np.ndarray:

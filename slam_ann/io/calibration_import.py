@@ -32,16 +32,22 @@ RELATIVE_COLUMNS = ("start_rel", "end_rel", "true_distance")
 def read_spans(spans_csv: str | os.PathLike) -> tuple[np.ndarray, bool, np.ndarray]:
     """``(spans (S, 3) [start, end, true_distance], relative, csv_lines (S,))`` from a spans CSV.
 
-    Raises ``LogFormatError`` naming the file and line for a missing header or column, a value
-    that is not a finite number, ``end <= start`` or ``true_distance <= 0``, and ``DataError``
-    for overlapping spans.
+    Raises ``LogFormatError`` naming the file and line for a missing header or column, a row
+    with more or fewer fields than the header, a value that is not a finite number,
+    ``end <= start`` or ``true_distance <= 0``, and ``DataError`` for overlapping spans.
     """
     path = Path(spans_csv)
     if not path.is_file():
         raise LogFormatError(f"{path}: spans CSV not found")
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
-    rows = [(i + 1, r) for i, r in enumerate(rows) if r and not r[0].strip().startswith("#")]
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            reader = csv.reader(f)
+            # reader.line_num: the file line a row ends on (a quoted field may span lines)
+            rows = [(reader.line_num, r) for r in reader]
+    except (UnicodeDecodeError, csv.Error) as err:
+        detail = " ".join(str(err).split())
+        raise LogFormatError(f"{path}: not a spans CSV ({type(err).__name__}: {detail})") from None
+    rows = [(n, r) for n, r in rows if r and not r[0].strip().startswith("#")]
     if not rows:
         raise LogFormatError(f"{path}: spans CSV is empty (expected a header {ABSOLUTE_COLUMNS})")
     header = [h.strip() for h in rows[0][1]]
@@ -57,10 +63,11 @@ def read_spans(spans_csv: str | os.PathLike) -> tuple[np.ndarray, bool, np.ndarr
     idx = [header.index(c) for c in names]
     spans, lines = [], []
     for lineno, r in rows[1:]:
-        if len(r) < len(header):
+        # An extra field is a misplaced comma as surely as a missing one: refuse both.
+        if len(r) != len(header):
             raise LogFormatError(
                 f"{path}: line {lineno}: expected {len(header)} fields ({','.join(header)}), "
-                f"found {len(r)}"
+                f"found {len(r)}: {','.join(r)!r}"
             )
         vals = []
         for j, name in zip(idx, names, strict=True):

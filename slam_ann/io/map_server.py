@@ -188,13 +188,43 @@ def _yaml_float(yaml_path: Path, doc: dict, key: str, default: float | None = No
     return v
 
 
+def _yaml_origin(yaml_path: Path, origin: Any) -> list[float]:
+    # map_server reads exactly [x, y, yaw]; a short list is a hand-written mistake, not yaw 0.
+    expect = "origin must be [x, y, yaw], 3 finite numbers"
+    if not isinstance(origin, list | tuple) or len(origin) != 3:
+        raise LogFormatError(f"{yaml_path}: {expect}, found {origin!r}")
+    try:
+        if any(isinstance(v, bool) for v in origin):
+            raise TypeError  # float(True) is 1.0: a YAML `yes` is no coordinate
+        values = [float(v) for v in origin]
+    except (TypeError, ValueError):
+        raise LogFormatError(f"{yaml_path}: {expect}, found {origin!r}") from None
+    if not all(math.isfinite(v) for v in values):
+        raise LogFormatError(f"{yaml_path}: {expect}, found {origin!r}")
+    return values
+
+
 def read_map_yaml(yaml_path: str | os.PathLike) -> dict[str, Any]:
-    """The parsed and checked YAML of a map, with ``image`` resolved to an absolute path."""
+    """The parsed and checked YAML of a map, with ``image`` resolved to an absolute path.
+
+    Raises ``LogFormatError`` naming the file (and the field and value, or the byte offset of
+    bytes that are not UTF-8) for anything map_server would not read the same way.
+    """
     yaml_path = Path(yaml_path)
     if not yaml_path.is_file():
         raise LogFormatError(f"{yaml_path}: map YAML not found")
     try:
-        doc = yaml.safe_load(yaml_path.read_text())
+        text = yaml_path.read_bytes().decode("utf-8")
+    except OSError as err:
+        raise LogFormatError(f"{yaml_path}: cannot read map YAML ({err.strerror or err})") from None
+    except UnicodeDecodeError as err:
+        # YAML files are UTF-8 (map_server writes ASCII); the offset lets a hex editor find it.
+        raise LogFormatError(
+            f"{yaml_path}: map YAML is not valid UTF-8: byte {err.object[err.start]:#04x} at "
+            f"offset {err.start} ({err.reason})"
+        ) from None
+    try:
+        doc = yaml.safe_load(text)
     except yaml.YAMLError as err:
         raise LogFormatError(f"{yaml_path}: not valid YAML ({err})".replace("\n", " ")) from None
     if not isinstance(doc, dict):
@@ -211,13 +241,7 @@ def read_map_yaml(yaml_path: str | os.PathLike) -> dict[str, Any]:
     res = _yaml_float(yaml_path, doc, "resolution")
     if not res > 0:
         raise LogFormatError(f"{yaml_path}: resolution must be > 0, found {res}")
-    origin = doc.get("origin")
-    if not isinstance(origin, list | tuple) or len(origin) not in (2, 3):
-        raise LogFormatError(f"{yaml_path}: origin must be [x, y, yaw], found {origin!r}")
-    try:
-        origin = [float(v) for v in origin] + [0.0] * (3 - len(origin))
-    except (TypeError, ValueError):
-        raise LogFormatError(f"{yaml_path}: origin must be numbers, found {origin!r}") from None
+    origin = _yaml_origin(yaml_path, doc.get("origin"))
     if origin[2] != 0.0:
         raise LogFormatError(
             f"{yaml_path}: origin yaw {origin[2]} is unsupported; only axis-aligned maps "

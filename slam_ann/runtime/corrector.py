@@ -3,8 +3,9 @@
 Importing this module imports neither torch nor onnxruntime (onnxruntime is loaded by
 ``from_onnx``), so a robot needs ``numpy`` and ``onnxruntime`` only. The file contract (input
 ``ranges`` float32 ``[batch, F]``, output ``corrected`` float32 ``[batch, 1]``, metadata keys)
-is in ``slam_ann.runtime.metadata``; ``from_onnx`` checks all of it and refuses a file that
-does not keep it with a ``ModelFileError`` naming the file and what is wrong.
+is in ``slam_ann.runtime.metadata``; ``from_onnx`` checks all of it, then runs a probe of two
+readings (1 m and the band's middle) that must give a finite ``[2, 1]`` float32 result, and
+refuses a file that does not keep it with a ``ModelFileError`` naming the file and what is wrong.
 
 Speed: one session with one intra-op and one inter-op thread, sequential execution, every graph
 optimisation; ``correct`` runs through an I/O binding onto buffers preallocated per reading
@@ -38,6 +39,8 @@ PROVIDER_CHOICES = ("cpu", "cuda", "auto")
 #: recently used is dropped beyond it, so memory stays bounded when sizes vary.
 BUFFER_CACHE_SIZE = 4
 FLOAT_TENSOR = "tensor(float)"
+#: The load-time probe's first reading (m); the second is the middle of the model's band.
+PROBE_READING_M = 1.0
 DEPRECATED_NAME = (
     "slam_ann.runtime.RangeCorrector is now OnnxRangeCorrector (RangeCorrector is the torch "
     "network, slam_ann.sensor.corrector.RangeCorrector)"
@@ -125,6 +128,7 @@ class OnnxRangeCorrector:
         self._column = {name: j for j, name in enumerate(self.features)}
         self._reading_only = self.features == ("reading",)
         self._buffers: OrderedDict[int, tuple[np.ndarray, np.ndarray, Any]] = OrderedDict()
+        self._probe()
 
     # ------------------------------------------------------------------ loading
     @classmethod
@@ -139,7 +143,8 @@ class OnnxRangeCorrector:
         ``providers``: ``None``/``"cpu"`` (default), ``"cuda"``, ``"auto"`` or a list of
         onnxruntime provider names (see ``resolve_providers``); ``threads``: intra-op threads.
         Raises ``ModelFileError`` when the file is missing, not ONNX, or breaks the contract
-        (input/output names, float32, rank 2 ``[batch, F]``, required metadata).
+        (input/output names, float32, rank 2 ``[batch, F]``, required metadata, a probe of two
+        readings that must run and give a finite ``[2, 1]`` result).
         """
         path = Path(path)
         if not path.is_file():
@@ -203,6 +208,35 @@ class OnnxRangeCorrector:
                     f"{source}: {what} {node.name!r} has shape {shape}, expected {expect} with a "
                     "fixed feature axis"
                 )
+
+    def _probe(self) -> None:
+        # A graph can load and still fail or give NaN on its first scan (a bias of the wrong
+        # shape, a NaN weight): run it once now, so that the error names this file, not a bag.
+        hi = self.range_max if np.isfinite(self.range_max) else self.range_min + 2 * PROBE_READING_M
+        readings = [PROBE_READING_M, 0.5 * (self.range_min + hi)]
+        x = np.zeros((len(readings), self.num_inputs), dtype=np.float32)  # angle 0, intensity 0
+        x[:, self._column["reading"]] = readings
+        what = f"a probe of readings {[round(r, 6) for r in readings]} m"
+        opts = _onnxruntime().RunOptions()
+        opts.log_severity_level = 4  # fatal only: the ModelFileError below reports a failure
+        try:
+            out = self._session.run([OUTPUT_NAME], {INPUT_NAME: x}, opts)[0]
+        except Exception as err:  # noqa: BLE001 - any onnxruntime run failure: not a usable model
+            detail = " ".join(str(err).split())[:300]
+            raise ModelFileError(
+                f"{self.source}: the model fails on {what} ({type(err).__name__}: {detail})"
+            ) from None
+        out = np.asarray(out)
+        if out.shape != (len(readings), 1) or out.dtype != np.float32:
+            raise ModelFileError(
+                f"{self.source}: {what} gave {OUTPUT_NAME!r} {out.dtype} of shape "
+                f"{list(out.shape)}, expected float32 [{len(readings)}, 1]"
+            )
+        if not np.isfinite(out).all():
+            raise ModelFileError(
+                f"{self.source}: {what} gave non-finite corrections {out[:, 0].tolist()}; "
+                "the model's weights hold NaN or inf"
+            )
 
     # ------------------------------------------------------------------ properties
     @property

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import os
+import stat
 from types import SimpleNamespace
 
 import numpy as np
@@ -120,3 +122,89 @@ def test_sweep_summary_never_leaves_a_stale_best_checkpoint(tmp_path):
 def test_atomic_module_keeps_no_probe_files(tmp_path):
     atomic.check_output_folder(tmp_path)
     assert list(tmp_path.iterdir()) == []
+
+
+def _record_fsync_and_replace(monkeypatch):
+    # (what, inode, is a folder) per os.fsync and ("replace", dst) per os.replace, in order.
+    real_fsync, real_replace, events = os.fsync, os.replace, []
+
+    def fsync(fd):
+        st = os.fstat(fd)
+        events.append(("fsync", st.st_ino, stat.S_ISDIR(st.st_mode)))
+        return real_fsync(fd)
+
+    def replace(src, dst):
+        events.append(("replace", os.path.basename(dst)))
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    monkeypatch.setattr(os, "replace", replace)
+    return events
+
+
+def test_a_file_is_fsynced_before_its_rename_and_its_folder_after(tmp_path, monkeypatch):
+    events = _record_fsync_and_replace(monkeypatch)
+    out = write_text_atomic(tmp_path / "metrics.json", "{}\n")
+    file_ino, dir_ino = out.stat().st_ino, tmp_path.stat().st_ino  # a rename keeps the inode
+    assert events == [
+        ("fsync", file_ino, False),
+        ("replace", "metrics.json"),
+        ("fsync", dir_ino, True),
+    ]
+
+
+def test_a_folder_is_fsynced_file_by_file_before_its_rename(tmp_path, monkeypatch):
+    events = _record_fsync_and_replace(monkeypatch)
+    with atomic_path(tmp_path / "bag") as tmp:
+        (tmp / "sub").mkdir(parents=True)
+        (tmp / "metadata.yaml").write_text("m\n")
+        (tmp / "sub" / "bag_0.db3").write_bytes(b"db")
+    bag = tmp_path / "bag"
+    ino = {
+        p: p.stat().st_ino
+        for p in (bag, bag / "sub", bag / "metadata.yaml", bag / "sub" / "bag_0.db3")
+    }
+    cut = events.index(("replace", "bag"))
+    before = set(events[:cut])
+    assert before == {
+        ("fsync", ino[bag / "metadata.yaml"], False),
+        ("fsync", ino[bag / "sub" / "bag_0.db3"], False),
+        ("fsync", ino[bag], True),
+        ("fsync", ino[bag / "sub"], True),
+    }
+    assert events[cut + 1 :] == [("fsync", tmp_path.stat().st_ino, True)]
+
+
+def test_folders_that_cannot_be_opened_or_fsynced_are_skipped(tmp_path, monkeypatch):
+    # Windows cannot open a folder; some file systems answer EINVAL to a folder's fsync.
+    real_open, real_fsync = os.open, os.fsync
+
+    def no_dirs(path, flags, *args, **kwargs):
+        if os.path.isdir(path):
+            raise PermissionError(13, "Permission denied", str(path))
+        return real_open(path, flags, *args, **kwargs)
+
+    monkeypatch.setattr(os, "open", no_dirs)
+    assert write_text_atomic(tmp_path / "a.txt", "a").read_text() == "a"
+    monkeypatch.setattr(os, "open", real_open)
+
+    def no_dir_fsync(fd):
+        if stat.S_ISDIR(os.fstat(fd).st_mode):
+            raise OSError(errno.EINVAL, "Invalid argument")
+        return real_fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", no_dir_fsync)
+    assert write_text_atomic(tmp_path / "b.txt", "b").read_text() == "b"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "b.txt"]
+
+
+def test_a_failed_fsync_leaves_the_old_file_and_no_temporary(tmp_path, monkeypatch):
+    out = write_text_atomic(tmp_path / "model.json", "old")
+
+    def failing(fd):
+        raise OSError(errno.EIO, "Input/output error")
+
+    monkeypatch.setattr(os, "fsync", failing)
+    with pytest.raises(OutputError, match=r"model.json: cannot write here: Input/output error"):
+        write_text_atomic(out, "new")
+    assert out.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["model.json"]

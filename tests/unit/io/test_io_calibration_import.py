@@ -9,7 +9,7 @@ import pytest
 
 from slam_ann.errors import ConfigError, DataError, LogFormatError
 from slam_ann.io.calibration import read_calibration_table, write_calibration_table
-from slam_ann.io.calibration_import import import_calibration_recording
+from slam_ann.io.calibration_import import import_calibration_recording, read_spans
 from slam_ann.io.log import LaserInfo, ScanLog
 from slam_ann.io.rosbag import BagTopics, write_bag
 
@@ -109,3 +109,32 @@ def test_errors(tmp_path, recording):
     # odometry is not needed
     table = import_calibration_recording(recording, good, topics=BagTopics(odom="/nothing"))
     assert len(table) == 60
+
+
+@pytest.mark.parametrize(
+    ("row", "match"),
+    [
+        ("5.0,9.0,4.0,1.5", r"line 3: expected 3 fields \(start,end,true_distance\), found 4"),
+        ("5.0,9.0,4.0,", r"line 3: expected 3 fields .*, found 4"),
+        ("5.0,9.0", r"line 3: expected 3 fields .*, found 2"),
+        ("5.0,x,4.0", r"line 3: end is not a number: 'x'"),
+        ("5.0,9.0,nan", r"line 3: true_distance is not finite: 'nan'"),
+        ("-inf,9.0,4.0", r"line 3: start is not finite: '-inf'"),
+    ],
+)
+def test_every_span_row_has_the_header_fields_and_finite_numbers(tmp_path, row, match):
+    f = tmp_path / "spans.csv"
+    f.write_text(f"start,end,true_distance\n1.0,2.0,0.5\n{row}\n6.0,7.0,2.0\n")
+    with pytest.raises(LogFormatError, match=match) as err:
+        read_spans(f)
+    assert str(err.value).startswith(f"{f}: ") and "\n" not in str(err.value)
+
+
+def test_span_line_numbers_count_comments_and_blank_lines(tmp_path):
+    f = tmp_path / "spans.csv"
+    f.write_text("# stands\nstart_rel,end_rel,true_distance\n\n1.0,2.0,0.5\n# next\n3,4,1,9\n")
+    with pytest.raises(LogFormatError, match=r"spans.csv: line 6: expected 3 fields"):
+        read_spans(f)
+    f.write_bytes(b"start,end,true_distance\n1.0,2.0,0.5\n\xff,3,4\n")
+    with pytest.raises(LogFormatError, match=r"spans.csv: not a spans CSV \(UnicodeDecodeError"):
+        read_spans(f)

@@ -208,3 +208,38 @@ def test_pgm_header_comments_longer_than_one_read(tmp_path):
     write_yaml(tmp_path / "m.yaml", "m.pgm")
     occ = read_map(tmp_path / "m.yaml").occupancy
     np.testing.assert_array_equal(occ, np.array([[1, 0, np.nan]], np.float32))
+
+
+def test_yaml_that_is_not_utf8_names_the_file_and_byte_offset(tmp_path):
+    (tmp_path / "ok.pgm").write_bytes(b"P5\n1 1\n255\n\x00")
+    (tmp_path / "u.yaml").write_bytes(b"image: ok.pgm\nresolution: 0.05 # \xff\n")
+    with pytest.raises(LogFormatError) as err:
+        read_map(tmp_path / "u.yaml")
+    msg = str(err.value)
+    assert msg.startswith(str(tmp_path / "u.yaml")) and "\n" not in msg
+    assert "not valid UTF-8: byte 0xff at offset 33" in msg
+
+
+@pytest.mark.parametrize(
+    "origin",
+    [
+        "[1.0, 2.0]",
+        "[1.0, 2.0, 0.0, 0.0]",
+        "[1.0, .nan, 0.0]",
+        "[1.0, .inf, 0.0]",
+        "[x, 2, 0]",
+        "[true, 2, 0]",
+        "1.0",
+        "null",
+    ],
+)
+def test_origin_must_be_three_finite_numbers(tmp_path, origin):
+    (tmp_path / "ok.pgm").write_bytes(b"P5\n1 1\n255\n\x00")
+    write_yaml(tmp_path / "o.yaml", "ok.pgm")
+    text = (tmp_path / "o.yaml").read_text().replace("[1.0, 2.0, 0.0]", origin)
+    (tmp_path / "o.yaml").write_text(text)
+    with pytest.raises(LogFormatError) as err:
+        read_map(tmp_path / "o.yaml")
+    msg = str(err.value)
+    assert msg.startswith(str(tmp_path / "o.yaml")) and "\n" not in msg
+    assert "origin must be [x, y, yaw], 3 finite numbers, found" in msg

@@ -353,3 +353,60 @@ def test_missing_and_non_onnx_files(tmp_path):
     proto = corrector_graph(make_corrector())
     with pytest.raises(ModelFileError, match="lacks"):
         OnnxRangeCorrector.from_bytes(proto.SerializeToString(), source="stripped")
+
+
+def _with_initializer(src, dst, name, array):
+    """``src`` saved as ``dst`` with initializer ``name`` replaced by ``array`` (no checks)."""
+    model = onnx.load(src)
+    init = next(i for i in model.graph.initializer if i.name == name)
+    init.CopyFrom(numpy_helper.from_array(array, name))
+    onnx.save(model, dst)
+    return dst
+
+
+@pytest.mark.parametrize(
+    "name, array, match",
+    [
+        ("b1", np.zeros(3, np.float32), r"fails on a probe of readings \[1.0, .*\] m .*bias shape"),
+        ("b2", np.full(1, np.nan, np.float32), r"gave non-finite corrections \[nan, nan\]"),
+    ],
+)
+def test_a_corrupted_model_is_refused_when_loaded_naming_the_model_file(
+    models, tmp_path, name, array, match
+):
+    # Loading succeeds for both; without the probe the first scan fails (or turns NaN).
+    bad = _with_initializer(models["plain"][1], tmp_path / f"bad_{name}.onnx", name, array)
+    with pytest.raises(ModelFileError, match=match) as err:
+        OnnxRangeCorrector.from_onnx(bad)
+    msg = str(err.value)
+    assert msg.startswith(f"{bad}: ") and "\n" not in msg
+    with pytest.raises(ModelFileError, match=match) as err:
+        OnnxRangeCorrector.from_bytes(bad.read_bytes(), source="robot.onnx")
+    assert str(err.value).startswith("robot.onnx: ")
+
+
+def test_a_model_whose_output_breaks_its_declared_shape_is_refused(tmp_path):
+    # Declared [batch, 1], but the graph reshapes [n, 1] to [1, n] from the input's run-time
+    # shape: no loader check can see it, the probe of two readings does.
+    nodes = [
+        helper.make_node("Shape", ["ranges"], ["s"]),
+        helper.make_node("Gather", ["s", "swap"], ["s_t"]),
+        helper.make_node("Reshape", ["ranges", "s_t"], ["corrected"]),
+    ]
+    graph = helper.make_graph(
+        nodes,
+        "t",
+        [helper.make_tensor_value_info("ranges", TensorProto.FLOAT, ["batch", 1])],
+        [helper.make_tensor_value_info("corrected", TensorProto.FLOAT, ["batch", 1])],
+        [numpy_helper.from_array(np.array([1, 0], np.int64), "swap")],
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    helper.set_model_props(model, _props())
+    bad = tmp_path / "transposed.onnx"
+    onnx.save(model, bad)
+    with pytest.raises(ModelFileError) as err:
+        OnnxRangeCorrector.from_onnx(bad)
+    msg = str(err.value)
+    assert msg.startswith(f"{bad}: ") and "\n" not in msg
+    assert "gave 'corrected' float32 of shape [1, 2], expected float32 [2, 1]" in msg
