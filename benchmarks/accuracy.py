@@ -428,9 +428,11 @@ def _ci(d: dict, digits: int = 3) -> str:
 def markdown(report: dict) -> str:
     """The report as markdown tables."""
     lines = []
+    paired = len(report["builds"]) == 2
     for label, build in report["builds"].items():
+        head = f"Build {label}: {build['describe']}" if paired else build["describe"].capitalize()
         lines += [
-            f"### Build {label}: {build['describe']}",
+            f"### {head}",
             "",
             _row(BUILD_COLUMNS),
             _row(["---"] * len(BUILD_COLUMNS)),

@@ -1,0 +1,156 @@
+"""Tensor operations dispatched per processed scan by the torch RBPF, split by stage; JSON.
+
+    python benchmarks/tensor_ops.py                         # CSAIL and a simulated LDS-01 run
+    python benchmarks/tensor_ops.py --inputs csail --trials 1 --particles 30 --readings 300
+
+On an accelerator an eager tensor program pays at least one kernel launch and Python dispatch
+per operation however small its tensors, so operations per processed scan set a floor on the
+time per scan that no batch size lowers. This counts every aten operation the filter dispatches
+(a ``TorchDispatchMode`` around ``RBPF.run`` with ``backend=torch`` on the CPU, so the count is
+the device program's and any machine can track it), attributed to the filter's stages (motion,
+prepare, scan match, likelihood, resample, map update; "other" is outside every stage), at each
+K (trials) x N (particles) asked for. The budget the tensor path is held to is operations per
+processed scan that do not grow with K or N.
+
+Inputs: ``csail`` (``../shared/datasets/mit-csail.clf.gz``, ``slam=gmapping_carmen``; skipped
+with the missing file's name) and ``lds01`` (turtlebot3_world driven by ``slam-ann-simulate``
+with the LDS-01 model, ``slam=lds01``), each cut to its first ``--readings`` readings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from collections import Counter
+from contextlib import contextmanager
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+CSAIL = HERE.parent.parent / "shared" / "datasets" / "mit-csail.clf.gz"
+
+
+def load_input(name: str, readings: int, work: Path):
+    """``(ScanLog cut to its first readings, preset)``, or ``(None, why)`` when skipped."""
+    from slam_ann.io.carmen import read_carmen
+    from slam_ann.io.open import open_log
+
+    if name == "csail":
+        if not CSAIL.exists():
+            return None, f"missing {CSAIL}"
+        log, preset = read_carmen(CSAIL, max_range=80.0, time_offset=0.0), "gmapping_carmen"
+    elif name == "lds01":
+        out = work / "sim"
+        exe = Path(sys.executable).with_name("slam-ann-simulate")
+        subprocess.run(
+            [str(exe), "world=turtlebot3_world", "sensor=lds01", "seed=0", f"out={out}"],
+            check=True,
+            stdout=subprocess.DEVNULL,
+        )
+        log, preset = open_log(out / "bag"), "lds01"
+    else:
+        raise SystemExit(f"error: --inputs: unknown input {name!r} (csail, lds01)")
+    return log.select(slice(0, readings)), preset
+
+
+class OpCounter:
+    """A ``TorchDispatchMode`` that counts aten operations per stage and per operator."""
+
+    def __init__(self):
+        # TorchDispatchMode is documented under this module name; torch has no public alias
+        # (torch.overrides' TorchFunctionMode sees torch functions, not the aten operations).
+        from torch.utils._python_dispatch import TorchDispatchMode
+
+        counter = self
+
+        class _Mode(TorchDispatchMode):
+            def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+                counter.by_stage[counter.stage] += 1
+                counter.by_op[func.overloadpacket.__name__] += 1
+                return func(*args, **(kwargs or {}))
+
+        self.mode = _Mode()
+        self.stage = "other"
+        self.by_stage: Counter[str] = Counter()
+        self.by_op: Counter[str] = Counter()
+
+
+def count(log, preset: str, trials: int, particles: int) -> dict:
+    """Run the torch RBPF over ``log`` under an ``OpCounter``; per-scan counts by stage."""
+    from slam_ann.rbpf.filter import RBPF
+    from slam_ann.rbpf.presets import slam_config
+
+    cfg = slam_config(preset, particles=particles)
+    rbpf = RBPF(cfg, log.laser, log.angles, trials=trials, seed=0, backend="torch")
+    counter = OpCounter()
+    # The filter's own stage timer marks the stage boundaries; wrapping it attributes each
+    # operation to the stage it serves without a hook in the filter's hot path.
+    timed = rbpf._timed
+
+    @contextmanager
+    def staged(stage: str):
+        before, counter.stage = counter.stage, stage
+        try:
+            with timed(stage):
+                yield
+        finally:
+            counter.stage = before
+
+    rbpf._timed = staged
+    t0 = time.perf_counter()
+    with counter.mode:
+        result = rbpf.run(log)
+    wall = time.perf_counter() - t0
+    processed = max(result.processed, 1)
+    return {
+        "trials": trials,
+        "particles": particles,
+        "readings": log.num_scans,
+        "processed": result.processed,
+        "ops_total": sum(counter.by_stage.values()),
+        "ops_per_processed_scan": round(sum(counter.by_stage.values()) / processed, 1),
+        "per_scan_by_stage": {
+            k: round(v / processed, 1) for k, v in sorted(counter.by_stage.items())
+        },
+        "top_ops": dict(counter.by_op.most_common(12)),
+        "wall_s": round(wall, 1),
+    }
+
+
+def main() -> None:
+    """Count operations for every input x K x N asked for; print JSON."""
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--inputs", nargs="+", default=["csail", "lds01"])
+    ap.add_argument("--trials", nargs="+", type=int, default=[1, 10])
+    ap.add_argument("--particles", nargs="+", type=int, default=[30, 100])
+    ap.add_argument("--readings", type=int, default=300, help="first readings of each input")
+    args = ap.parse_args()
+    import torch
+
+    torch.set_num_threads(1)  # the count does not depend on threads; the wall figure does
+    report = {"inputs": {}, "skipped": {}}
+    with tempfile.TemporaryDirectory(prefix="slam-ann-ops-") as tmp:
+        for name in args.inputs:
+            log, preset = load_input(name, args.readings, Path(tmp))
+            if log is None:
+                report["skipped"][name] = preset
+                continue
+            rows = []
+            for k in args.trials:
+                for n in args.particles:
+                    row = count(log, preset, k, n)
+                    print(
+                        f"tensor_ops: {name} K={k} N={n}: {row['ops_per_processed_scan']} ops "
+                        f"per processed scan ({row['wall_s']} s)",
+                        file=sys.stderr,
+                    )
+                    rows.append(row)
+            report["inputs"][name] = {"preset": preset, "runs": rows}
+    print(json.dumps(report, indent=1))
+
+
+if __name__ == "__main__":
+    main()
