@@ -11,14 +11,17 @@ the best-validation weights back.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import signal
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import lightning as L
 import torch
 
-from slam_ann.cli.common import progress
+from slam_ann.cli.common import Terminated, progress
 from slam_ann.errors import ConfigError
 from slam_ann.sensor.corrector import RangeCorrector
 from slam_ann_training.config import OptimConfig
@@ -290,3 +293,36 @@ class EpochProgress(L.Callback):
         if self.bar is not None:
             self.bar.close()
             self.bar = None
+
+
+class InterruptKeeper(L.Callback):
+    """Give an interrupt during ``Trainer.fit`` back to the caller.
+
+    Lightning catches ``KeyboardInterrupt`` in ``fit`` (Ctrl-C, and SIGTERM, which the apps raise
+    as ``Terminated``), shuts down and calls ``sys.exit(1)``; without a handler of ours, its own
+    SIGTERM handler ends ``fit`` with ``SIGTERMException``, a ``SystemExit`` with no status (0).
+    Either would end the app without its interrupt line and with the wrong exit status.
+    ``with keeper.kept(): trainer.fit(...)`` raises the interrupt itself instead
+    (``lightning.pytorch.trainer.call._call_and_handle_interrupt``)."""
+
+    def __init__(self) -> None:
+        self.caught: BaseException | None = None
+
+    def on_exception(self, trainer, pl_module, exception: BaseException) -> None:
+        self.caught = exception
+
+    @contextlib.contextmanager
+    def kept(self) -> Iterator[None]:
+        """Run the block (``trainer.fit``); a ``SystemExit`` after an interrupt re-raises it."""
+        try:
+            from lightning.pytorch.utilities.exceptions import SIGTERMException
+        except ImportError:  # a Lightning without it does not end fit on SIGTERM
+            SIGTERMException = ()  # noqa: N806 - isinstance(x, ()) is False
+        try:
+            yield
+        except SystemExit:
+            if isinstance(self.caught, KeyboardInterrupt):
+                raise self.caught from None
+            if isinstance(self.caught, SIGTERMException):
+                raise Terminated(signal.SIGTERM) from None
+            raise

@@ -20,6 +20,11 @@ fingerprint (its configuration and its inputs' fingerprints) and its outputs sti
 
 ``<out>/pipeline.json`` records every stage's wall time and whether it was skipped; the report's
 summary table is printed at the end. ``force=true`` recomputes every stage.
+
+A run stopped by SIGINT or SIGTERM prints one line naming the stage (exit status 130 / 143); one
+killed outright (SIGKILL, a power cut) leaves at most temporaries, which the next run removes.
+Either way, rerunning the same command resumes from the finished stages and ends with the same
+report, bit for bit (``tests/integration/test_killed_runs.py``).
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ from slam_ann.eval.comparison import (
     EvaluateAppConfig,
 )
 from slam_ann.eval.config import EvalConfig
+from slam_ann.io.atomic import remove_leftovers
 from slam_ann.jsonio import plain, write_json
 from slam_ann.rbpf.config import GMappingConfig
 from slam_ann.sensor.spec import SensorConfig
@@ -53,7 +59,7 @@ from slam_ann.sim.config import CalibrationConfig, DriveConfig, WorldConfig
 from slam_ann.typed_config import require_choice
 from slam_ann_export.config import ExportOptions
 from slam_ann_training.config import TrainConfig, register_schemas
-from slam_ann_training.stages import StageRecord, StageRunner, file_digest
+from slam_ann_training.stages import RESUME, StageRecord, StageRunner, file_digest
 
 log = logging.getLogger("slam_ann_training.pipeline")
 
@@ -390,6 +396,9 @@ def run_pipeline(cfg: PipelineConfig, out_dir: str | Path | None = None) -> Pipe
     t0 = time.perf_counter()
     out = Path(out_dir if out_dir is not None else cfg.out)
     out.mkdir(parents=True, exist_ok=True)
+    leftovers = remove_leftovers(out)  # a killed run's temporaries: never outputs, maybe large
+    if leftovers:
+        log.info("removed %d temporary file(s) a killed run left in %s", len(leftovers), out)
     parts = stage_parts(cfg)
     runner = StageRunner(
         out, cfg.force, cfg.progress, total=len(STAGES), required_outputs=STAGE_OUTPUTS
@@ -427,7 +436,7 @@ def run_pipeline(cfg: PipelineConfig, out_dir: str | Path | None = None) -> Pipe
     return PipelineResult(out, dict(runner.records), total, table, ev.outputs.get("objective"))
 
 
-@cli_entry
+@cli_entry(rerun=RESUME)
 @hydra.main(version_base=None, config_path="pkg://slam_ann_configs", config_name="pipeline")
 @run_app
 def main(cfg: DictConfig) -> float:

@@ -127,6 +127,9 @@ def run_training(
         if done is not None:
             log.info("%s: skipped: finished (same config and data)", run_dir)
             return {**done, "skipped": True}
+    # This run will replace model.ckpt: an old metrics.json must not outlive it, or a run killed
+    # between the two writes would leave the old config's claim beside the new weights.
+    (run_dir / METRICS).unlink(missing_ok=True)
     n_threads = threads if threads is not None else cfg.trainer.threads
     if n_threads is not None:
         torch.set_num_threads(n_threads)
@@ -140,7 +143,7 @@ def run_training(
     from slam_ann_training.datamodule import CalibrationDataModule
     from slam_ann_training.figures import close_figures, make_figures, save_figures
     from slam_ann_training.metrics import evaluate
-    from slam_ann_training.module import EpochProgress, RangeCorrectorModule
+    from slam_ann_training.module import EpochProgress, InterruptKeeper, RangeCorrectorModule
 
     quiet_lightning()  # again: importing Lightning sets its loggers back to INFO
     lm = cfg.optim.name == "lm"
@@ -168,6 +171,7 @@ def run_training(
         if cfg.trainer.tensorboard
         else False
     )
+    interrupts = InterruptKeeper()
     trainer = L.Trainer(
         accelerator=_accelerator(cfg.device),
         devices=1,
@@ -176,7 +180,8 @@ def run_training(
         callbacks=[
             EpochProgress(
                 cfg.optim.epochs, f"H={cfg.model.hidden} {cfg.optim.name}", cfg.trainer.progress
-            )
+            ),
+            interrupts,
         ],
         enable_checkpointing=False,
         enable_progress_bar=False,
@@ -186,7 +191,8 @@ def run_training(
         log_every_n_steps=1,
         default_root_dir=str(run_dir),
     )
-    trainer.fit(module, datamodule=dm)
+    with interrupts.kept():
+        trainer.fit(module, datamodule=dm)
     module.restore_best()
     model = module.model
 

@@ -4,6 +4,12 @@
 ``<out>/stages/<name>.json`` holds the same fingerprint (a hash of ``parts`` and of every earlier
 stage's fingerprint) and the paths it lists still exist. A marker that cannot be trusted means
 "not done": the stage runs again and rewrites it. ``slam-ann-pipeline`` runs its stages through it.
+
+What makes a kill (even SIGKILL) safe: a stage's marker is removed before the stage runs and
+written after it returns, atomically (``slam_ann.jsonio.write_json``), and every path a marker
+lists is itself written atomically (``slam_ann.io.atomic``), so a listed path that exists is
+whole. A stage that was running when the run was killed has no marker and runs again; an
+interrupt's line names it (``slam_ann.cli.common.activity``).
 """
 
 from __future__ import annotations
@@ -17,13 +23,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from slam_ann.cli.common import progress
+from slam_ann.cli.common import activity, progress
 from slam_ann.jsonio import plain, write_json
 
 log = logging.getLogger("slam_ann_training.stages")
 
 #: Bumped when a marker's meaning changes, so old markers read as "not done".
 MARKER_VERSION = 1
+#: What rerunning an interrupted run of stages does (the interrupt line says it).
+RESUME = "rerun the same command to resume (finished stages are kept)"
 
 
 def digest(obj: Any) -> str:
@@ -145,6 +153,13 @@ class StageRunner:
         }
         fp = digest(parts)
         self.bar.set_description(f"pipeline: {name}")
+        with activity(f"stage {name}", rerun=RESUME):
+            rec = self._run(name, fp, fn)
+        self.records[name] = rec
+        self.bar.update(1)
+        return rec
+
+    def _run(self, name: str, fp: str, fn: Callable[[], dict]) -> StageRecord:
         t0 = time.perf_counter()
         done = self._done(name, fp)
         if done is not None:
@@ -176,10 +191,9 @@ class StageRunner:
                 "outputs": outputs,
                 "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
             }
+            # Last, and atomically: a marker exists only for a stage whose outputs are complete.
             write_json(self.marker(name), marker)
             log.info("stage %s: done in %.1f s", name, wall)
-        self.records[name] = rec
-        self.bar.update(1)
         return rec
 
     def close(self) -> None:

@@ -6,18 +6,30 @@ fails before the task runs (an override Hydra cannot parse or compose, a run fol
 create) is reported the same way: one line ``error: <file or field>: <what> (<value>)`` on
 stderr and exit status 1, whatever the exception. ``verbose=true`` on the command line (taken
 off before Hydra sees it) or ``HYDRA_FULL_ERROR=1`` shows the traceback as well.
+
+Interruptions go through the same boundary. ``cli_entry`` turns SIGTERM into ``Terminated`` (a
+``KeyboardInterrupt``), so a ``kill`` unwinds like Ctrl-C: ``finally`` blocks run and every
+``slam_ann.io.atomic`` write in progress removes its temporary. The app then prints one line,
+``error: <app> interrupted by SIGINT|SIGTERM[ during <activity>]; rerun the same command to ...``
+(``activity`` names what was running, e.g. a pipeline stage), and exits with 128 + the signal's
+number: 130 for SIGINT, 143 for SIGTERM (the shells' convention). SIGKILL cannot be caught; what
+protects a run from it is that every output is renamed into place whole (``atomic_path``) and a
+resumed run trusts only those (``slam_ann_training.stages``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import logging
 import os
 import re
+import signal
 import sys
+import threading
 import traceback
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -75,11 +87,15 @@ _OWN_PACKAGES = ("slam_ann", "training", "export")
 
 
 class _Boundary:
-    """The running app's error state: ``verbose`` (None: read the environment) and ``started``
-    (the task body runs; an ``OSError`` before it comes from Hydra creating the run folder)."""
+    """The running app's error state: ``verbose`` (None: read the environment), ``started``
+    (the task body runs; an ``OSError`` before it comes from Hydra creating the run folder),
+    ``activity`` (what runs now, for the interrupt line: ``stage sweep``) and ``rerun`` (what
+    running the same command again does, for the same line)."""
 
     verbose: bool | None = None
     started: bool = False
+    activity: str | None = None
+    rerun: str | None = None
 
 
 _state = _Boundary()
@@ -206,7 +222,7 @@ def error_line(err: BaseException, *, before_task: bool = False) -> str:
     if isinstance(err, SlamAnnError):
         return f"error: {one_line(err)}"
     if isinstance(err, KeyboardInterrupt):
-        return "error: interrupted"
+        return interrupt_line(err)
     hydra = _describe_hydra(err)
     if hydra is not None:
         return f"error: {one_line(hydra)}"
@@ -228,12 +244,102 @@ def error_line(err: BaseException, *, before_task: bool = False) -> str:
 
 
 def _exit_code(err: BaseException) -> int:
-    return 130 if isinstance(err, KeyboardInterrupt) else 1
+    if isinstance(err, Terminated):
+        return 128 + err.signum
+    return 128 + signal.SIGINT if isinstance(err, KeyboardInterrupt) else 1
+
+
+# ---------------------------------------------------------------------------------------------
+# Interruptions (SIGINT, SIGTERM)
+
+#: What a rerun of an app does when the app says nothing else (``activity(rerun=...)``).
+RERUN_AGAIN = "rerun the same command to run it again (nothing half-written is kept)"
+
+
+class Terminated(KeyboardInterrupt):
+    """A termination signal (SIGTERM) delivered to an app, raised where its main thread runs.
+
+    A ``KeyboardInterrupt``, so that everything that cleans up after Ctrl-C (``finally`` blocks,
+    ``atomic_path``, Lightning's shutdown) does so after ``kill`` too, and ``except Exception``
+    never swallows it. ``signum``: the signal's number (the exit status is 128 + it)."""
+
+    def __init__(self, signum: int = signal.SIGTERM):
+        super().__init__(signum)
+        self.signum = int(signum)
+
+
+def _signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt(signal.SIGINT)
+    raise Terminated(signum)
+
+
+@contextlib.contextmanager
+def interrupt_handlers() -> Iterator[None]:
+    """While the block runs, SIGINT raises ``KeyboardInterrupt`` and SIGTERM ``Terminated``;
+    the previous handlers come back after it. Does nothing outside the main thread (Python lets
+    only the main thread install handlers)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    for s in saved:
+        signal.signal(s, _raise_interrupt)
+    try:
+        yield
+    finally:
+        for s, handler in saved.items():
+            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+
+
+@contextlib.contextmanager
+def activity(what: str | None, rerun: str | None = None) -> Iterator[None]:
+    """Name what the app is doing while the block runs (``stage evaluate``; None: nothing
+    named), and, with ``rerun``, what running the same command again does then; an interrupt's
+    line says both.
+
+    The names are put back when the block ends normally; after an exception they stay, so that
+    the boundary, which prints the line after the block has unwound, still knows them."""
+    saved = (_state.activity, _state.rerun)
+    _state.activity = what
+    if rerun is not None:
+        _state.rerun = rerun
+    yield
+    _state.activity, _state.rerun = saved
+
+
+def _app_name() -> str | None:
+    name = Path(sys.argv[0]).name if sys.argv and sys.argv[0] else ""
+    return name if name.startswith("slam-ann-") else None
+
+
+def interrupt_line(err: KeyboardInterrupt) -> str:
+    """The one line for an interrupt: which app, by which signal, during what, and what a rerun
+    of the same command does (``error: slam-ann-pipeline interrupted by SIGTERM during stage
+    sweep; rerun the same command to resume (finished stages are kept)``)."""
+    signum = err.signum if isinstance(err, Terminated) else None
+    if signum is None and err.args and isinstance(err.args[0], signal.Signals):
+        signum = err.args[0]  # raised by _raise_interrupt for SIGINT
+    app = _app_name()
+    line = f"error: {app} interrupted" if app else "error: interrupted"
+    if signum is not None:
+        line += f" by {_signal_name(signum)}"
+    if _state.activity:
+        line += f" during {_state.activity}"
+    return f"{line}; {_state.rerun or RERUN_AGAIN}"
 
 
 def run_app(task: Callable[[DictConfig], T]) -> Callable[[DictConfig], T]:
     """Wrap a Hydra task so that any exception prints one ``error:`` line (``error_line``) and
-    exits with status 1 (130 on Ctrl-C); under ``verbose`` it propagates with its traceback."""
+    exits with status 1 (130 on Ctrl-C, 143 on SIGTERM: ``interrupt_line``); under ``verbose``
+    it propagates with its traceback."""
 
     @functools.wraps(task)
     def wrapped(cfg: DictConfig) -> T:
@@ -251,14 +357,19 @@ def run_app(task: Callable[[DictConfig], T]) -> Callable[[DictConfig], T]:
     return wrapped
 
 
-def cli_entry(entry: Callable[[], Any]) -> Callable[[], None]:
+def cli_entry(entry: Callable[[], Any] | None = None, *, rerun: str | None = None) -> Any:
     """Wrap a console entry point (a ``@hydra.main`` function, or one that calls it) so that a
     failure *before* the task, inside Hydra (an override it cannot parse or compose, a run folder
     it cannot create), is one ``error:`` line too, never Hydra's multi-line report.
 
     ``verbose=true`` on the command line (removed before Hydra parses it) or
-    ``HYDRA_FULL_ERROR=1`` prints the traceback before the line.
+    ``HYDRA_FULL_ERROR=1`` prints the traceback before the line. SIGINT and SIGTERM raise
+    ``KeyboardInterrupt`` / ``Terminated`` while the app runs (``interrupt_handlers``); the
+    interrupt line ends with ``rerun`` (``@cli_entry(rerun=...)``; default ``RERUN_AGAIN``), what
+    running the same command again does.
     """
+    if entry is None:
+        return functools.partial(cli_entry, rerun=rerun)
 
     @functools.wraps(entry)
     def main() -> None:
@@ -273,8 +384,10 @@ def cli_entry(entry: Callable[[], Any]) -> Callable[[], None]:
         # Hydra reports an exception itself (multi-line, and for compose errors without the key)
         # unless HYDRA_FULL_ERROR=1, when it re-raises: set it, so every exception comes here.
         os.environ["HYDRA_FULL_ERROR"] = "1"
+        _state.activity, _state.rerun = None, rerun
         try:
-            entry()
+            with interrupt_handlers():
+                entry()
         except SystemExit:
             raise
         except BaseException as err:
@@ -288,16 +401,18 @@ def cli_entry(entry: Callable[[], Any]) -> Callable[[], None]:
             else:
                 os.environ["HYDRA_FULL_ERROR"] = saved
             _state.verbose, _state.started = None, False
+            _state.activity, _state.rerun = None, None
 
     return main
 
 
 def report_errors(body: Callable[[], int]) -> int:
     """Run an argparse app's ``body`` behind the same boundary as ``run_app``: any exception
-    prints one ``error:`` line and gives status 1 (130 on Ctrl-C); ``HYDRA_FULL_ERROR=1``
-    re-raises it with its traceback. Returns the body's status."""
+    prints one ``error:`` line and gives status 1 (130 on Ctrl-C, 143 on SIGTERM);
+    ``HYDRA_FULL_ERROR=1`` re-raises it with its traceback. Returns the body's status."""
     try:
-        return body()
+        with interrupt_handlers():
+            return body()
     except SystemExit:
         raise
     except BaseException as err:

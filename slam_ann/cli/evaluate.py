@@ -22,6 +22,11 @@ F1, or ATE) so a Hydra sweeper (``hydra/sweeper=optuna``) can tune against it. U
 job writes into ``<out>/<job number>_<input name>[,<overrides>]``; a job that fails writes
 ``failed.json`` and returns NaN, and the others go on. ``slam-ann-evaluate-summary <out>``
 gathers the jobs into one table (run automatically at the end of a multirun).
+
+A stopped run (SIGINT or SIGTERM: one line, exit status 130 / 143; or SIGKILL) leaves only
+whole files, each renamed into place when complete (SIGKILL may leave a temporary
+``.<name>.<random>.tmp`` beside one, which nothing reads); rerunning the same command computes it
+again from the start (it reuses nothing) and writes the same report.
 """
 
 from __future__ import annotations

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Iterator
@@ -140,6 +141,29 @@ def _nearest_existing(path: Path) -> Path:
     while not (probe.exists() or probe.is_symlink()) and probe != probe.parent:
         probe = probe.parent
     return probe
+
+
+#: The names ``atomic_path`` and ``replace_path`` give their temporaries: ``.<name>.<8 random
+#: characters of mkstemp/mkdtemp><suffix>.tmp`` and ``.<name>.<8 random>.old``.
+LEFTOVER = re.compile(r"^\..+\.[a-z0-9_]{8}(.*\.tmp|\.old)$")
+
+
+def remove_leftovers(root: str | os.PathLike) -> list[Path]:
+    """Remove the temporaries a killed process left under ``root`` (names as ``LEFTOVER``).
+
+    An interrupt removes its temporary itself (``atomic_path``'s ``finally``); SIGKILL or a
+    power cut cannot, and leaves it beside the final name, which it never is: nothing reads
+    it, but a partly written bag can be large. Call it only where no other process writes
+    (an app's own run folder, before its work starts). Returns what was removed."""
+    removed: list[Path] = []
+    for folder, dirs, files in os.walk(root):
+        for name in [*files, *dirs]:
+            if LEFTOVER.match(name):
+                path = Path(folder, name)
+                _remove(path)
+                removed.append(path)
+        dirs[:] = [d for d in dirs if not LEFTOVER.match(d)]
+    return removed
 
 
 def check_output_folder(path: str | os.PathLike, key: str = "out") -> Path:

@@ -7,14 +7,25 @@ import io
 import json
 import logging
 import os
+import signal
 import sys
+import time
 from pathlib import Path
 
 import pytest
 import torch
 
 from slam_ann.cli import common
-from slam_ann.cli.common import error_line, resolve_device, run_app, take_verbose
+from slam_ann.cli.common import (
+    Terminated,
+    activity,
+    cli_entry,
+    error_line,
+    interrupt_handlers,
+    resolve_device,
+    run_app,
+    take_verbose,
+)
 from slam_ann.errors import ConfigError, LogFormatError, SlamAnnError
 from slam_ann.io.atomic import OutputError, check_output_file, check_output_folder
 
@@ -33,7 +44,9 @@ def test_error_line_is_one_line_for_every_kind_of_exception():
     assert error_line(PermissionError(13, "Permission denied", "/x/y")) == (
         "error: /x/y: Permission denied (PermissionError)"
     )
-    assert error_line(KeyboardInterrupt()) == "error: interrupted"
+    assert error_line(KeyboardInterrupt()) == (
+        "error: interrupted; rerun the same command to run it again (nothing half-written is kept)"
+    )
 
 
 def test_run_app_turns_any_exception_into_one_line_and_status_1(capsys, monkeypatch):
@@ -59,6 +72,45 @@ def test_run_app_shows_the_traceback_under_hydra_full_error(monkeypatch):
 
     with pytest.raises(ValueError, match="boom"):
         task(None)
+
+
+@pytest.mark.parametrize(
+    "sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)], ids=["SIGINT", "SIGTERM"]
+)
+def test_a_signal_ends_the_app_in_one_line_naming_its_stage(sig, status, capsys, monkeypatch):
+    monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
+    monkeypatch.setattr(sys, "argv", ["slam-ann-pipeline"])
+    cleaned = []
+
+    @run_app
+    def task(cfg):
+        with activity("stage sweep"):
+            try:
+                os.kill(os.getpid(), sig)
+                time.sleep(10)  # not reached: the handler raises as soon as the kill returns
+            finally:
+                cleaned.append(sig)  # finally blocks (atomic writes' cleanup) run, as on Ctrl-C
+
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    with pytest.raises(SystemExit) as stop:
+        cli_entry(rerun="rerun the same command to resume")(lambda: task(None))()
+    assert stop.value.code == status and cleaned == [sig]
+    assert capsys.readouterr().err == (
+        f"error: slam-ann-pipeline interrupted by {sig.name} during stage sweep; rerun the same "
+        "command to resume\n"
+    )
+    assert {s: signal.getsignal(s) for s in before} == before  # the handlers are put back
+
+
+def test_sigterm_is_a_keyboard_interrupt_that_except_exception_lets_through():
+    with pytest.raises(Terminated) as caught, interrupt_handlers():
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(10)
+        except Exception:  # noqa: BLE001 - what the apps' own handlers catch
+            pytest.fail("SIGTERM was caught as an Exception")
+    assert isinstance(caught.value, KeyboardInterrupt) and caught.value.signum == signal.SIGTERM
+    assert error_line(caught.value).startswith("error: interrupted by SIGTERM; rerun")
 
 
 def test_take_verbose_removes_the_switch_before_hydra_parses():

@@ -119,6 +119,49 @@ def test_sweep_summary_never_leaves_a_stale_best_checkpoint(tmp_path):
     )
 
 
+def _killed_writes(folder, monkeypatch):
+    # What SIGKILL leaves: no finally runs, so each write's temporary stays beside its name.
+    monkeypatch.setattr(atomic, "_remove", lambda path: None)
+    with pytest.raises(KeyboardInterrupt), atomic_path(folder / "report.json") as tmp:
+        tmp.write_text('{"half": ')
+        raise KeyboardInterrupt
+    bag = folder / "run" / "bag"
+    bag.mkdir(parents=True)
+    with pytest.raises(KeyboardInterrupt), atomic_path(bag) as tmp:
+        tmp.mkdir()
+        (tmp / "run.db3").write_bytes(b"half a bag")
+        raise KeyboardInterrupt
+    real, calls = os.replace, []
+
+    def replace(src, dst):  # killed between the renames: the old bag stays aside
+        calls.append(dst)
+        if len(calls) > 1:
+            raise OSError(errno.EIO, "killed", str(dst))
+        return real(src, dst)
+
+    monkeypatch.setattr(os, "replace", replace)
+    with pytest.raises(OutputError), atomic_path(bag) as tmp:
+        tmp.mkdir()
+    monkeypatch.undo()
+
+
+def test_remove_leftovers_takes_only_the_temporaries_a_killed_run_left(tmp_path, monkeypatch):
+    (tmp_path / ".hydra").mkdir()
+    (tmp_path / ".hydra" / "config.yaml").write_text("a: 1\n")
+    for name in ("report.md", ".notes.tmp", "model.onnx"):
+        (tmp_path / name).write_text("mine")
+    _killed_writes(tmp_path, monkeypatch)
+    left = sorted(p.name for p in tmp_path.rglob(".*") if atomic.LEFTOVER.match(p.name))
+    assert left[0].startswith(".bag.") and left[-1].startswith(".report.json.")
+    assert {p.suffix for p in tmp_path.rglob(".bag.*")} == {".tmp", ".old"}
+    removed = atomic.remove_leftovers(tmp_path)
+    assert sorted(p.name for p in removed) == left
+    # The user's files stay; the bag is gone too (moved aside when killed): no marker lists it.
+    kept = ".hydra .hydra/config.yaml .notes.tmp model.onnx report.md run".split()
+    assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*")) == kept
+    assert atomic.remove_leftovers(tmp_path) == []
+
+
 def test_atomic_module_keeps_no_probe_files(tmp_path):
     atomic.check_output_folder(tmp_path)
     assert list(tmp_path.iterdir()) == []
