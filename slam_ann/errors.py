@@ -35,5 +35,9 @@ class ModelFileError(SlamAnnError, ValueError):
     """A model file (checkpoint or ONNX) is of the wrong shape or lacks its metadata."""
 
 
+class AllocationError(SlamAnnError, MemoryError):
+    """Memory for a computation could not be had (the message gives the size requested)."""
+
+
 class MissingDependencyError(SlamAnnError, ImportError):
     """An optional dependency is not installed; the message gives the exact pip command."""

@@ -330,7 +330,7 @@ class NativeKernels:
         ids = map_ids.to(torch.int64).contiguous()
         pts = points.contiguous()
         out = torch.empty(poses.shape[0], dtype=torch.float32)
-        self.lib.score_poses(
+        failed = self.lib.score_poses(
             *self._geo(maps),
             _ptr(ids),
             _ptr(rot),
@@ -346,6 +346,7 @@ class NativeKernels:
             _ptr(out),
             self._threads(),
         )
+        native.check(failed, "score_poses")
         return out
 
     def scan_match(self, maps: TileMaps, poses, points, sigma=None):
@@ -359,7 +360,7 @@ class NativeKernels:
         score = torch.empty(P, dtype=torch.float32)
         rounds = torch.zeros(max(P, 1), dtype=torch.int32)
         origin = _origin(maps.grid, "cpu")  # held: ctypes gets only its address
-        self.lib.climb(
+        failed = self.lib.climb(
             *self._geo(maps),
             P,
             _ptr(out),
@@ -379,6 +380,7 @@ class NativeKernels:
             _ptr(rounds),
             self._threads(),
         )
+        native.check(failed, "climb")
         return out, score, rounds.max().to(torch.int64)
 
     def integrate(
@@ -390,7 +392,7 @@ class NativeKernels:
         free, hit = free_points.contiguous(), hit_points.contiguous()
         beams = _beams_for(self.cfg, free_beams, free_points)
         beams = None if beams is None else beams.to(torch.int32).contiguous()
-        self.lib.integrate(
+        failed = self.lib.integrate(
             *self._geo(maps),
             _ptr(maps.refcount),
             _ptr(maps.free),
@@ -410,6 +412,7 @@ class NativeKernels:
             int(self.mode == native.TARGET_CENTRES),
             self._threads(),
         )
+        native.check(failed, "integrate")
         maps.check()
 
 

@@ -250,6 +250,19 @@ def release_scratch() -> None:
         lib.release_scratch(max(1, torch.get_num_threads()))
 
 
+def check(failed: int, kernel: str) -> None:
+    """Raise ``AllocationError`` when a kernel reports ``failed`` bytes it could not allocate
+    (its return value; 0 when every allocation succeeded)."""
+    if failed:
+        from slam_ann.errors import AllocationError
+
+        raise AllocationError(
+            f"native kernels ({kernel}): could not allocate {failed} bytes "
+            f"({failed / 2**20:.1f} MiB); fewer trials per batch (batch_size) or particles, or a "
+            "smaller map, need less"
+        )
+
+
 def _declare(lib: ctypes.CDLL) -> None:
     p, i64, i32, f32, f64 = (
         ctypes.c_void_p,
@@ -262,7 +275,7 @@ def _declare(lib: ctypes.CDLL) -> None:
     # tiles, accumulators (or NULL), table, tiles_per_map, width, height, tiles_x
     geo = [p, p, p, i64, i64, i64, i64]
     lib.score_poses.argtypes = [*geo, p, p, p, i64, p, i64, f32, i32, f32, i32, i32, p, i32]
-    lib.score_poses.restype = None
+    lib.score_poses.restype = i64  # bytes of a failed allocation, 0 when none
     lib.climb.argtypes = [
         *geo,
         i64,
@@ -285,13 +298,13 @@ def _declare(lib: ctypes.CDLL) -> None:
         p,
         i32,
     ]
-    lib.climb.restype = None
+    lib.climb.restype = i64  # bytes of a failed allocation, 0 when none
     # ... refcount, free stack, header, P, rot, shift, free pts, F, free beams (or NULL), hit
     # pts, E, offsets, O, fullness, border, by_centres, threads
     lib.integrate.argtypes = [
         *geo, p, p, p, i64, p, p, p, i64, p, p, i64, p, i32, f32, i32, i32, i32
     ]  # fmt: skip
-    lib.integrate.restype = None
+    lib.integrate.restype = i64  # bytes of a failed allocation, 0 when none
     lib.layout.argtypes = [p]
     lib.layout.restype = None
     lib.release_scratch.argtypes = [i32]

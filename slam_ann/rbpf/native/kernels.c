@@ -391,6 +391,14 @@ static void rotate_points(const float rot[4], const float *pts, int64_t B, float
     }
 }
 
+/* Allocation failures. Every entry point returns the size in bytes of an allocation that failed
+ * during the call (0: none), so Python raises one error naming it; without the check a NULL
+ * scratch would be written through and the process would end on a signal. */
+static inline void note_failure(int64_t *failed, size_t bytes) {
+#pragma omp atomic write
+    *failed = (int64_t)bytes;
+}
+
 static _Thread_local float *tl_ruv = NULL;
 static _Thread_local int64_t tl_ruv_cap = 0;
 
@@ -450,21 +458,24 @@ static int64_t seen_points(const MapView *map, const Geometry *g, const float ro
 }
 
 /* rot (R, 4) = [r00, r01, r10, r11] and shift (R, 2), as slam_ann.grid.frame.grid_transform. */
-void score_poses(const int32_t *tiles, const int32_t *acc, const int32_t *table,
+int64_t score_poses(const int32_t *tiles, const int32_t *acc, const int32_t *table,
                  int64_t tiles_per_map, int64_t width, int64_t height, int64_t tiles_x,
                  const int64_t *map_ids, const float *rot, const float *shift, int64_t R,
                  const float *pts, int64_t B, float scale, int is_score, float none, int mode,
                  int skip_unseen, float *out, int nthreads) {
     Geometry g = {width, height, tiles_x, tiles_per_map};
     Scoring sc = make_scoring(scale, is_score, none, mode);
+    int64_t failed = 0;
 #pragma omp parallel for schedule(dynamic, 4) num_threads(nthreads)
     for (int64_t r = 0; r < R; r++) {
         MapView m = {tiles, acc, table + map_ids[r] * tiles_per_map};
         const float *use = pts;
         int64_t n = B;
         if (skip_unseen) n = seen_points(&m, &g, rot + 4 * r, shift + 2 * r, pts, B, &use);
+        if (n < 0) note_failure(&failed, sizeof(float) * (size_t)(2 * B));
         out[r] = n < 0 ? NAN : score_one(&m, &g, rot + 4 * r, shift + 2 * r, use, n, &sc);
     }
+    return failed;
 }
 
 static void pose_frame(const double pose[3], const double origin[2], double res, float rot[4],
@@ -494,7 +505,7 @@ static inline float prior_penalty(const double c[3], const double s[3], double p
 static const double MOVES[6][3] = {{1, 0, 0}, {-1, 0, 0}, {0, -1, 0},
                                    {0, 1, 0}, {0, 0, 1},  {0, 0, -1}};
 
-void climb(const int32_t *tiles, const int32_t *acc, const int32_t *table,
+int64_t climb(const int32_t *tiles, const int32_t *acc, const int32_t *table,
            int64_t tiles_per_map, int64_t width, int64_t height, int64_t tiles_x, int64_t P,
            double *poses, const double *origin, double res, const float *pts, int64_t B,
            float scale, int mode, double lstep, double astep, int iterations, int max_rounds,
@@ -502,6 +513,7 @@ void climb(const int32_t *tiles, const int32_t *acc, const int32_t *table,
            int32_t *out_rounds, int nthreads) {
     Geometry g = {width, height, tiles_x, tiles_per_map};
     Scoring sc = make_scoring(scale, 1, 0.0f, mode);
+    int64_t failed = 0;
 #pragma omp parallel for schedule(dynamic, 1) num_threads(nthreads)
     for (int64_t p = 0; p < P; p++) {
         MapView mv = {tiles, acc, table + p * tiles_per_map};
@@ -515,6 +527,7 @@ void climb(const int32_t *tiles, const int32_t *acc, const int32_t *table,
         if (skip_unseen) nb = seen_points(map, &g, rot, shift, pts, B, &bp);
         float *ruv = nb < 0 ? NULL : ruv_scratch(nb > 0 ? nb : 1);
         if (!ruv) { /* no scratch: the particle keeps its pose, with a NaN score */
+            note_failure(&failed, sizeof(float) * (size_t)(nb < 0 ? 2 * B : 4 * (nb > 0 ? nb : 1)));
             out_score[p] = NAN;
             out_rounds[p] = 0;
             continue;
@@ -580,6 +593,7 @@ void climb(const int32_t *tiles, const int32_t *acc, const int32_t *table,
         out_score[p] = cur_score + prior_penalty(cur, start, prior, prior_sxy, prior_sth);
         out_rounds[p] = rounds;
     }
+    return failed;
 }
 
 /* Target of a non-occupied cell (ix, iy): the mean hit point of the occupied cell in its window
@@ -1005,7 +1019,7 @@ static void count_beam(Pool *pool, int32_t *tab, TileCache *tc, const Geometry *
  * robot-frame points; free_beams (F,) the beam of each free sample, or NULL for count: scan;
  * offs (O, 2) the window; by_centres: the match field ranks targets by cell-centre distance.
  * Cells are logical indices within a map. */
-void integrate(int32_t *tiles, int32_t *acc, int32_t *table, int64_t tiles_per_map,
+int64_t integrate(int32_t *tiles, int32_t *acc, int32_t *table, int64_t tiles_per_map,
                int64_t width, int64_t height, int64_t tiles_x, int32_t *refcount,
                int32_t *free_stack,
                int64_t *header, int64_t P, const float *rot, const float *shift,
@@ -1020,6 +1034,7 @@ void integrate(int32_t *tiles, int32_t *acc, int32_t *table, int64_t tiles_per_m
         int a = offs[o] < 0 ? -offs[o] : offs[o];
         if (a > k) k = a;
     }
+    int64_t failed = 0;
 #pragma omp parallel num_threads(nthreads)
     {
         uint8_t *mark = scratch(map_words);
@@ -1033,8 +1048,22 @@ void integrate(int32_t *tiles, int32_t *acc, int32_t *table, int64_t tiles_per_m
         w.dirty = (int64_t *)malloc(sizeof(int64_t) * (size_t)(F + E + 1));
         w.spare = (int32_t *)malloc(sizeof(int32_t) * TILE_WORDS);
         w.spare_acc = acc ? (int32_t *)malloc(sizeof(int32_t) * ACC_ROW) : NULL;
+        /* A thread without its buffers takes its share of particles and leaves them alone: the
+         * call reports the failure and the run stops, so no map is read half-updated. */
+        int ok = 1;
+        if (!mark) { note_failure(&failed, (size_t)map_words); ok = 0; }
+        if (free_beams && !slot) { note_failure(&failed, sizeof(int32_t) * (size_t)map_words); ok = 0; }
+        if (!w.touched || !w.dirty || (free_beams && !w.acc)) {
+            note_failure(&failed, sizeof(int64_t) * (size_t)(F + E + 1));
+            ok = 0;
+        }
+        if (!w.hits || !w.hcell || !w.hsum || !w.spare || (acc && !w.spare_acc)) {
+            note_failure(&failed, sizeof(Hit) * (size_t)(E + 1));
+            ok = 0;
+        }
 #pragma omp for schedule(dynamic, 1)
         for (int64_t p = 0; p < P; p++) {
+            if (!ok) continue;
             int32_t *tab = table + p * tiles_per_map;
             MapView view = {tiles, acc, tab};
             TileCache tc = {-1, NULL, NULL, w.spare, w.spare_acc};
@@ -1064,12 +1093,19 @@ void integrate(int32_t *tiles, int32_t *acc, int32_t *table, int64_t tiles_per_m
                     *cell_ptr(&pool, tab, &tc, cc) = nw;
                     mark[cc] |= M_RECOMPUTED;
                     if ((size_t)nrec >= w.rec_cap) {
-                        w.rec_cap = w.rec_cap ? 2 * w.rec_cap : 4096;
-                        w.recomputed =
-                            (int64_t *)realloc(w.recomputed, sizeof(int64_t) * w.rec_cap);
+                        size_t cap = w.rec_cap ? 2 * w.rec_cap : 4096;
+                        int64_t *grown = (int64_t *)realloc(w.recomputed, sizeof(int64_t) * cap);
+                        if (!grown) {
+                            note_failure(&failed, sizeof(int64_t) * cap);
+                            ok = 0;
+                            break;
+                        }
+                        w.recomputed = grown;
+                        w.rec_cap = cap;
                     }
                     w.recomputed[nrec++] = cc;
                 }
+                if (!ok) break;
             }
             for (int64_t i = 0; i < n; i++) mark[w.touched[i]] = 0;
             for (int64_t i = 0; i < nrec; i++) mark[w.recomputed[i]] = 0;
@@ -1084,4 +1120,5 @@ void integrate(int32_t *tiles, int32_t *acc, int32_t *table, int64_t tiles_per_m
         free(w.spare_acc);
         free(w.recomputed);
     }
+    return failed;
 }
