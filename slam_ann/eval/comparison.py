@@ -257,6 +257,10 @@ def run_evaluate(
         logs[name] = base if model is None else correct_log(base, model)
     if len(logs) > 1:
         timings["correct"] = time.perf_counter() - t0
+    # An earlier run's report goes before anything of this run is written: a run killed
+    # midway must not leave that report beside maps it does not describe.
+    for name in ("report.json", "report.md"):
+        (out / name).unlink(missing_ok=True)
     t0 = time.perf_counter()
     truth = write_truth(truth, out / GT_MAP, cfg.eval)
     gt_info["cells"] = truth_cells(truth)  # as scored: the truth read back under the thresholds

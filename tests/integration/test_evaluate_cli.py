@@ -294,3 +294,24 @@ def test_named_correctors_make_one_report(bag, corrector, tmp_path):
     assert bad.returncode != 0 and "correctors" in bad.stderr.strip().splitlines()[-1]
     # nothing beyond Hydra's own files (written before the task runs)
     assert sorted(p.name for p in (tmp_path / "three2").iterdir()) == [".hydra", "evaluate.log"]
+
+
+def test_a_rerun_removes_the_earlier_report_before_it_writes_anything(bag, tmp_path, monkeypatch):
+    """A rerun into a folder that holds a report, stopped right after its inputs were read:
+    the old report is gone, so it can never be read as describing the new run's maps."""
+    import slam_ann.cli.evaluate  # noqa: F401 - registers the config schema _config composes
+    import slam_ann.eval.comparison as comparison
+
+    out = tmp_path / "eval"
+    out.mkdir()
+    for name in ("report.json", "report.md"):
+        (out / name).write_text("an earlier run's report\n")
+
+    def killed(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(comparison, "write_truth", killed)
+    cfg = _config([f"input={bag}", "gt=turtlebot3_world", f"out={out}", *TINY, "trials=1"])
+    with pytest.raises(KeyboardInterrupt):
+        run_evaluate(cfg)
+    assert not (out / "report.json").exists() and not (out / "report.md").exists()
