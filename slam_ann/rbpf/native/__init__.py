@@ -24,6 +24,8 @@ import tempfile
 from functools import lru_cache
 from pathlib import Path
 
+from slam_ann.io.atomic import fsync_dir, fsync_tree
+
 log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("kernels.c")
@@ -179,7 +181,11 @@ def _build(cc: str, flags: list[str], target: Path) -> str | None:
         if proc.returncode != 0:
             detail = " ".join(proc.stderr.split())[:300] or f"exit status {proc.returncode}"
             return f"{' '.join(cmd)} failed: {detail}"
+        # Flushed before and after the rename: after a power cut a cached library that is
+        # empty or torn would load as "built" on every later run.
+        fsync_tree(tmp)
         os.replace(tmp, target)
+        fsync_dir(target.parent)
         return None
     except (OSError, subprocess.SubprocessError) as err:
         return f"cannot build into {target.parent}: {type(err).__name__}: {err}"
