@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import re
 from collections.abc import Collection, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -159,6 +160,7 @@ def open_reader(path: str | os.PathLike) -> Iterator[Any]:
     _check_storage_files(path)
     try:
         with AnyReader([path], default_typestore=typestore_for(bag_format(path))) as reader:
+            _check_connections(path, reader.connections)
             yield reader
     except SlamAnnError:
         raise
@@ -170,6 +172,22 @@ def open_reader(path: str | os.PathLike) -> Iterator[Any]:
             f"{path}: cannot read bag ({type(err).__name__}: {detail}); the file may be truncated "
             "or corrupt"
         ) from err
+
+
+#: A ROS topic or message type name holds no blank or control character (ROS name rules).
+MALFORMED_NAME = re.compile(r"[\s\x00-\x1f\x7f]")
+
+
+def _check_connections(path: Path, connections: Any) -> None:
+    # Names come from the bag's own index (metadata.yaml, the ROS 1 connection records): one
+    # that breaks the name rules is damage, and would break every message that quotes it.
+    for c in connections:
+        if not c.topic or MALFORMED_NAME.search(c.topic) or MALFORMED_NAME.search(c.msgtype):
+            raise LogFormatError(
+                f"{path}: the bag's index names topic {c.topic!r} with message type "
+                f"{c.msgtype!r}; a name with blanks or control characters is not ROS's (the "
+                "index is corrupt)"
+            )
 
 
 SQLITE_MAGIC = b"SQLite format 3\x00"

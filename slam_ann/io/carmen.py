@@ -470,15 +470,23 @@ def _front_params(rec: CarmenRecords) -> dict[str, float]:
             try:
                 out[name] = float(rec.params[key])
             except ValueError:
+                out[name] = math.nan
+            if not math.isfinite(out[name]):
                 raise LogFormatError(
-                    f"{rec.path}: PARAM {key} must be a number, found {rec.params[key]!r}"
-                ) from None
+                    f"{rec.path}: PARAM {key} must be a finite number, found {rec.params[key]!r}"
+                )
     return out
 
 
 def _mount(rec: CarmenRecords) -> tuple[float, float, float]:
     if rec.laser_type == "ROBOTLASER1":
         m = relative(rec.robot_poses[0], rec.laser_poses[0])
+        if not np.all(np.isfinite(m)):
+            raise LogFormatError(
+                f"{rec.path}: line {rec.lines[0]}: ROBOTLASER1 laser pose "
+                f"{rec.laser_poses[0].tolist()} relative to the robot pose "
+                f"{rec.robot_poses[0].tolist()} is not finite ({m.tolist()}); it gives the mount"
+            )
         return (float(m[0]), float(m[1]), float(m[2]))
     p = _front_params(rec)
     return (p.get("offset", 0.0), p.get("side_offset", 0.0), p.get("angular_offset", 0.0))

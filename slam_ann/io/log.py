@@ -48,13 +48,14 @@ class ScanLog:
     """A recorded or simulated run: scans, odometry and (optionally) ground truth, frame by frame.
 
     Shapes (see ``slam_ann.types``):
-      ``stamps (T,)`` float64 s, time of each scan's first beam, strictly increasing;
+      ``stamps (T,)`` float64 s, time of each scan's first beam, finite, strictly increasing;
       ``ranges (T, B)`` float32 m, 0.0 marks an invalid reading or no return (the LDS-01 driver's
       convention; readers convert at the boundary);
       ``angles (B,)`` float64 rad, beam directions in the laser frame;
       ``odom (T, 3)`` float64, odometry pose of the robot base at each stamp (odom frame);
       ``gt_poses (T, 3)`` float64 or None, true base pose at each stamp (world frame);
       ``intensities (T, B)`` float32 or None.
+    Every value is finite (``LogFormatError`` naming ``source``, the scan and the value if not).
     ``source`` names where the log came from, for error messages.
     """
 
@@ -106,6 +107,29 @@ class ScanLog:
         if not np.all(np.isfinite(self.odom)):
             t = int(np.argwhere(~np.isfinite(self.odom))[0, 0])
             raise LogFormatError(f"{where}: odometry of scan {t} is not finite: {self.odom[t]}")
+        # NaN or inf anywhere else would pass every later check and poison what reads it (a
+        # trailing inf stamp still "increases"; a NaN intensity turns a corrected range NaN).
+        if self.gt_poses is not None and not np.all(np.isfinite(self.gt_poses)):
+            t = int(np.argwhere(~np.isfinite(self.gt_poses))[0, 0])
+            raise LogFormatError(
+                f"{where}: ground-truth pose of scan {t} is not finite: {self.gt_poses[t]}"
+            )
+        if self.intensities is not None and not np.all(np.isfinite(self.intensities)):
+            t, b = (int(v) for v in np.argwhere(~np.isfinite(self.intensities))[0])
+            raise LogFormatError(
+                f"{where}: scan {t} beam {b} has intensity {float(self.intensities[t, b])!r}; "
+                "intensities must be finite"
+            )
+        if not np.all(np.isfinite(self.angles)):
+            b = int(np.argwhere(~np.isfinite(self.angles))[0, 0])
+            raise LogFormatError(
+                f"{where}: angle of beam {b} is not finite: {float(self.angles[b])!r}"
+            )
+        if not np.all(np.isfinite(self.stamps)):
+            t = int(np.argwhere(~np.isfinite(self.stamps))[0, 0])
+            raise LogFormatError(
+                f"{where}: stamp of scan {t} is not finite: {float(self.stamps[t])!r}"
+            )
         if T > 1 and not np.all(np.diff(self.stamps) > 0):
             t = int(np.argwhere(np.diff(self.stamps) <= 0)[0, 0]) + 1
             raise LogFormatError(

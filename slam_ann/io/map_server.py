@@ -303,6 +303,11 @@ def read_map(yaml_path: str | os.PathLike) -> OccupancyMap:
     occ = occ[::-1].copy()  # PGM row 0 is the top
     h, w = occ.shape
     grid = GridSpec(info["origin"][0], info["origin"][1], info["resolution"], w, h)
+    if not all(math.isfinite(v) for v in grid.extent):
+        raise LogFormatError(
+            f"{yaml_path}: resolution {info['resolution']} m and origin {info['origin']} put the "
+            f"far corner of the {w}x{h}-cell map at infinity ({grid.extent})"
+        )
     return OccupancyMap(occ, grid)
 
 

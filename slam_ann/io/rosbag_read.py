@@ -6,6 +6,7 @@ import contextlib
 import dataclasses
 import json
 import logging
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -87,6 +88,29 @@ def _mount_from_tf(static: dict[str, tuple[str, np.ndarray]], laser: str, base: 
     return None
 
 
+#: The LaserScan fields that give every scan's beam directions, band and timing.
+GEOMETRY_FIELDS = (
+    "angle_min", "angle_increment", "range_min", "range_max", "time_increment", "scan_time"
+)  # fmt: skip
+
+
+def _check_geometry(path: Path, topic: str, msg: Any) -> None:
+    # The first scan's fields stand for every scan's: NaN there would make every angle or the
+    # whole valid band NaN, and nothing later would notice.
+    values = {name: _decode_f32(getattr(msg, name)) for name in GEOMETRY_FIELDS}
+    for name, v in values.items():
+        if not (math.isfinite(v) or (name == "range_max" and v == math.inf)):
+            raise LogFormatError(
+                f"{path}: topic {topic}: scan 0 has {name} {v!r}; it must be finite"
+            )
+    lo, hi = values["range_min"], values["range_max"]
+    if not 0 <= lo < hi:
+        raise LogFormatError(
+            f"{path}: topic {topic}: scan 0 has range_min {lo!r} and range_max {hi!r}; need "
+            "0 <= range_min < range_max"
+        )
+
+
 @dataclass(eq=False)
 class _BagRecords:
     """What ``read_bag`` collected from one bag, before any conversion (stamps in integer ns).
@@ -134,10 +158,11 @@ def read_bag(
     ``/tf_static`` chain from the odometry child frame (else ``topics.base_frame``) to the scan
     frame, zeros otherwise (``meta["mount_source"]`` says which).
 
-    ``nonfinite``: ``"error"`` raises on a NaN, inf or negative range; ``"invalid"`` stores them as
-    0.0 (invalid), as the LDS-01 driver does. ``profile`` names the sensor profile (default: what
-    ``write_bag`` recorded in the metadata, else ``"unknown"``). ``require_odom=False`` lets a
-    bag without odometry load (``odom`` all zeros, every scan kept; for calibration recordings).
+    ``nonfinite``: ``"error"`` raises on a NaN, inf or negative range (or a NaN or inf
+    intensity); ``"invalid"`` stores them as 0.0 (invalid), as the LDS-01 driver does.
+    ``profile`` names the sensor profile (default: what ``write_bag`` recorded in the metadata,
+    else ``"unknown"``). ``require_odom=False`` lets a bag without odometry load (``odom`` all
+    zeros, every scan kept; for calibration recordings).
 
     Shapes: ``stamps (T,)``, ``ranges (T, B)``, ``angles (B,)``, ``odom (T, 3)``,
     ``gt_poses (T, 3)`` or None. Raises ``LogFormatError`` naming the file, topic and value.
@@ -246,6 +271,7 @@ def _build_log(
     odom_ns_l, odom_p_l, odom_child = rec.odom_ns, rec.odom_poses, rec.odom_children
     gt_topic, gt_ns_l, gt_p_l, static = rec.gt_topic, rec.gt_ns, rec.gt_poses, rec.static
     first = scans[0][1]
+    _check_geometry(path, topics.scan, first)
     B = len(first.ranges)
     for i, (_, msg) in enumerate(scans):
         if len(msg.ranges) != B:
@@ -269,6 +295,16 @@ def _build_log(
             "LDS-01 driver does"
         )
     ranges[bad] = 0.0
+    if intensities is not None and not np.isfinite(intensities).all():
+        # a NaN intensity would make a corrector that reads intensities give a NaN range
+        if nonfinite == "error":
+            t, b = (int(v) for v in np.argwhere(~np.isfinite(intensities))[0])
+            raise LogFormatError(
+                f"{path}: topic {topics.scan}: scan {t} beam {b} has intensity "
+                f"{float(intensities[t, b])!r}; intensities must be finite. Pass "
+                "nonfinite=invalid to store NaN/inf intensities as 0.0"
+            )
+        intensities[~np.isfinite(intensities)] = 0.0
 
     scan_ns = np.asarray([ns for ns, _ in scans], dtype=np.int64)
     order = np.argsort(scan_ns, kind="stable")
@@ -339,6 +375,11 @@ def _build_log(
         mount_base = _frame(topics.base_frame)
         mount = _mount_from_tf(static, frame_id, mount_base)
     mount_source = f"/tf_static {mount_base} -> {frame_id}"
+    if mount is not None and not np.all(np.isfinite(mount)):
+        raise LogFormatError(
+            f"{path}: topic {TF_STATIC_TOPIC}: the transform {mount_base} -> {frame_id} is not "
+            f"finite: {mount.tolist()}"
+        )
     if mount is None:
         mount = np.zeros(3)
         mount_source = (
@@ -348,6 +389,8 @@ def _build_log(
     if f"{CUSTOM_DATA_PREFIX}laser" in custom:
         with contextlib.suppress(ValueError, TypeError):
             recorded = json.loads(custom[f"{CUSTOM_DATA_PREFIX}laser"])
+    if not isinstance(recorded, dict):
+        recorded = {}  # optional, like unparsable JSON: an entry that is no object names nothing
     laser = LaserInfo(
         range_min=_decode_f32(first.range_min),
         range_max=_decode_f32(first.range_max),

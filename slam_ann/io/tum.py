@@ -9,6 +9,7 @@ otherwise), positions exactly and yaw to ~1e-15 rad (wrapped to [-pi, pi)).
 
 from __future__ import annotations
 
+import io
 import math
 import os
 from pathlib import Path
@@ -41,11 +42,24 @@ def write_tum(path: str | os.PathLike, trajectory: Trajectory) -> Path:
     return path
 
 
+def _utf8_text(path: Path) -> str:
+    data = path.read_bytes()
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        line = data.count(b"\n", 0, err.start) + 1
+        raise LogFormatError(
+            f"{path}: line {line}: not UTF-8 text: byte {data[err.start]:#04x} at offset "
+            f"{err.start} ({err.reason})"
+        ) from None
+
+
 def read_tum(path: str | os.PathLike) -> Trajectory:
     """Read a TUM file as a ``Trajectory`` (``stamps (T,)``, ``poses (T, 3)``).
 
     Blank lines and ``#`` comments are skipped. Raises ``LogFormatError`` naming the file and line
-    for a line without 8 numbers, a non-unit quaternion, or a timestamp that does not increase.
+    for a line without 8 numbers, a non-unit quaternion, a timestamp that does not increase, or
+    bytes that are not UTF-8.
     """
     path = Path(path)
     if not path.is_file():
@@ -53,7 +67,8 @@ def read_tum(path: str | os.PathLike) -> Trajectory:
     stamps: list[float] = []
     poses: list[tuple[float, float, float]] = []
     last_line = 0
-    with open(path) as f:
+    # io.StringIO splits lines as open() does (\n, \r\n, \r): the line numbers are an editor's
+    with io.StringIO(_utf8_text(path), newline=None) as f:
         for lineno, line in enumerate(f, start=1):
             text = line.strip()
             if not text or text.startswith("#"):

@@ -113,8 +113,15 @@ class OnnxRangeCorrector:
     def __init__(self, session: Any, source: str) -> None:
         self._session = session
         self.source = source
-        props = dict(session.get_modelmeta().custom_metadata_map)
-        self._check_io(session, source)
+        try:
+            # onnxruntime decodes the names and metadata strings of the file as UTF-8 only here
+            props = dict(session.get_modelmeta().custom_metadata_map)
+            self._check_io(session, source)
+        except UnicodeDecodeError as err:
+            raise ModelFileError(
+                f"{source}: ONNX metadata or I/O names are not UTF-8: byte "
+                f"{err.object[err.start]:#04x} at offset {err.start} of {err.object[:60]!r}"
+            ) from None
         self.info: dict[str, Any] = decode_metadata(props, source)
         self.features: tuple[str, ...] = self.info["features"]
         F = int(session.get_inputs()[0].shape[1])

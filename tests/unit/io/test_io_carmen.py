@@ -223,3 +223,53 @@ def test_full_csail_log_is_fast():
     assert log.num_scans == 1988 and log.num_beams == 361
     assert math.isclose(log.duration, 424.0, abs_tol=0.1)
     assert elapsed < 2.0  # ~0.2 s measured on one core
+
+
+def _robotlaser_lines(laser_theta: str = "0.0", remission: str = "0.5", true_x: str = "5.0"):
+    n = 4
+    lines = []
+    for k, t in enumerate((1.0, 2.0, 3.0)):
+        rems = " ".join([remission if k == 1 else "0.5"] * n)
+        lines.append(
+            f"ROBOTLASER1 0 -0.78 1.57 0.52 8.0 0.01 0 {n} {' '.join(['2.0'] * n)} {n} {rems} "
+            f"0.3 0.0 {laser_theta} 0.0 0.0 0.0 0.1 0 0.5 0.3 0 {t} host {t}\n"
+        )
+        lines.append(f"TRUEPOS {true_x if k == 2 else '5.0'} 0 0 0 0 0 {t} host {t}\n")
+    return "".join(lines)
+
+
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        # the mount came out NaN and the log was accepted
+        ({"laser_theta": "inf"}, r"line 1: ROBOTLASER1 laser pose .* is not finite"),
+        # remissions became intensities holding inf (1e308 overflows float32)
+        ({"remission": "1e308"}, r"scan 1 beam 0 has intensity inf; intensities must be finite"),
+        ({"remission": "nan"}, r"scan 1 beam 0 has intensity nan"),
+        # a TRUEPOS pose became a NaN ground-truth pose
+        ({"true_x": "nan"}, r"ground-truth pose of scan \d is not finite"),
+    ],
+)
+def test_nonfinite_robotlaser_fields_are_refused(tmp_path, edit, match):
+    f = tmp_path / "rl.log"
+    f.write_text(_robotlaser_lines(**edit))
+    with pytest.raises(LogFormatError, match=match) as err:
+        read_carmen(f, max_range=10.0)
+    assert str(f) in str(err.value)
+
+
+@pytest.mark.parametrize("value", ["nan", "inf"])
+def test_nonfinite_frontlaser_param_is_refused(tmp_path, value):
+    f = tmp_path / "p.log"
+    f.write_text(f"PARAM robot_frontlaser_offset {value} host 0\n" + flaser_line(5))
+    with pytest.raises(LogFormatError, match="PARAM robot_frontlaser_offset must be a finite "):
+        read_carmen(f)
+
+
+def test_trailing_infinite_stamp_is_refused(tmp_path):
+    # inf exceeds every earlier stamp, so it "increased" and the log was accepted
+    f = tmp_path / "s.log"
+    f.write_text(flaser_line(5, t=1.0) + flaser_line(5, t=2.0).replace("2.000000 host", "inf host"))
+    with pytest.raises(LogFormatError, match="stamp of scan 1 is not finite: inf") as err:
+        read_carmen(f)
+    assert str(f) in str(err.value)

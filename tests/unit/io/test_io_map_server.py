@@ -243,3 +243,13 @@ def test_origin_must_be_three_finite_numbers(tmp_path, origin):
     msg = str(err.value)
     assert msg.startswith(str(tmp_path / "o.yaml")) and "\n" not in msg
     assert "origin must be [x, y, yaw], 3 finite numbers, found" in msg
+
+
+def test_resolution_that_puts_the_map_at_infinity_is_refused(tmp_path, data_dir):
+    # resolution 1e308 is finite and > 0, but 180 cells of it are not: the extent was inf
+    (tmp_path / "w.pgm").write_bytes((data_dir / "turtlebot3_world.pgm").read_bytes())
+    text = (data_dir / "turtlebot3_world.yaml").read_text().replace("turtlebot3_world.pgm", "w.pgm")
+    (tmp_path / "w.yaml").write_text(text.replace("resolution: 0.050000", "resolution: 1e308"))
+    with pytest.raises(LogFormatError, match=r"resolution 1e\+308 m and origin .* infinity") as e:
+        read_map(tmp_path / "w.yaml")
+    assert str(e.value).startswith(str(tmp_path / "w.yaml"))

@@ -487,3 +487,96 @@ def test_carmen_log_replays_through_a_bag(tmp_path, data_dir):
     assert_yaw_close(back.odom[:, 2], log.odom[:, 2])
     assert back.laser.frame_id == "laser" and back.laser.range_max == 80.0
     assert back.laser.profile == "sick_lms"
+
+
+def _edit_messages(bag: Path, topic: str, edit) -> None:
+    """Rewrite every ``topic`` message of the sqlite3 bag folder ``bag`` as ``edit(msg)``."""
+    import sqlite3
+
+    store = typestore_for("ros2")
+    (db,) = bag.glob("*.db3")
+    con = sqlite3.connect(db)
+    (topic_id, msgtype) = con.execute(
+        "SELECT id, type FROM topics WHERE name = ?", (topic,)
+    ).fetchone()
+    rows = con.execute("SELECT id, data FROM messages WHERE topic_id = ?", (topic_id,)).fetchall()
+    for row, data in rows:
+        msg = edit(store.deserialize_cdr(data, msgtype))
+        con.execute(
+            "UPDATE messages SET data = ? WHERE id = ?", (store.serialize_cdr(msg, msgtype), row)
+        )
+    con.commit()
+    con.close()
+
+
+@pytest.mark.parametrize("name", ["angle_min", "angle_increment", "range_min", "time_increment"])
+def test_nonfinite_scan_geometry_is_refused(tmp_path, name):
+    # A NaN angle_min made every angle NaN (and the lag estimator raised a ValueError).
+    import dataclasses
+
+    path = write_bag(tmp_path / "geom", synthetic_log(T=8))
+    _edit_messages(path, "/scan", lambda m: dataclasses.replace(m, **{name: math.nan}))
+    with pytest.raises(LogFormatError, match=f"topic /scan: scan 0 has {name} nan") as err:
+        read_bag(path)
+    assert str(path) in str(err.value) and "\n" not in str(err.value)
+
+
+def test_scan_band_must_be_ordered(tmp_path):
+    import dataclasses
+
+    path = write_bag(tmp_path / "band", synthetic_log(T=8))
+    _edit_messages(path, "/scan", lambda m: dataclasses.replace(m, range_max=-1.0))
+    with pytest.raises(LogFormatError, match="range_min 0.12 and range_max -1.0; need 0 <="):
+        read_bag(path)
+
+
+def test_nonfinite_tf_static_mount_is_refused(tmp_path):
+    path = write_bag(tmp_path / "tf", synthetic_log(T=8))
+
+    def edit(msg):
+        msg.transforms[0].transform.rotation.w = math.nan
+        return msg
+
+    _edit_messages(path, "/tf_static", edit)
+    with pytest.raises(LogFormatError, match="/tf_static: the transform .* is not finite") as err:
+        read_bag(path)
+    assert str(path) in str(err.value)
+
+
+def test_recorded_laser_entry_that_is_no_object_is_ignored(tmp_path):
+    # custom_data slam_ann.laser is optional: '-1' parsed as JSON was an int, and .get escaped.
+    path = write_bag(tmp_path / "custom", synthetic_log(T=8))
+    meta = path / "metadata.yaml"
+    text = meta.read_text()
+    start = text.index("slam_ann.laser:")
+    end = text.index("slam_ann.meta:")
+    meta.write_text(text[:start] + "slam_ann.laser: '-1'\n    " + text[end:])
+    assert read_bag(path).laser.profile == "unknown"
+
+
+def test_message_type_with_a_line_break_is_one_line_error(tmp_path):
+    # A damaged metadata.yaml gave a type holding a newline, quoted in a 3-line message.
+    path = write_bag(tmp_path / "idx", synthetic_log(T=8))
+    meta = path / "metadata.yaml"
+    meta.write_text(meta.read_text().replace("type: nav_msgs/msg/Odometry", 'type: "nav_msgs\\nx"'))
+    with pytest.raises(LogFormatError, match="names topic '/odom' with message type") as err:
+        read_bag(path)
+    assert str(path) in str(err.value) and "\n" not in str(err.value)
+
+
+def test_nonfinite_intensity_error_and_invalid_policy(tmp_path):
+    # NaN intensities were accepted; a corrector reading them gives NaN ranges
+    import dataclasses
+
+    path = write_bag(tmp_path / "inten", synthetic_log(T=8))
+
+    def edit(msg):
+        inten = np.array(msg.intensities)
+        inten[5] = np.nan
+        return dataclasses.replace(msg, intensities=inten)
+
+    _edit_messages(path, "/scan", edit)
+    with pytest.raises(LogFormatError, match=r"/scan: scan 0 beam 5 has intensity nan; .*invalid"):
+        read_bag(path)
+    log = read_bag(path, nonfinite="invalid")
+    assert log.intensities[:, 5].tolist() == [0.0] * 8 and np.isfinite(log.intensities).all()

@@ -53,3 +53,11 @@ def test_errors_name_the_line(tmp_path, text, pattern):
     with pytest.raises(LogFormatError, match=pattern) as err:
         read_tum(f)
     assert str(f) in str(err.value)
+
+
+def test_bytes_that_are_not_utf8_name_the_line(tmp_path):
+    # a flipped byte escaped as UnicodeDecodeError, naming no file
+    f = tmp_path / "flip.tum"
+    f.write_bytes(b"# h\n1 0 0 0 0 0 0 1\n2 0 0 0 0 0 0 \xff\n")
+    with pytest.raises(LogFormatError, match=r"line 3: not UTF-8 text: byte 0xff at offset 34"):
+        read_tum(f)

@@ -410,3 +410,14 @@ def test_a_model_whose_output_breaks_its_declared_shape_is_refused(tmp_path):
     msg = str(err.value)
     assert msg.startswith(f"{bad}: ") and "\n" not in msg
     assert "gave 'corrected' float32 of shape [1, 2], expected float32 [2, 1]" in msg
+
+
+def test_metadata_that_is_not_utf8_is_a_model_file_error(models, tmp_path):
+    # onnxruntime loads the file, then decoding its metadata raised UnicodeDecodeError
+    data = models["plain"][1].read_bytes()
+    assert b'"lds01"' in data
+    bad = tmp_path / "flipped.onnx"
+    bad.write_bytes(data.replace(b'"lds01"', b'"lds\xff1"', 1))
+    with pytest.raises(ModelFileError, match="metadata or I/O names are not UTF-8: byte 0xff") as e:
+        OnnxRangeCorrector.from_onnx(bad)
+    assert str(e.value).startswith(str(bad)) and "\n" not in str(e.value)
