@@ -29,17 +29,24 @@ def _geometry():
     return tiles, table
 
 
-def test_score_poses_reports_the_unseen_scratch_it_cannot_allocate():
+def _score(beams: int, points: int) -> tuple[int, torch.Tensor]:
+    """``score_poses`` of one pose with ``unseen_endpoints: skip`` on one empty map, told it has
+    ``beams`` endpoints while ``points`` are allocated; returns (bytes failed, scores (1,))."""
     tiles, table = _geometry()
     ids = torch.zeros(1, dtype=torch.int64)
     rot = torch.tensor([1.0, 0.0, 0.0, 1.0])
     shift = torch.zeros(2)
-    pts = torch.zeros(1, 2)
+    pts = torch.zeros(points, 2)
     out = torch.zeros(1)
     failed = LIB.score_poses(
         _p(tiles), None, _p(table), 1, 32, 32, 1, _p(ids), _p(rot), _p(shift), 1, _p(pts),
-        ABSURD, 1.0, 1, 0.0, 0, 1, _p(out), 1,
+        beams, 1.0, 1, 0.0, 0, 1, _p(out), 1,
     )  # fmt: skip
+    return failed, out
+
+
+def test_score_poses_reports_the_unseen_scratch_it_cannot_allocate():
+    failed, out = _score(ABSURD, 1)
     assert failed == 4 * 2 * ABSURD  # 2 floats per endpoint
     assert torch.isnan(out).all()  # the pose is not scored from a missing buffer
     with pytest.raises(AllocationError, match=rf"score_poses\): could not allocate {failed} bytes"):
@@ -69,16 +76,7 @@ def test_integrate_reports_its_work_buffers_and_leaves_the_map_alone():
 
 
 def test_a_successful_call_reports_nothing():
-    tiles, table = _geometry()
-    ids = torch.zeros(1, dtype=torch.int64)
-    rot = torch.tensor([1.0, 0.0, 0.0, 1.0])
-    shift = torch.zeros(2)
-    pts = torch.zeros(4, 2)
-    out = torch.zeros(1)
-    failed = LIB.score_poses(
-        _p(tiles), None, _p(table), 1, 32, 32, 1, _p(ids), _p(rot), _p(shift), 1, _p(pts),
-        4, 1.0, 1, 0.0, 0, 1, _p(out), 1,
-    )  # fmt: skip
+    failed, _ = _score(4, 4)
     assert failed == 0
     native.check(failed, "score_poses")  # no error
     assert ctypes.c_int64 is LIB.score_poses.restype
