@@ -33,8 +33,11 @@ sys.exit(code if code >= 0 else 128 - code)
 """
 
 
-def measure_process(cmd: list[str], stdout, stderr, cwd: str | None = None) -> tuple[int, dict]:
-    """Run ``cmd`` (output to the open files ``stdout`` / ``stderr``) under ``LAUNCHER``;
+def measure_process(
+    cmd: list[str], stdout, stderr, cwd: str | None = None, env: dict | None = None
+) -> tuple[int, dict]:
+    """Run ``cmd`` (output to the open files ``stdout`` / ``stderr``, environment ``env``,
+    default this process's) under ``LAUNCHER``;
     returns its exit code and ``{"cpu_s", "user_s", "sys_s", "wall_s", "peak_rss_mib"}`` of the
     command's process alone (``os.wait4``)."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -45,6 +48,7 @@ def measure_process(cmd: list[str], stdout, stderr, cwd: str | None = None) -> t
             stderr=stderr,
             text=True,
             cwd=cwd,
+            env=env,
         )
         code = proc.wait()
         if not os.path.isfile(result):  # the launcher itself failed (command not found, ...)

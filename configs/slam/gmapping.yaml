@@ -42,6 +42,8 @@ match_target: centres     # centres | mean_hits | gmapping_mean: what an endpoin
 count: scan               # beam (GMapping: a visit per beam crossing, a hit per beam end) | scan (each cell once per scan)
 unseen_endpoints: miss    # miss (GMapping: a beam ending in never-observed space is a miss) | skip_match | skip
 motion_prior: 0.0         # weight of the motion model in the hill climb's objective (0: GMapping's pure score)
+heading_search: 0.0       # rad: headings tried before the climb, +-this around the motion sample (0: off, as GMapping)
+heading_search_step: 0.02 # rad between those headings
 deskew: true              # undo a spinning head's motion skew from per-beam times
 map_margin: 20.0          # m around the computed extent (lazily allocated on CPU)
 on_outside: grow          # grow | error when a scan leaves the map

@@ -7,3 +7,8 @@ defaults:
   - _self_
 max_range: 80.0
 max_urange: 80.0
+# A fast turn whose odometry heading lags the scan (MIT CSAIL read without its -0.127 s lag) can
+# start every particle's climb outside the right basin: headings +-0.4 rad (23 degrees, about the
+# 0.5 rad angular_update's turn between scans) are scored first (GMappingConfig.heading_search;
+# over 20 seeds of MIT CSAIL like for like: 4 divergences -> 0, docs/accuracy.md).
+heading_search: 0.4

@@ -8,6 +8,7 @@ so (docs/slam.md lists every departure).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import Enum
 
@@ -76,6 +77,11 @@ class GMappingConfig:
     the score minus ``motion_prior`` times the squared Mahalanobis distance / 2 from the
     particle's motion sample, with the motion model's std for the motion since the last processed
     scan: a direction the scan cannot fix follows the motion model; 0 is GMapping's pure score),
+    ``heading_search`` (rad, 0: off; before the climb each particle's heading is tried at the
+    motion sample's ``+-j * heading_search_step`` up to ``+-heading_search``, at the sample's
+    position, and the climb starts from the best-scoring heading if it beats the sample's: a
+    coarse correlative search over yaw, in the manner of Olson's correlative scan matching, for
+    turns whose odometry heading is off by more than the climb's basin; GMapping has none),
     ``deskew`` (undo a spinning
     head's motion skew from per-beam times), ``map_margin`` (m added around the computed extent: on
     CPU the maps are zeroed lazily, so a generous extent costs address space, not RAM),
@@ -119,6 +125,8 @@ class GMappingConfig:
     count: CountMode = CountMode.scan
     unseen_endpoints: UnseenEndpoints = UnseenEndpoints.miss
     motion_prior: float = 0.0
+    heading_search: float = 0.0
+    heading_search_step: float = 0.02
     deskew: bool = True
     map_margin: float = 20.0
     on_outside: OnOutside = OnOutside.grow
@@ -152,6 +160,9 @@ class GMappingConfig:
         need(self.map_margin >= 0, "map_margin", ">= 0")
         need(self.chunk_samples >= 1, "chunk_samples", ">= 1")
         need(self.motion_prior >= 0, "motion_prior", ">= 0")
+        need(0 <= self.heading_search <= math.pi, "heading_search", "in [0, pi] rad")
+        need(self.heading_search_step > 0, "heading_search_step", "> 0")
+        need(self.heading_search_steps <= 1000, "heading_search", "<= 1000 heading_search_step")
         extent = (self.xmin, self.ymin, self.xmax, self.ymax)
         if any(v is None for v in extent) and not all(v is None for v in extent):
             raise ConfigError(
@@ -161,6 +172,11 @@ class GMappingConfig:
             raise ConfigError(
                 f"slam map extent must have xmin < xmax and ymin < ymax, got {extent}"
             )
+
+    @property
+    def heading_search_steps(self) -> int:
+        """Candidate headings on each side of the motion sample (0: no heading search)."""
+        return int(round(self.heading_search / self.heading_search_step))
 
     @property
     def fixed_extent(self) -> tuple[float, float, float, float] | None:

@@ -150,29 +150,61 @@ class Kernels:
         cur_score = self._scores(
             tiles, table, ids, cur, points, *geo, True, 0.0, self.mean_hits, acc, weights
         )
+        prior = _prior(cfg, sigma)
+        if cfg.heading_search_steps > 0:
+            cur, cur_score = self._heading_search(
+                tiles, table, geo, ids, cur, cur_score, points, acc, weights, prior
+            )
         best = torch.full_like(cur_score, -1.0)
         steps = torch.tensor([cfg.lstep, cfg.lstep, cfg.astep], dtype=poses.dtype, device=dev)
         steps = steps.expand(P, 3).clone()
         refinements = torch.zeros(P, dtype=torch.int64, device=dev)
-        prior = _prior(cfg, sigma)
         climb = self._climb_compact if self.compact else self._climb_masked
         out_pose, out_score, rounds = climb(
             tiles, table, geo, ids, cur, cur_score, best, steps, refinements, points, acc,
-            weights, prior,
+            weights, prior, poses,
         )  # fmt: skip
         if prior[0] != 0.0:  # report the score itself, not the objective
             out_score = out_score + prior_penalty(out_pose, poses, *prior)
         out_pose[:, 2] = wrap_angle(out_pose[:, 2])
         return out_pose, out_score, rounds
 
-    def _climb_compact(
-        self, tiles, table, geo, ids, cur, cur_score, best, steps, ref, points, acc=None, w=None,
+    def _heading_search(
+        self, tiles, table, geo, ids, cur, cur_score, points, acc=None, w=None,
         prior=(0.0, 1.0, 1.0),
     ):  # fmt: skip
-        """Rounds until every particle stops; converged particles leave the batch."""
+        """``heading_search``: score every particle's headings ``cur + j * step``
+        (``j = -J..J``, 0 left out) at its position in one batched call; returns ``(cur (P, 3),
+        cur_score (P,))`` moved to the best heading where it scores above the motion sample.
+        The same candidates in the same order as kernels.c's climb (first maximum wins)."""
+        cfg = self.cfg
+        J = cfg.heading_search_steps
+        P = cur.shape[0]
+        j = torch.arange(-J, J + 1, dtype=cur.dtype, device=cur.device)
+        j = j[j != 0]
+        C = j.shape[0]
+        cand = cur[:, None, :].expand(P, C, 3).clone()  # (P, C, 3)
+        cand[..., 2] = cur[:, None, 2] + j[None, :] * cfg.heading_search_step
+        scores = self._scores(
+            tiles, table, ids.repeat_interleave(C), cand.reshape(P * C, 3), points, *geo, True,
+            0.0, self.mean_hits, acc, None if w is None else w.repeat_interleave(C, dim=0),
+        ).reshape(P, C)  # fmt: skip
+        if prior[0] != 0.0:
+            scores = scores - prior_penalty(cand, cur[:, None, :], *prior)
+        top, arg = scores.max(dim=1)
+        gain = top > cur_score
+        picked = torch.gather(cand, 1, arg[:, None, None].expand(P, 1, 3))[:, 0]
+        return torch.where(gain[:, None], picked, cur), torch.where(gain, top, cur_score)
+
+    def _climb_compact(
+        self, tiles, table, geo, ids, cur, cur_score, best, steps, ref, points, acc=None, w=None,
+        prior=(0.0, 1.0, 1.0), start=None,
+    ):  # fmt: skip
+        """Rounds until every particle stops; converged particles leave the batch. ``start
+        (P, 3)``: the motion samples, the prior's centres (default: ``cur``)."""
         cfg = self.cfg
         out_pose, out_score = cur.clone(), cur_score.clone()
-        start = cur.clone()  # each active particle's motion sample (the prior's centre)
+        start = (cur if start is None else start).clone()
         rounds = 0
         while ids.numel() and rounds < cfg.max_rounds:
             rounds += 1
@@ -200,14 +232,14 @@ class Kernels:
 
     def _climb_masked(
         self, tiles, table, geo, ids, cur, cur_score, best, steps, ref, points, acc=None, w=None,
-        prior=(0.0, 1.0, 1.0),
+        prior=(0.0, 1.0, 1.0), start=None,
     ):  # fmt: skip
         """``max_rounds`` rounds for everyone; a particle that stopped keeps its pose (the same
         result as ``_climb_compact``, with no host synchronisation)."""
         cfg = self.cfg
         active = torch.ones(ids.shape[0], dtype=torch.bool, device=ids.device)
         taken = torch.zeros(ids.shape[0], dtype=torch.int64, device=ids.device)
-        start = cur.clone()
+        start = (cur if start is None else start).clone()
         for _ in range(cfg.max_rounds):
             n_cur, n_score, n_best, n_steps, n_ref, keep = self._round(
                 tiles, table, ids, cur, cur_score, best, steps, ref, points, *geo,
@@ -376,6 +408,8 @@ class NativeKernels:
             cfg.max_rounds,
             self.skip_in_match,
             *prior,
+            cfg.heading_search_steps,
+            cfg.heading_search_step,
             _ptr(score),
             _ptr(rounds),
             self._threads(),

@@ -300,6 +300,8 @@ def _declare(lib: ctypes.CDLL) -> None:
         f64,
         f64,
         f64,
+        i32,
+        f64,
         p,
         p,
         i32,

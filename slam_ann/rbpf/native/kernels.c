@@ -509,8 +509,8 @@ int64_t climb(const int32_t *tiles, const int32_t *acc, const int32_t *table,
            int64_t tiles_per_map, int64_t width, int64_t height, int64_t tiles_x, int64_t P,
            double *poses, const double *origin, double res, const float *pts, int64_t B,
            float scale, int mode, double lstep, double astep, int iterations, int max_rounds,
-           int skip_unseen, double prior, double prior_sxy, double prior_sth, float *out_score,
-           int32_t *out_rounds, int nthreads) {
+           int skip_unseen, double prior, double prior_sxy, double prior_sth, int search_half,
+           double search_step, float *out_score, int32_t *out_rounds, int nthreads) {
     Geometry g = {width, height, tiles_x, tiles_per_map};
     Scoring sc = make_scoring(scale, 1, 0.0f, mode);
     int64_t failed = 0;
@@ -535,6 +535,26 @@ int64_t climb(const int32_t *tiles, const int32_t *acc, const int32_t *table,
         /* cur_score is the objective: the score less the prior's penalty, 0 at the start */
         const double start[3] = {cur[0], cur[1], cur[2]};
         float cur_score = score_one(map, &g, rot, shift, bp, nb, &sc);
+        /* heading_search: headings start + j * step, j = -half..half, scored before the climb,
+         * which starts from the best if it beats the motion sample (kernels.Kernels.scan_match:
+         * the same candidates in the same order, first maximum wins). */
+        if (search_half > 0) {
+            double cand[3] = {start[0], start[1], start[2]};
+            double pick = start[2];
+            for (int j = -search_half; j <= search_half; j++) {
+                if (j == 0) continue;
+                cand[2] = start[2] + (double)j * search_step;
+                pose_frame(cand, origin, res, rot, shift);
+                rotate_points(rot, bp, nb, ruv);
+                float pen = prior_penalty(cand, start, prior, prior_sxy, prior_sth);
+                float s = score_above(map, &g, ruv, shift, nb, &sc, cur_score + pen) - pen;
+                if (s > cur_score) {
+                    cur_score = s;
+                    pick = cand[2];
+                }
+            }
+            cur[2] = pick;
+        }
         float best = -1.0f;
         double steps[3] = {lstep, lstep, astep};
         int refinements = 0, rounds = 0, keep = 1, back = -1, moved = -1;
