@@ -1,5 +1,5 @@
 # slam-ann-selfcal: calibrate the range corrector from a recorded run, without a wall.
-#   slam-ann-selfcal input=<bag|clf> out=<dir> [iterations=2] [corrector=<start.onnx>]
+#   slam-ann-selfcal input=<bag|clf> out=<dir> [iterations=6] [corrector=<start.onnx>]
 #                    [wall=<calibration.csv|model.onnx>] [wall_data=<table.csv>]
 #                    [sensor=lds01 sensor.unit=0 sensor.noise.bias_gain=1]   (simulated logs only)
 # Per iteration: SLAM -> best map and path -> (reading, expected range) pairs -> LM corrector ->
@@ -18,7 +18,12 @@ defaults:
 
 input: ???
 out: outputs/selfcal/${now:%Y-%m-%d_%H-%M-%S}
-iterations: 2
+iterations: 6          # the most SLAM -> pairs -> train rounds
+stop:                  # stop earlier once the corrector and the path settle (slam_ann/selfcal/convergence.py)
+  rule: converged      # converged | cap (always run every iteration)
+  curve_rms: 0.001     # m: the learned correction moved less than this RMS since the last iteration
+  score_gain: 0.002    # and the SLAM run's mean match score rose by less than this share
+  min_iterations: 2
 corrector: null        # model the first SLAM run corrects with; null: raw readings
 wall: null             # wall calibration.csv (a model is trained on it) or a wall-trained model.onnx
 wall_data: null        # table the MSEs are compared on; null: heldout.csv next to wall, else wall
@@ -59,7 +64,9 @@ curve:                 # the comparison with the true bias (sensor=) over true d
   tolerance: 0.005     # m RMS: a part (offset, slope, wave) within it counts as recovered
 distance_step: 0.001   # m, expected ranges are written rounded to it
 band_quantile: 0.001   # corrector band = [q, 1-q] quantiles of the pairs' readings (outside: unchanged)
-scale: map             # map: the map's own scale | odometry: expected ranges divided by SLAM path length / odometry's
+scale: auto            # auto | map: the map's own scale | odometry: expected ranges divided by SLAM path length / odometry's
+odometry_scale_std: 0.005   # auto: the odometry's own length-scale std (a wheel radius known to ~0.5 %)
+scale_z: 3.0           # auto: odometry when the lengths disagree by more than this many standard errors
 scale_step: 1.0        # share of the measured scale one iteration removes (scale=odometry)
 min_pairs: 200
 seed: 0

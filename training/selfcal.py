@@ -143,15 +143,22 @@ def _trajectory_error(result, log) -> dict | None:
 
 
 def _scale(cfg: SelfcalConfig, log, result) -> dict:
-    """The SLAM path's scale against odometry (and against the truth when the log has it), and
-    whether the expected ranges are divided by it (``scale=odometry``)."""
-    from slam_ann.selfcal.scale import path_scale
+    """The SLAM path's scale against odometry (and against the truth when the log has it), the
+    length reference chosen (``scale``: set, or by evidence with ``auto``) and why, and whether
+    the expected ranges are divided by the path's scale (reference ``odometry``)."""
+    from slam_ann.selfcal.scale import choose_scale, path_scale
 
     frames = np.array([r.frame for r in result.records], dtype=np.int64)
     poses = result.trajectories[0].poses
     est = path_scale(poses, log.odom[frames])
-    applied = cfg.scale == "odometry"
-    out = {"reference": cfg.scale, "applied": applied, **est.to_dict()}
+    if cfg.scale == "auto":
+        choice = choose_scale(est, cfg.odometry_scale_std, cfg.scale_z)
+        reference, why, z = choice.reference, choice.why, choice.z
+    else:
+        reference, why, z = cfg.scale, f"set: scale={cfg.scale}", None
+    applied = reference == "odometry"
+    out = {"setting": cfg.scale, "reference": reference, "why": why, "z": z, "applied": applied}
+    out.update(est.to_dict())
     # A damped step: the path's scale also answers the wave's slope at the matched ranges, which
     # the pairs capture too, so dividing by the whole ratio overshoots (see scale_step).
     out["divisor"] = float(est.ratio**cfg.scale_step) if applied else 1.0
@@ -217,15 +224,18 @@ def run_iteration(cfg: SelfcalConfig, raw, i: int, start: str | None, out: Path)
     extra_info = {
         "method": "selfcal",
         "iteration": i,
-        "iterations": cfg.iterations,
+        "max_iterations": cfg.iterations,
         "input": str(cfg.input),
         "start_corrector": str(start) if start else None,
     }
     exported = _export(cfg, folder / "train" / "model.ckpt", folder / "model.onnx", extra_info)
     t["export_s"] = time.perf_counter() - t0
+    # The first processed scan is mapped, not matched: its score is 0 by construction.
+    scores = [float(r.match_score[0]) for r in result.records[1:]]
     return {
         "iteration": i,
         "map_built_with": meta["map_built_with"],
+        "mean_match_score": float(np.mean(scores)) if scores else 0.0,
         "model": exported["path"],
         "table": str(csv),
         "pairs": {"beams": pairs.beams, **pairs.counts},
@@ -248,6 +258,23 @@ def run_iteration(cfg: SelfcalConfig, raw, i: int, start: str | None, out: Path)
         "parity_max_abs_diff_m": exported["parity_max_abs_diff_m"],
         "wall_times_s": t,
     }
+
+
+def _judge(cfg: SelfcalConfig, it: dict, previous_model: str | None, previous: dict | None):
+    """``slam_ann.selfcal.convergence.judge`` for iteration ``it``: its correction against the
+    previous model's (none: the raw readings) over its band, and its SLAM run's mean match score
+    against the previous iteration's."""
+    from slam_ann.selfcal.convergence import curve_change, judge
+    from slam_ann.selfcal.curves import corrected_readings
+
+    lo, hi = it["band_m"]
+    r = np.arange(lo, hi + cfg.curve.step / 2, cfg.curve.step)
+    before = corrected_readings(previous_model, r) - r if previous_model else np.zeros_like(r)
+    change = curve_change(before, corrected_readings(it["model"], r) - r)
+    prev_score = previous["mean_match_score"] if previous else None
+    return judge(
+        cfg.stop, it["iteration"], cfg.iterations, change, it["mean_match_score"], prev_score
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -321,20 +348,30 @@ def run_selfcal(cfg: SelfcalConfig, out_dir: str | Path | None = None) -> dict:
         unit="iteration",
         disable=None if cfg.progress else True,
     )
+    verdict = None
     for i in bar:
         it = run_iteration(cfg, raw, i, start, out)
+        verdict = _judge(cfg, it, start, iterations[-1] if iterations else None)
+        it["convergence"] = verdict.to_dict()
         iterations.append(it)
         models.append(it["model"])
         start = it["model"]
         log.info(
-            "iteration %d: %d pairs kept of %d beams; test MSE %.3e (raw %.3e) m^2",
+            "iteration %d: %d pairs kept of %d beams; test MSE %.3e (raw %.3e) m^2; mean match "
+            "score %.2f; correction moved %.2f mm RMS; %s",
             i,
             it["pairs"]["kept"],
             it["pairs"]["beams"],
             it["train"]["test_corrected_mse"],
             it["train"]["test_raw_mse"],
+            it["mean_match_score"],
+            1000 * verdict.curve_change_rms_m,
+            verdict.reason,
         )
-    last = out / f"iter_{cfg.iterations}"
+        if verdict.stop:
+            break
+    n_done = iterations[-1]["iteration"]
+    last = out / f"iter_{n_done}"
     for name in ("calibration.csv", "calibration.json", "model.onnx", "model.json"):
         _copy_atomic(last / name, out / name)
 
@@ -348,7 +385,7 @@ def run_selfcal(cfg: SelfcalConfig, out_dir: str | Path | None = None) -> dict:
     curves, tc = curve_report(cfg, named_all, supported)
     if wall is not None and wall.get("data"):
         spans = {"span": (cfg.curve.d_min, cfg.curve.d_max), "supported": supported}
-        wall["mse"] = wall_mse(cfg, wall["data"], named_all, raw.laser, spans)
+        wall["mse"] = wall_mse(cfg, wall["data"], named_all, raw.laser, spans, n_done)
     figure = write_figure(cfg, iterations, models, wall["model"] if wall else None, tc, out)
     for it in iterations:
         it.pop("pair_readings")
@@ -358,7 +395,8 @@ def run_selfcal(cfg: SelfcalConfig, out_dir: str | Path | None = None) -> dict:
         "iterations": iterations,
         "reasons": list(REASONS),
         "curves": curves,
-        "observability": observability(curves, f"iteration_{cfg.iterations}"),
+        "observability": observability(curves, f"iteration_{n_done}"),
+        "stopped": {"after": n_done, "of": cfg.iterations, "reason": verdict.reason},
         "wall": wall,
         "outputs": {
             "calibration": str(out / "calibration.csv"),

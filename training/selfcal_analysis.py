@@ -29,12 +29,13 @@ def wall_mse(
     models: dict[str, str],
     laser,
     spans: dict[str, tuple[float, float]],
+    last_iteration: int | None = None,
 ) -> dict:
     """MSE (m^2) of the raw readings and of each model in ``models`` (name -> path) on the wall
     table ``data``, screened as training screens (dropouts, band, per-distance 5-MAD), over the
     rows whose true distance lies in each of ``spans`` (name -> (lo, hi) m). Per span: ``rows``,
-    ``raw_mse``, ``<model>_mse`` and ``ratio_selfcal_to_wall`` (the last iteration's over the
-    wall model's, when both are in ``models``)."""
+    ``raw_mse``, ``<model>_mse`` and ``ratio_selfcal_to_wall`` (iteration ``last_iteration``'s,
+    default ``cfg.iterations``, over the wall model's, when both are in ``models``)."""
     from slam_ann.io.calibration import read_calibration_table
     from slam_ann.selfcal.curves import corrected_readings
     from slam_ann_training.data import clean_mask
@@ -44,7 +45,7 @@ def wall_mse(
     keep, _ = clean_mask(table, cleaning, (cleaning.range_min, cleaning.range_max))
     r, d = table.reading[keep], table.true_distance[keep]
     corrected = {name: corrected_readings(path, r) for name, path in models.items()}
-    last = f"iteration_{cfg.iterations}"
+    last = f"iteration_{last_iteration or cfg.iterations}"
     out: dict[str, Any] = {"table": data}
     for span_name, (lo, hi) in spans.items():
         s = (d >= lo - 1e-9) & (d <= hi + 1e-9)

@@ -9,6 +9,7 @@ from pathlib import Path
 from slam_ann.errors import ConfigError
 from slam_ann.io.config import InputConfig
 from slam_ann.rbpf.config import GMappingConfig
+from slam_ann.selfcal.convergence import StopRule
 from slam_ann.selfcal.pairs import PairConfig
 from slam_ann.sensor.spec import SensorConfig
 from slam_ann.typed_config import require_choice
@@ -19,7 +20,7 @@ TABLE_SUFFIXES = (".csv", ".parquet")
 MODEL_SUFFIXES = (".onnx", ".ckpt", ".pt")
 #: The extra columns of a self-calibration table (numeric; the reader skips them).
 EXTRA_COLUMNS = ("used_reading", "incidence", "frame", "beam", "scans_seen")
-SCALES = ("odometry", "map")
+SCALES = ("auto", "odometry", "map")
 
 
 @dataclass(frozen=True)
@@ -53,7 +54,8 @@ class CurveOptions:
 class SelfcalConfig:
     """``slam-ann-selfcal``'s configuration (``configs/selfcal.yaml``; see the module doc).
 
-    ``input``: the log; ``iterations``: SLAM -> pairs -> train rounds; ``corrector``: the model
+    ``input``: the log; ``iterations``: the most SLAM -> pairs -> train rounds; ``stop``: when
+    to stop before that (``slam_ann.selfcal.convergence.StopRule``); ``corrector``: the model
     the first SLAM run uses (null: raw readings); ``wall`` / ``wall_data``: the wall-calibrated
     comparison; ``sensor``: the simulated sensor for the true curve (null: unknown).
     ``slam``, ``input_opts``: as ``slam-ann-slam``; ``pairs``: which pairs count
@@ -65,8 +67,10 @@ class SelfcalConfig:
     pairs' readings, so readings outside the distances the run saw walls at pass unchanged
     rather than through the net's extrapolation (0: the laser's band); ``scale``: the length
     reference of the expected ranges, ``odometry`` (divided by the SLAM path's length over the
-    odometry's, ``slam_ann.selfcal.scale``, raised to ``scale_step``) or ``map`` (the map's own
-    scale, the default: stable, but blind to the bias's slope; docs/training.md compares them);
+    odometry's, ``slam_ann.selfcal.scale``, raised to ``scale_step``), ``map`` (the map's own
+    scale: stable, but blind to the bias's slope) or ``auto`` (per iteration, odometry where the
+    two lengths disagree by more than ``scale_z`` standard errors, ``odometry_scale_std`` being
+    the odometry's own length-scale uncertainty: ``slam_ann.selfcal.scale.choose_scale``);
     ``scale_step`` in (0, 1]: how much of the measured scale one iteration removes (the fixed
     point, a path as long as the odometry's, is the same for every step); ``min_pairs``: fewer
     kept pairs is an error. ``seed`` seeds SLAM (and the training split via
@@ -76,7 +80,8 @@ class SelfcalConfig:
 
     input: str = "???"
     out: str = "outputs/selfcal/${now:%Y-%m-%d_%H-%M-%S}"
-    iterations: int = 2
+    iterations: int = 6
+    stop: StopRule = field(default_factory=StopRule)
     corrector: str | None = None
     wall: str | None = None
     wall_data: str | None = None
@@ -89,8 +94,10 @@ class SelfcalConfig:
     curve: CurveOptions = field(default_factory=CurveOptions)
     distance_step: float = 0.001
     band_quantile: float = 0.001
-    scale: str = "map"
+    scale: str = "auto"
     scale_step: float = 1.0
+    odometry_scale_std: float = 0.005
+    scale_z: float = 3.0
     min_pairs: int = 200
     seed: int = 0
     device: str = "auto"
@@ -105,6 +112,10 @@ class SelfcalConfig:
         require_choice("scale", self.scale, SCALES)
         if not 0 < self.scale_step <= 1:
             raise ConfigError(f"scale_step must be in (0, 1], got {self.scale_step}")
+        if not self.odometry_scale_std > 0:
+            raise ConfigError(f"odometry_scale_std must be > 0, got {self.odometry_scale_std}")
+        if not self.scale_z > 0:
+            raise ConfigError(f"scale_z must be > 0, got {self.scale_z}")
         if not 0 <= self.band_quantile < 0.5:
             raise ConfigError(f"band_quantile must be in [0, 0.5), got {self.band_quantile}")
         if not self.distance_step >= 0:

@@ -68,3 +68,41 @@ def path_scale(
     per = np.array([ls[p].sum() / lo[p].sum() for p in parts])
     spread = float(per.std(ddof=1) / np.sqrt(len(per))) if len(per) > 1 else float("nan")
     return PathScale(ratio, spread, int(use.sum()), float(lo[use].sum()), k, len(parts))
+
+
+@dataclass(frozen=True)
+class ScaleChoice:
+    """The length reference chosen for one iteration: ``reference`` (``map`` or ``odometry``),
+    ``z`` the map's disagreement with odometry in standard errors, and ``why`` in words."""
+
+    reference: str
+    z: float
+    why: str
+
+    def to_dict(self) -> dict:
+        """Plain types."""
+        return asdict(self)
+
+
+def choose_scale(est: PathScale, odometry_std: float, z_max: float) -> ScaleChoice:
+    """``odometry`` when the SLAM path's length disagrees with the odometry's by more than
+    ``z_max`` standard errors, else ``map``. The standard error combines the odometry's own
+    length-scale uncertainty ``odometry_std`` (a share: a wheel radius known to ~0.5 %) with the
+    ratio's spread over the run's parts (``PathScale.spread``): below that the odometry cannot
+    tell the map anything, and the map's scale, which does not wander with wheel slip, is kept."""
+    spread = est.spread if np.isfinite(est.spread) else 0.0
+    sigma = float(np.hypot(odometry_std, spread))
+    z = abs(est.ratio - 1.0) / sigma if sigma > 0 else float("inf")
+    if z > z_max:
+        return ScaleChoice(
+            "odometry",
+            z,
+            f"the path is {est.ratio:.4f} x the odometry's length, {z:.1f} standard errors "
+            f"({sigma:.4f}) from 1, beyond {z_max:g}",
+        )
+    return ScaleChoice(
+        "map",
+        z,
+        f"the path is {est.ratio:.4f} x the odometry's length, {z:.1f} standard errors "
+        f"({sigma:.4f}) from 1, within {z_max:g}: the odometry cannot correct the map's scale",
+    )

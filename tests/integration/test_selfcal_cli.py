@@ -80,7 +80,9 @@ def _selfcal(*args: str) -> subprocess.CompletedProcess:
 def test_selfcal_writes_every_output_with_its_contract(run_and_wall, tmp_path):
     bag, wall = run_and_wall
     out = tmp_path / "sc"
-    proc = _selfcal(f"input={bag}", f"out={out}", f"wall={wall}", "sensor=lds01", *TINY)
+    proc = _selfcal(
+        f"input={bag}", f"out={out}", f"wall={wall}", "sensor=lds01", "iterations=2", *TINY
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     for name in ("calibration.csv", "calibration.json", "model.onnx", "model.json", "selfcal.png"):
         assert (out / name).is_file(), name
@@ -114,7 +116,16 @@ def test_selfcal_writes_every_output_with_its_contract(run_and_wall, tmp_path):
 
     report = json.loads((out / "report.json").read_text())
     assert [it["iteration"] for it in report["iterations"]] == [1, 2]
+    # Two iterations are the cap here: the stopping rule may not end before min_iterations (2).
+    assert report["stopped"] == {"after": 2, "of": 2, "reason": "cap"}
     for it in report["iterations"]:
+        conv = it["convergence"]
+        assert conv["curve_change_rms_m"] >= 0 and it["mean_match_score"] > 0
+        assert (conv["score_gain"] is None) == (it["iteration"] == 1)
+        # scale=auto: the reference chosen by evidence, and the reason, per iteration.
+        assert it["scale"]["setting"] == "auto"
+        assert it["scale"]["reference"] in ("map", "odometry") and it["scale"]["why"]
+        assert it["scale"]["applied"] == (it["scale"]["reference"] == "odometry")
         pairs = it["pairs"]
         named = sum(v for k, v in pairs.items() if k != "beams")
         assert named == pairs["beams"] and pairs["kept"] > 0
@@ -138,6 +149,8 @@ def test_selfcal_writes_every_output_with_its_contract(run_and_wall, tmp_path):
         (["wall=notes.txt"], "wall: expected a wall-calibration table"),
         (["corrector=/nonexistent/m.onnx"], "m.onnx"),
         (["iterations=0"], "iterations must be >= 1"),
+        (["stop.rule=sometimes"], "stop.rule must be converged or cap"),
+        (["scale_z=0"], "scale_z must be > 0"),
     ],
 )
 def test_bad_input_is_one_error_line(run_and_wall, tmp_path, args, needle):
@@ -156,6 +169,7 @@ def test_bad_input_is_one_error_line(run_and_wall, tmp_path, args, needle):
         ["sensor=lds01", "sensor.noise.bias_gain=4"],
         ["sensor=gazebo", "slam=gmapping_carmen", "input_opts=carmen"],
         ["scale=odometry", "scale_step=0.5", "train.model.hidden=10", "optim@train.optim=adam"],
+        ["scale=map", "stop.rule=cap", "stop.curve_rms=0.002", "iterations=3"],
         ["device=cpu"],
         ["device=cuda:1"],
     ],
