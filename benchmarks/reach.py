@@ -10,8 +10,8 @@ the datasheet envelope are clipped by the sensor model itself):
 1. **wall**: the paper's wall protocol on that unit (``slam-ann-calibrate``), one LM corrector of
    the default width (``slam-ann-train``), exported (``slam-ann-export``);
 2. **self**: a separate drive of the same unit (``corridor_loop``'s whole route, its own noise
-   seed ``--selfcal-seed``) calibrated without a wall (``slam-ann-selfcal``, its defaults: two
-   iterations, the map's own scale);
+   seed ``--selfcal-seed``) calibrated without a wall (``slam-ann-selfcal`` with its defaults:
+   iterations until converged, the length reference chosen by evidence);
 3. per world (``corridor_loop``, ``turtlebot3_house``): the evaluation drive (seed 0, the world's
    whole default route) and ``slam-ann-evaluate`` with ``correctors=[wall:..,self:..]``: three
    conditions (``without_corrector``, ``with_wall``, ``with_self``) of ``--trials`` paired trials
@@ -135,7 +135,7 @@ def correctors(steps: Steps, root: Path, gain: float, args) -> dict[str, Path]:
             "slam-ann-selfcal",
             f"input={drive / 'bag'}",
             f"out={selfcal}",
-            f"iterations={args.selfcal_iterations}",
+            *([f"iterations={args.selfcal_iterations}"] if args.selfcal_iterations else []),
             "progress=false",
         ],
         g / "selfcal.log",
@@ -268,7 +268,9 @@ def main() -> None:
     ap.add_argument(
         "--selfcal-duration", type=float, default=None, help="s; default: the whole route"
     )
-    ap.add_argument("--selfcal-iterations", type=int, default=2)
+    ap.add_argument(
+        "--selfcal-iterations", type=int, default=None, help="the cap; default: the app's"
+    )
     ap.add_argument("--force", action="store_true")
     ap.add_argument("--publish", action="store_true", help="copy results into benchmarks/")
     args = ap.parse_args()
