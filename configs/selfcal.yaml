@@ -41,6 +41,10 @@ pairs:                 # slam_ann/selfcal/pairs.py (PairConfig) says why each te
   tail_floor: 0.001    # m: the robust std is never taken below it
   leave_one_out: true  # the beam's own endpoint is left out of its wall line
   occ_thresh: null     # null: slam.occ_thresh
+submaps:               # where pairs are cast (slam_ann/selfcal/submap.py)
+  travel: 0.0          # m of SLAM path per local map in iteration 1; 0: the run's whole final map
+  growth: 2.0          # each later iteration's stretches this many times longer (as long as the path: the final map)
+  min_scans: 10        # a shorter stretch joins the one before it
 train:
   data:
     path: ${out}/calibration.csv   # set per iteration to <out>/iter_<i>/calibration.csv

@@ -187,7 +187,10 @@ def run_iteration(cfg: SelfcalConfig, raw, i: int, start: str | None, out: Path)
     save_trials(result, folder / "slam", preview=cfg.previews)
 
     t0 = time.perf_counter()
-    pairs = pairs_from_result(raw, used, result, cfg.slam, cfg.pairs)
+    travel = cfg.submaps.travel_for(i)
+    pairs = pairs_from_result(
+        raw, used, result, cfg.slam, cfg.pairs, travel, cfg.submaps.min_scans
+    )
     t["pairs_s"] = time.perf_counter() - t0
     if len(pairs) < cfg.min_pairs:
         why = ", ".join(f"{k} {v}" for k, v in pairs.counts.items() if v)
@@ -239,6 +242,7 @@ def run_iteration(cfg: SelfcalConfig, raw, i: int, start: str | None, out: Path)
         "model": exported["path"],
         "table": str(csv),
         "pairs": {"beams": pairs.beams, **pairs.counts},
+        "submap_travel_m": travel if travel > 0 else None,
         "band_m": [train.data.cleaning.range_min, train.data.cleaning.range_max],
         "scale": scale,
         "pair_readings": pairs.reading,  # dropped from the JSON; the figure's density

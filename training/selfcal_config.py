@@ -11,6 +11,7 @@ from slam_ann.io.config import InputConfig
 from slam_ann.rbpf.config import GMappingConfig
 from slam_ann.selfcal.convergence import StopRule
 from slam_ann.selfcal.pairs import PairConfig
+from slam_ann.selfcal.submap import SubmapConfig
 from slam_ann.sensor.spec import SensorConfig
 from slam_ann.typed_config import require_choice
 from slam_ann_export.config import ExportOptions
@@ -59,7 +60,9 @@ class SelfcalConfig:
     the first SLAM run uses (null: raw readings); ``wall`` / ``wall_data``: the wall-calibrated
     comparison; ``sensor``: the simulated sensor for the true curve (null: unknown).
     ``slam``, ``input_opts``: as ``slam-ann-slam``; ``pairs``: which pairs count
-    (``slam_ann.selfcal.pairs.PairConfig``); ``train``: one ``slam-ann-train`` run per
+    (``slam_ann.selfcal.pairs.PairConfig``); ``submaps``: cast into local maps of short
+    stretches of the path instead of the final map (``slam_ann.selfcal.submap.SubmapConfig``);
+    ``train``: one ``slam-ann-train`` run per
     iteration (``data.path`` is set per iteration); ``distance_step`` (m): the expected range is
     written rounded to it, so training's per-distance statistics and outlier screen have groups
     to work on (1 mm: an RMS rounding error of 0.3 mm against ~1 cm of noise);
@@ -89,6 +92,7 @@ class SelfcalConfig:
     slam: GMappingConfig = field(default_factory=GMappingConfig)
     input_opts: InputConfig = field(default_factory=InputConfig)
     pairs: PairConfig = field(default_factory=PairConfig)
+    submaps: SubmapConfig = field(default_factory=SubmapConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     export: ExportOptions = field(default_factory=ExportOptions)
     curve: CurveOptions = field(default_factory=CurveOptions)

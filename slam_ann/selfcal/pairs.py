@@ -31,7 +31,7 @@ import numpy as np
 
 from slam_ann.errors import ConfigError, ShapeError
 from slam_ann.geometry import compose, relative
-from slam_ann.grid.spec import OccupancyMap
+from slam_ann.grid.spec import GridSpec, OccupancyMap
 from slam_ann.io.log import ScanLog
 from slam_ann.selfcal.raycast import HIT, NO_HIT, OUTSIDE, UNKNOWN, cast_grid
 from slam_ann.selfcal.surface import endpoint_moments, fit_lines, point_moments, pool_window
@@ -52,6 +52,17 @@ REASONS = (
     "tail",
 )
 KEPT = -1
+#: The per-pair arrays of a ``PairSet``, all ``(M,)``.
+PAIR_ARRAYS = (
+    "reading",
+    "used",
+    "expected",
+    "beam_angle",
+    "incidence",
+    "frame",
+    "beam",
+    "scans_seen",
+)
 #: Consistency constant of the MAD for Gaussian noise: 1.4826 MAD estimates the std.
 MAD_TO_STD = 1.4826
 
@@ -203,11 +214,14 @@ def select_pairs(
     max_urange: float,
     occ_thresh: float,
     deskew: bool = True,
+    tails: bool = True,
 ) -> PairSet:
     """Pairs from the scans ``frames (F,)`` at base poses ``poses (F, 3)`` (a SLAM path) and
     the map ``occupancy`` built from ``used`` (the log SLAM ran on: ``raw``, or ``raw``
     corrected). ``max_range`` / ``max_urange``: the SLAM config's (readings at or beyond
     ``max_urange`` made no hit in the map). ``occ_thresh``: used when ``cfg.occ_thresh`` is None.
+    ``tails=False`` leaves the last test (``tail``) to the caller (``cut_tails``), for pairs
+    pooled from several maps.
     """
     if raw.ranges.shape != used.ranges.shape:
         raise ShapeError(f"raw {raw.ranges.shape} and used {used.ranges.shape} logs differ")
@@ -323,16 +337,17 @@ def select_pairs(
     # The tail cut runs last and only over the survivors: its median and MAD must describe the
     # pairs that are kept, not the gross misses already rejected.
     still = reason[idx] == len(REASONS)
-    tails = np.zeros(idx.size, dtype=bool)
-    tails[still] = mad_tails(
-        expected[still],
-        residual[still],
-        cfg.tail_bin,
-        cfg.tail_k,
-        cfg.tail_min_rows,
-        cfg.tail_floor,
-    )
-    reject(tails, "tail")
+    cut = np.zeros(idx.size, dtype=bool)
+    if tails:
+        cut[still] = mad_tails(
+            expected[still],
+            residual[still],
+            cfg.tail_bin,
+            cfg.tail_k,
+            cfg.tail_min_rows,
+            cfg.tail_floor,
+        )
+    reject(cut, "tail")
     keep_local = reason[idx] == len(REASONS)
     reason[idx[keep_local]] = KEPT
 
@@ -355,20 +370,114 @@ def select_pairs(
     )
 
 
-def pairs_from_result(raw: ScanLog, used: ScanLog, result, slam_cfg, cfg: PairConfig) -> PairSet:
+def merge(parts: list[PairSet]) -> PairSet:
+    """One ``PairSet`` of ``parts`` taken in order (their scans consecutive and disjoint)."""
+    counts = {k: sum(p.counts.get(k, 0) for p in parts) for k in (*REASONS, "kept")}
+    return PairSet(
+        **{k: np.concatenate([getattr(p, k) for p in parts]) for k in PAIR_ARRAYS},
+        counts=counts,
+        beams=sum(p.beams for p in parts),
+        reason=np.concatenate([p.reason for p in parts], axis=0),
+    )
+
+
+def cut_tails(pairs: PairSet, cfg: PairConfig) -> PairSet:
+    """``pairs`` without the ``tail`` test's rejects (``mad_tails`` over all of them): the cut
+    ``select_pairs(..., tails=False)`` left out, run once over pairs pooled from several maps."""
+    residual = pairs.used - pairs.expected
+    cut = mad_tails(
+        pairs.expected, residual, cfg.tail_bin, cfg.tail_k, cfg.tail_min_rows, cfg.tail_floor
+    )
+    keep = ~cut
+    reason = pairs.reason.copy()
+    # PairSet rows follow the kept beams in (scan, beam) order, as flatnonzero lists them.
+    kept_at = np.flatnonzero(reason.reshape(-1) == KEPT)
+    reason.reshape(-1)[kept_at[cut]] = REASONS.index("tail")
+    counts = dict(pairs.counts)
+    counts["tail"] += int(cut.sum())
+    counts["kept"] -= int(cut.sum())
+    return PairSet(
+        **{k: getattr(pairs, k)[keep] for k in PAIR_ARRAYS},
+        counts=counts,
+        beams=pairs.beams,
+        reason=reason,
+    )
+
+
+def submap_pairs(
+    raw: ScanLog,
+    used: ScanLog,
+    grid: GridSpec,
+    frames: np.ndarray,
+    poses: np.ndarray,
+    cfg: PairConfig,
+    travel: float,
+    min_scans: int,
+    *,
+    max_range: float,
+    max_urange: float,
+    occ_thresh: float,
+    deskew: bool = True,
+) -> PairSet:
+    """``select_pairs`` per stretch of ``travel`` m of the path ``poses (F, 3)`` at ``frames
+    (F,)``, each into a map of that stretch's scans alone (``slam_ann.selfcal.submap``) on
+    ``grid``'s lattice, then one ``tail`` cut over all stretches' pairs."""
+    from slam_ann.selfcal.submap import local_map, windows
+
+    frames = np.asarray(frames, dtype=np.int64)
+    poses = np.asarray(poses, dtype=np.float64)
+    lo = used.laser.range_min
+    hi = min(used.laser.range_max, max_range) if used.laser.range_max > 0 else max_range
+    parts = []
+    for w in windows(poses, travel, min_scans):
+        lp = beam_laser_poses(used, frames[w], poses[w], deskew)  # (Fw, B, 3)
+        r = used.ranges[frames[w]].astype(np.float64)
+        # The map update's beams (slam_ann.rbpf.scan.prepare_scan): in the band; those at or
+        # beyond max_urange clear cells but leave no hit.
+        ok = np.isfinite(r) & (r > 0) & (r >= lo) & (r <= hi)
+        occ = local_map(
+            grid, lp[..., :2][ok], r[ok], (lp[..., 2] + used.angles[None, :])[ok], max_urange
+        )
+        parts.append(
+            select_pairs(
+                raw,
+                used,
+                occ,
+                frames[w],
+                poses[w],
+                cfg,
+                max_range=max_range,
+                max_urange=max_urange,
+                occ_thresh=occ_thresh,
+                deskew=deskew,
+                tails=False,
+            )
+        )
+    return cut_tails(merge(parts), cfg)
+
+
+def pairs_from_result(
+    raw: ScanLog,
+    used: ScanLog,
+    result,
+    slam_cfg,
+    cfg: PairConfig,
+    travel: float = 0.0,
+    min_scans: int = 10,
+) -> PairSet:
     """``select_pairs`` for trial 0 of a ``SlamResult``: its best particle's map and path (one
     pose per processed scan, ``result.records`` giving the frames); ``slam_cfg`` the
-    ``GMappingConfig`` it ran with."""
+    ``GMappingConfig`` it ran with. ``travel > 0``: into local maps of that many metres of the
+    path each instead of the final map (``submap_pairs``)."""
     frames = np.array([r.frame for r in result.records], dtype=np.int64)
-    return select_pairs(
-        raw,
-        used,
-        result.maps[0],
-        frames,
-        result.trajectories[0].poses,
-        cfg,
-        max_range=slam_cfg.max_range,
-        max_urange=slam_cfg.max_urange,
-        occ_thresh=slam_cfg.occ_thresh,
-        deskew=slam_cfg.deskew,
-    )
+    opts = {
+        "max_range": slam_cfg.max_range,
+        "max_urange": slam_cfg.max_urange,
+        "occ_thresh": slam_cfg.occ_thresh,
+        "deskew": slam_cfg.deskew,
+    }
+    poses = result.trajectories[0].poses
+    if travel > 0:
+        grid = result.maps[0].grid
+        return submap_pairs(raw, used, grid, frames, poses, cfg, travel, min_scans, **opts)
+    return select_pairs(raw, used, result.maps[0], frames, poses, cfg, **opts)
