@@ -84,19 +84,18 @@ def gain_dir(root: Path, gain: float) -> Path:
     return root / f"gain_{gain:g}"
 
 
-def correctors(steps: Steps, root: Path, gain: float, args) -> dict[str, Path]:
-    """The wall-trained and the self-calibrated model of the unit at ``gain``."""
-    g = gain_dir(root, gain)
-    sens = sensor_args(gain, args.unit)
+def wall_corrector(steps: Steps, g: Path, sens: list[str], tag: str) -> Path:
+    """The paper's wall protocol for the unit ``sens``, one LM corrector of the default width,
+    exported: ``<g>/wall/model.onnx``."""
     wall = g / "wall"
     steps(
-        f"g{gain:g}/wall-calibrate",
+        f"{tag}/wall-calibrate",
         wall / "calibration.csv",
         ["slam-ann-calibrate", *sens, "seed=0", f"out={wall}"],
         wall / "calibrate.log",
     )
     steps(
-        f"g{gain:g}/wall-train",
+        f"{tag}/wall-train",
         wall / "train" / "metrics.json",
         [
             "slam-ann-train",
@@ -107,21 +106,37 @@ def correctors(steps: Steps, root: Path, gain: float, args) -> dict[str, Path]:
         wall / "train.log",
     )
     steps(
-        f"g{gain:g}/wall-export",
+        f"{tag}/wall-export",
         wall / "model.onnx",
         ["slam-ann-export", f"checkpoint={wall / 'train'}", f"out={wall / 'model.onnx'}"],
         wall / "export.log",
     )
+    return wall / "model.onnx"
+
+
+def self_corrector(
+    steps: Steps,
+    g: Path,
+    sens: list[str],
+    tag: str,
+    world: list[str],
+    seed: int,
+    duration: float | None = None,
+    options: list[str] = (),
+) -> Path:
+    """A drive of ``world`` (``slam-ann-simulate`` overrides) by the unit ``sens`` with noise
+    seed ``seed``, self-calibrated by ``slam-ann-selfcal`` (its defaults, then ``options``):
+    ``<g>/selfcal/model.onnx``."""
     drive = g / "selfcal_drive"
     steps(
-        f"g{gain:g}/selfcal-drive",
+        f"{tag}/selfcal-drive",
         drive / "bag",
         [
             "slam-ann-simulate",
-            "world=corridor_loop",
+            *world,
             *sens,
-            f"seed={args.selfcal_seed}",
-            *([f"duration_s={args.selfcal_duration}"] if args.selfcal_duration else []),
+            f"seed={seed}",
+            *([f"duration_s={duration}"] if duration else []),
             f"out={drive}",
             "progress=false",
         ],
@@ -129,46 +144,69 @@ def correctors(steps: Steps, root: Path, gain: float, args) -> dict[str, Path]:
     )
     selfcal = g / "selfcal"
     steps(
-        f"g{gain:g}/selfcal",
+        f"{tag}/selfcal",
         selfcal / "model.onnx",
         [
             "slam-ann-selfcal",
             f"input={drive / 'bag'}",
             f"out={selfcal}",
-            *([f"iterations={args.selfcal_iterations}"] if args.selfcal_iterations else []),
             "progress=false",
+            *options,
         ],
         g / "selfcal.log",
     )
-    return {"wall": wall / "model.onnx", "self": selfcal / "model.onnx"}
+    return selfcal / "model.onnx"
 
 
-def evaluate(steps: Steps, root: Path, gain: float, world: str, models: dict, args) -> dict:
-    """The three conditions on ``world``'s evaluation drive; returns report.json."""
-    g = gain_dir(root, gain) / world
+def correctors(steps: Steps, root: Path, gain: float, args) -> dict[str, Path]:
+    """The wall-trained and the self-calibrated model of the unit at ``gain``."""
+    g = gain_dir(root, gain)
+    sens = sensor_args(gain, args.unit)
+    tag = f"g{gain:g}"
+    iterations = [f"iterations={args.selfcal_iterations}"] if args.selfcal_iterations else []
+    return {
+        "wall": wall_corrector(steps, g, sens, tag),
+        "self": self_corrector(
+            steps,
+            g,
+            sens,
+            tag,
+            ["world=corridor_loop"],
+            args.selfcal_seed,
+            args.selfcal_duration,
+            iterations,
+        ),
+    }
+
+
+def evaluate_drive(
+    steps: Steps,
+    g: Path,
+    tag: str,
+    world: list[str],
+    gt: str,
+    sens: list[str],
+    models: dict,
+    trials: int,
+) -> dict:
+    """The evaluation drive of ``world`` (``slam-ann-simulate`` overrides, noise seed 0) and the
+    three conditions on it against truth ``gt``, under ``<g>``; returns report.json."""
     steps(
-        f"g{gain:g}/{world}/drive",
+        f"{tag}/drive",
         g / "sim" / "bag",
-        [
-            "slam-ann-simulate",
-            f"world={world}",
-            *sensor_args(gain, args.unit),
-            "seed=0",
-            f"out={g / 'sim'}",
-            "progress=false",
-        ],
+        ["slam-ann-simulate", *world, *sens, "seed=0", f"out={g / 'sim'}", "progress=false"],
         g / "simulate.log",
     )
     steps(
-        f"g{gain:g}/{world}/evaluate",
+        f"{tag}/evaluate",
         g / "eval" / "report.json",
         [
             "slam-ann-evaluate",
             f"input={g / 'sim' / 'bag'}",
-            f"gt={world}",
+            f"gt={gt}",
             "slam=lds01",
             f"correctors=[wall:{models['wall']},self:{models['self']}]",
-            f"trials={args.trials}",
+            f"trials={trials}",
             f"out={g / 'eval'}",
             "progress=false",
             "previews=false",
@@ -177,6 +215,20 @@ def evaluate(steps: Steps, root: Path, gain: float, world: str, models: dict, ar
         g / "evaluate.log",
     )
     return json.loads((g / "eval" / "report.json").read_text())
+
+
+def evaluate(steps: Steps, root: Path, gain: float, world: str, models: dict, args) -> dict:
+    """The three conditions on built-in ``world``'s evaluation drive; returns report.json."""
+    return evaluate_drive(
+        steps,
+        gain_dir(root, gain) / world,
+        f"g{gain:g}/{world}",
+        [f"world={world}"],
+        world,
+        sensor_args(gain, args.unit),
+        models,
+        args.trials,
+    )
 
 
 def row(report: dict, condition: str) -> dict:
