@@ -188,9 +188,7 @@ def run_iteration(cfg: SelfcalConfig, raw, i: int, start: str | None, out: Path)
 
     t0 = time.perf_counter()
     travel = cfg.submaps.travel_for(i)
-    pairs = pairs_from_result(
-        raw, used, result, cfg.slam, cfg.pairs, travel, cfg.submaps.min_scans
-    )
+    pairs = pairs_from_result(raw, used, result, cfg.slam, cfg.pairs, travel, cfg.submaps.min_scans)
     t["pairs_s"] = time.perf_counter() - t0
     if len(pairs) < cfg.min_pairs:
         why = ", ".join(f"{k} {v}" for k, v in pairs.counts.items() if v)
