@@ -5,7 +5,9 @@ buildings and bias sizes; prints JSON, writes a table and a plot.
     python benchmarks/selfcal_buildings.py --root runs/sb --buildings 4 5 --gains 4 --trials 10
     python benchmarks/selfcal_buildings.py --root runs/sb_sub --extra "submaps.travel=8"
 
-Per building ``s`` (``world=generated world.seed=s``, LDS-01 unit ``s``) and bias gain ``g``
+Per building ``s`` (``world=generated world.seed=s``, a ``--size`` floor, default 24 x 15 m: a
+ward of 20-25 m corridors whose whole route is a drive of about 15 minutes; ``--size 0 0``: the
+family's own draw, up to 80 x 50 m and hour-long routes; LDS-01 unit ``s``) and bias gain ``g``
 (``sensor.noise.bias_gain``), every step a console command as a user runs it (``benchmarks/
 reach.py``'s steps, resumable: a step whose output exists is skipped; ``--force`` redoes all):
 
@@ -198,6 +200,7 @@ def main() -> None:
     ap.add_argument("--root", type=Path, default=Path("runs/selfcal_buildings"))
     ap.add_argument("--buildings", type=int, nargs="+", default=list(range(8)))
     ap.add_argument("--gains", type=float, nargs="+", default=[1.0, 2.0, 4.0])
+    ap.add_argument("--size", type=float, nargs=2, default=[24.0, 15.0], help="m; 0 0: drawn")
     ap.add_argument("--trials", type=int, default=10)
     ap.add_argument("--selfcal-seed", type=int, default=100)
     ap.add_argument("--extra", default="", help="'key=value ...' for slam-ann-selfcal")
@@ -213,6 +216,11 @@ def main() -> None:
     rows = []
     for s in args.buildings:
         world = ["world=generated", f"world.seed={s}"]
+        truth = f"generated:{s}"
+        if all(args.size):
+            length, width = args.size
+            world.append(f"world.size=[{length:g},{width:g}]")
+            truth += f":{length:g}x{width:g}"
         for gain in args.gains:
             g = args.root / f"gen{s}" / f"gain_{gain:g}"
             tag = f"gen{s}/g{gain:g}"
@@ -223,9 +231,7 @@ def main() -> None:
                     steps, g, sens, tag, world, args.selfcal_seed, options=args.extra.split()
                 ),
             }
-            report = evaluate_drive(
-                steps, g, tag, world, f"generated:{s}", sens, models, args.trials
-            )
+            report = evaluate_drive(steps, g, tag, world, truth, sens, models, args.trials)
             selfcal = json.loads((g / "selfcal" / "report.json").read_text())
             rows.append(
                 {
@@ -238,6 +244,7 @@ def main() -> None:
     out = {
         "benchmark": "selfcal_buildings",
         "trials": args.trials,
+        "size_m": args.size if all(args.size) else None,
         "selfcal_extra": args.extra,
         "rows": rows,
         "checks": checks(rows, args.share),

@@ -252,7 +252,8 @@ def load_world(spec: str | Path | WorldConfig) -> World:
     Built-ins: ``turtlebot3_world`` and ``turtlebot3_house`` (the Turtlebot3 Gazebo worlds
     sliced at the LDS height, ROBOTIS, Apache-2.0), ``corridor_loop`` (generated from
     ``configs/world/corridor_loop.yaml``, or from ``WorldConfig.corridor``) and ``generated``
-    (the building family; ``generated:<seed>`` picks a member). Raises ``WorldError`` or
+    (the building family; ``generated:<seed>`` picks a member, ``generated:<seed>:<L>x<W>`` one
+    of an ``L`` x ``W`` m floor, as ``world.seed`` and ``world.size`` do). Raises ``WorldError`` or
     ``LogFormatError`` naming the file for a bad or missing one.
     """
     if isinstance(spec, WorldConfig):
@@ -262,10 +263,7 @@ def load_world(spec: str | Path | WorldConfig) -> World:
         if text in BUILTIN_WORLDS:
             cfg = builtin_world_config(text)
         elif text.startswith(GENERATED + ":"):
-            seed = text.partition(":")[2]
-            if not seed.lstrip("-").isdigit():
-                raise WorldError(f"world {text!r}: expected generated:<integer seed>")
-            cfg = replace(builtin_world_config(GENERATED), seed=int(seed))
+            cfg = _generated_spec(text)
         elif text.endswith((".yaml", ".yml")) or "/" in text:
             cfg = WorldConfig(name=MAP_WORLD, map=text)
         else:
@@ -280,6 +278,25 @@ def load_world(spec: str | Path | WorldConfig) -> World:
     if cfg.name == GENERATED:
         return generated_world(cfg)
     return load_polygon_world(cfg.name)
+
+
+def _generated_spec(text: str) -> WorldConfig:
+    """The ``WorldConfig`` of ``generated:<seed>[:<L>x<W>]``."""
+    parts = text.split(":")
+    seed = parts[1]
+    size = None
+    try:
+        if len(parts) > 3 or not seed.lstrip("-").isdigit():
+            raise ValueError
+        if len(parts) == 3:
+            length, width = (float(v) for v in parts[2].lower().split("x"))
+            size = (length, width)
+    except ValueError:
+        raise WorldError(
+            f"world {text!r}: expected generated:<integer seed> or generated:<seed>:<L>x<W> "
+            "(metres, e.g. generated:5:24x15)"
+        ) from None
+    return replace(builtin_world_config(GENERATED), seed=int(seed), size=size)
 
 
 def builtin_world_config(name: str) -> WorldConfig:

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from slam_ann.errors import ConfigError
+from slam_ann.errors import ConfigError, WorldError
 from slam_ann.sim.config import BuildingConfig, DriveConfig, WorldConfig, builtin_config
 from slam_ann.sim.drive import check_route, drive_route
 from slam_ann.sim.world import load_world
@@ -31,6 +31,15 @@ def test_the_same_seed_gives_the_same_building_and_others_differ():
     assert a.default_route == b.default_route
     assert not _polys_equal(a, c)
     assert load_world("generated:5").meta == a.meta  # the command-line form names the same one
+
+
+def test_the_command_line_form_takes_a_floor_size():
+    w = load_world("generated:5:24x15")
+    assert w.meta["building"]["size_m"] == pytest.approx([24.0, 15.0])
+    assert w.meta == load_world(WorldConfig(name="generated", seed=5, size=(24.0, 15.0))).meta
+    for bad in ("generated:5:24", "generated:5:24x", "generated:x:24x14", "generated:5:1x2:3"):
+        with pytest.raises(WorldError, match="generated:<seed>:<L>x<W>"):
+            load_world(bad)
 
 
 @pytest.mark.parametrize("seed", SEEDS)
