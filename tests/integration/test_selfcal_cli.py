@@ -142,6 +142,23 @@ def test_selfcal_writes_every_output_with_its_contract(run_and_wall, tmp_path):
     assert "RMSE vs true bias" in proc.stdout and "wall data MSE" in proc.stdout
 
 
+def test_selfcal_casts_into_local_maps_that_widen(run_and_wall, tmp_path):
+    bag, _ = run_and_wall
+    out = tmp_path / "sub"
+    proc = _selfcal(
+        f"input={bag}", f"out={out}", "iterations=2", "submaps.travel=2", "stop.rule=cap", *TINY
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    report = json.loads((out / "report.json").read_text())
+    its = report["iterations"]
+    assert [it["submap_travel_m"] for it in its] == [2.0, 4.0]  # growth 2 per iteration
+    for it in its:
+        pairs = it["pairs"]
+        assert pairs["kept"] >= 200  # min_pairs, or the run would have failed
+        assert sum(v for k, v in pairs.items() if k != "beams") == pairs["beams"]
+    assert (out / "model.onnx").is_file()
+
+
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
@@ -151,6 +168,7 @@ def test_selfcal_writes_every_output_with_its_contract(run_and_wall, tmp_path):
         (["iterations=0"], "iterations must be >= 1"),
         (["stop.rule=sometimes"], "stop.rule must be converged or cap"),
         (["scale_z=0"], "scale_z must be > 0"),
+        (["submaps.growth=0.5"], "submaps.growth must be >= 1"),
     ],
 )
 def test_bad_input_is_one_error_line(run_and_wall, tmp_path, args, needle):
@@ -170,6 +188,7 @@ def test_bad_input_is_one_error_line(run_and_wall, tmp_path, args, needle):
         ["sensor=gazebo", "slam=gmapping_carmen", "input_opts=carmen"],
         ["scale=odometry", "scale_step=0.5", "train.model.hidden=10", "optim@train.optim=adam"],
         ["scale=map", "stop.rule=cap", "stop.curve_rms=0.002", "iterations=3"],
+        ["submaps.travel=8", "submaps.growth=1.5", "submaps.min_scans=5"],
         ["device=cpu"],
         ["device=cuda:1"],
     ],
