@@ -482,7 +482,8 @@ def markdown(report: dict) -> str:
         ]
     lines.append(
         f"Run: {report['wall_s'] / 60:.1f} min wall on {os.cpu_count()} cores "
-        f"({report['mode']} suite, {report['seeds']} seeds per input, more where needed)."
+        f"({report['mode']} suite, {report['seeds']} seeds per input"
+        f"{', more where needed' if report.get('extended', True) else ''})."
     )
     return "\n".join(lines) + "\n"
 
@@ -608,6 +609,7 @@ def main() -> None:
     report = {
         "mode": "quick" if args.quick else ("custom" if args.inputs else "full"),
         "seeds": args.seeds,
+        "extended": not args.no_extend,
         "divergence_rule": rule.to_json(),
         "skipped": skipped,
         "builds": {},
