@@ -164,6 +164,7 @@ def correctors(steps: Steps, root: Path, gain: float, args) -> dict[str, Path]:
     sens = sensor_args(gain, args.unit)
     tag = f"g{gain:g}"
     iterations = [f"iterations={args.selfcal_iterations}"] if args.selfcal_iterations else []
+    iterations += args.selfcal_extra.split()
     return {
         "wall": wall_corrector(steps, g, sens, tag),
         "self": self_corrector(
@@ -323,6 +324,7 @@ def main() -> None:
     ap.add_argument(
         "--selfcal-iterations", type=int, default=None, help="the cap; default: the app's"
     )
+    ap.add_argument("--selfcal-extra", default="", help="'key=value ...' for slam-ann-selfcal")
     ap.add_argument("--force", action="store_true")
     ap.add_argument("--publish", action="store_true", help="copy results into benchmarks/")
     args = ap.parse_args()
