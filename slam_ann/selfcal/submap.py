@@ -83,7 +83,7 @@ def windows(poses: np.ndarray, travel: float, min_scans: int) -> list[np.ndarray
             out[-1] = np.concatenate([out[-1], idx])
         else:
             out.append(idx)
-    # The first stretch can be the short one only when the whole path is; merge it forward.
+    # A short first stretch has no stretch before it to join: it joins the next one.
     if len(out) > 1 and out[0].size < min_scans:
         out[1] = np.concatenate([out[0], out[1]])
         out.pop(0)
