@@ -215,13 +215,15 @@ def select_pairs(
     occ_thresh: float,
     deskew: bool = True,
     tails: bool = True,
+    laser_poses: np.ndarray | None = None,
 ) -> PairSet:
     """Pairs from the scans ``frames (F,)`` at base poses ``poses (F, 3)`` (a SLAM path) and
     the map ``occupancy`` built from ``used`` (the log SLAM ran on: ``raw``, or ``raw``
     corrected). ``max_range`` / ``max_urange``: the SLAM config's (readings at or beyond
     ``max_urange`` made no hit in the map). ``occ_thresh``: used when ``cfg.occ_thresh`` is None.
     ``tails=False`` leaves the last test (``tail``) to the caller (``cut_tails``), for pairs
-    pooled from several maps.
+    pooled from several maps. ``laser_poses (F, B, 3)``: ``beam_laser_poses`` of these scans,
+    when the caller has them already.
     """
     if raw.ranges.shape != used.ranges.shape:
         raise ShapeError(f"raw {raw.ranges.shape} and used {used.ranges.shape} logs differ")
@@ -230,7 +232,7 @@ def select_pairs(
     F, B = frames.shape[0], used.num_beams
     # Every beam's laser pose (F, B, 3) and its world direction: the geometry the map was built
     # with. Ranges: the log SLAM ran on places the endpoints, the raw log gives the reading.
-    lp = beam_laser_poses(used, frames, poses, deskew)
+    lp = beam_laser_poses(used, frames, poses, deskew) if laser_poses is None else laser_poses
     ang = lp[..., 2] + used.angles[None, :]
     r_used = used.ranges[frames].astype(np.float64)
     r_raw = raw.ranges[frames].astype(np.float64)
@@ -451,6 +453,7 @@ def submap_pairs(
                 occ_thresh=occ_thresh,
                 deskew=deskew,
                 tails=False,
+                laser_poses=lp,
             )
         )
     return cut_tails(merge(parts), cfg)
