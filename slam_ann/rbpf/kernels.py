@@ -22,8 +22,8 @@ from slam_ann.grid.pool import TileMaps
 from slam_ann.grid.spec import GridSpec
 from slam_ann.rbpf import native
 from slam_ann.rbpf.config import CountMode, GMappingConfig, MatchTarget, UnseenEndpoints
-from slam_ann.rbpf.likelihood import pose_scores, seen_endpoints
-from slam_ann.rbpf.scanmatch import climb_round, prior_penalty
+from slam_ann.rbpf.likelihood import axis_cells, centre_values, pose_scores, seen_endpoints
+from slam_ann.rbpf.scanmatch import MOVES, climb_round, prior_penalty
 
 BACKENDS = ("auto", "native", "torch", "compile")
 
@@ -66,6 +66,18 @@ class Kernels:
         # loglik) only under ``skip``.
         self.skip_in_match = cfg.unseen_endpoints is not UnseenEndpoints.miss
         self.skip_in_weight = cfg.unseen_endpoints is UnseenEndpoints.skip
+        centres = cfg.match_target is MatchTarget.centres
+        # Per-cell values for every word, built once: scoring reads them with one gather.
+        self._values = (
+            {
+                True: centre_values(table.score_scale, True, 0.0, device),
+                False: centre_values(table.loglik_scale, False, table.null_loglik, device),
+            }
+            if centres
+            else {True: None, False: None}
+        )
+        self._axes_key = None
+        self._axes = None
         wrap = self._compile if use_compile else (lambda f: f)
         self._scores = wrap(pose_scores)
         self._round = wrap(climb_round)
@@ -102,6 +114,15 @@ class Kernels:
             maps.tiles_per_map,
         )
 
+    def _axes_of(self, maps: TileMaps):
+        """``axis_cells`` of the pool's grid, rebuilt only when the grid grows."""
+        g = maps.grid
+        key = (g.width, g.height, maps.tiles_x)
+        if key != self._axes_key:
+            self._axes_key = key
+            self._axes = axis_cells(g.width, maps.tiles_x, g.height, self.device)
+        return self._axes
+
     def _acc(self, maps: TileMaps):
         return _acc_of(self.cfg, maps, flat=True)
 
@@ -125,12 +146,16 @@ class Kernels:
             self.mean_hits,
             self._acc(maps),
             weights,
+            self._axes_of(maps),
+            self._values[not loglik],
         )
 
     def _weights(self, maps: TileMaps, map_ids, poses, points):
         """``(R, B)`` the beams each pose scores: those ending where the map was observed."""
         tiles, table = maps.tiles.view(-1), maps.table.view(-1)
-        return self._seen(tiles, table, map_ids, poses, points, *self._geo(maps))
+        return self._seen(
+            tiles, table, map_ids, poses, points, *self._geo(maps), self._axes_of(maps)
+        )
 
     def scan_match(self, maps: TileMaps, poses, points, sigma=None):
         """Hill-climb ``poses (P, 3)`` (map ``p`` for pose ``p``); returns
@@ -145,24 +170,26 @@ class Kernels:
         ids = torch.arange(P, device=dev)
         cur = poses.clone()
         acc = self._acc(maps)
+        look = (self._axes_of(maps), self._values[True])
         # Each particle keeps for the whole climb the beams seen from its start pose.
         weights = self._weights(maps, ids, cur, points) if self.skip_in_match else None
         cur_score = self._scores(
-            tiles, table, ids, cur, points, *geo, True, 0.0, self.mean_hits, acc, weights
+            tiles, table, ids, cur, points, *geo, True, 0.0, self.mean_hits, acc, weights, *look
         )
         prior = _prior(cfg, sigma)
         if cfg.heading_search_steps > 0:
             cur, cur_score = self._heading_search(
-                tiles, table, geo, ids, cur, cur_score, points, acc, weights, prior
+                tiles, table, geo, ids, cur, cur_score, points, acc, weights, prior, look
             )
         best = torch.full_like(cur_score, -1.0)
         steps = torch.tensor([cfg.lstep, cfg.lstep, cfg.astep], dtype=poses.dtype, device=dev)
         steps = steps.expand(P, 3).clone()
         refinements = torch.zeros(P, dtype=torch.int64, device=dev)
         climb = self._climb_compact if self.compact else self._climb_masked
+        look = (*look, torch.tensor(MOVES, dtype=poses.dtype, device=dev))
         out_pose, out_score, rounds = climb(
             tiles, table, geo, ids, cur, cur_score, best, steps, refinements, points, acc,
-            weights, prior, poses,
+            weights, prior, poses, look,
         )  # fmt: skip
         if prior[0] != 0.0:  # report the score itself, not the objective
             out_score = out_score + prior_penalty(out_pose, poses, *prior)
@@ -171,7 +198,7 @@ class Kernels:
 
     def _heading_search(
         self, tiles, table, geo, ids, cur, cur_score, points, acc=None, w=None,
-        prior=(0.0, 1.0, 1.0),
+        prior=(0.0, 1.0, 1.0), look=(None, None),
     ):  # fmt: skip
         """``heading_search``: score every particle's headings ``cur + j * step``
         (``j = -J..J``, 0 left out) at its position in one batched call; returns ``(cur (P, 3),
@@ -188,6 +215,7 @@ class Kernels:
         scores = self._scores(
             tiles, table, ids.repeat_interleave(C), cand.reshape(P * C, 3), points, *geo, True,
             0.0, self.mean_hits, acc, None if w is None else w.repeat_interleave(C, dim=0),
+            *look,
         ).reshape(P, C)  # fmt: skip
         if prior[0] != 0.0:
             scores = scores - prior_penalty(cand, cur[:, None, :], *prior)
@@ -198,7 +226,7 @@ class Kernels:
 
     def _climb_compact(
         self, tiles, table, geo, ids, cur, cur_score, best, steps, ref, points, acc=None, w=None,
-        prior=(0.0, 1.0, 1.0), start=None,
+        prior=(0.0, 1.0, 1.0), start=None, look=(None, None, None),
     ):  # fmt: skip
         """Rounds until every particle stops; converged particles leave the batch. ``start
         (P, 3)``: the motion samples, the prior's centres (default: ``cur``)."""
@@ -215,7 +243,7 @@ class Kernels:
                 start = start.repeat(2, 1)
             cur, cur_score, best, steps, ref, keep = self._round(
                 tiles, table, ids, cur, cur_score, best, steps, ref, points, *geo,
-                cfg.iterations, self.mean_hits, acc, w, start, prior,
+                cfg.iterations, self.mean_hits, acc, w, start, prior, *look,
             )  # fmt: skip
             if not bool(keep.all()):
                 done = ~keep
@@ -232,7 +260,7 @@ class Kernels:
 
     def _climb_masked(
         self, tiles, table, geo, ids, cur, cur_score, best, steps, ref, points, acc=None, w=None,
-        prior=(0.0, 1.0, 1.0), start=None,
+        prior=(0.0, 1.0, 1.0), start=None, look=(None, None, None),
     ):  # fmt: skip
         """``max_rounds`` rounds for everyone; a particle that stopped keeps its pose (the same
         result as ``_climb_compact``, with no host synchronisation)."""
@@ -243,7 +271,7 @@ class Kernels:
         for _ in range(cfg.max_rounds):
             n_cur, n_score, n_best, n_steps, n_ref, keep = self._round(
                 tiles, table, ids, cur, cur_score, best, steps, ref, points, *geo,
-                cfg.iterations, self.mean_hits, acc, w, start, prior,
+                cfg.iterations, self.mean_hits, acc, w, start, prior, *look,
             )  # fmt: skip
             a = active[:, None]
             cur = torch.where(a, n_cur, cur)

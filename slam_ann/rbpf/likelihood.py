@@ -35,8 +35,11 @@ from slam_ann.grid.cells import (
     target_cell,
     target_units,
 )
-from slam_ann.grid.frame import grid_transform, to_cells
 from slam_ann.grid.pool import CELL_BITS
+
+# A word's match-field value under ``match_target: centres`` depends only on its target bit and
+# target bytes (the low 17 bits), so one table lookup replaces the word decoding at every read.
+FIELD_MASK = TARGET_BIT | 0xFFFF
 
 
 def target_d2(u, v, cx, cy, w, mean_hits: bool) -> torch.Tensor:
@@ -51,6 +54,62 @@ def target_d2(u, v, cx, cy, w, mean_hits: bool) -> torch.Tensor:
         return dx * dx + dy * dy
     ox, oy = target_cell(tx), target_cell(ty)
     return (ox * ox + oy * oy).to(torch.float32)
+
+
+def centre_values(scale: float, is_score: bool, none: float, device=None) -> torch.Tensor:
+    """``(2^17,)`` float32: the per-endpoint value of a cell under ``match_target: centres`` for
+    every ``word & FIELD_MASK``: ``exp(scale * d2)`` (``is_score``) or ``scale * d2``, ``none``
+    without a target; the same operations as the decoding in ``endpoint_values``."""
+    w = torch.arange(FIELD_MASK + 1, dtype=torch.int32, device=device)
+    d2 = target_d2(None, None, None, None, w, False)
+    value = torch.exp(scale * d2) if is_score else scale * d2
+    return torch.where((w & TARGET_BIT) != 0, value, torch.full_like(value, none))
+
+
+def axis_cells(width: int, tiles_x: int, height: int, device=None):
+    """``(xcells (W,), ycells (H,))`` int64: the column's and the row's parts of ``flat_index``,
+    whose bit fields do not overlap, so ``flat_index(ix, iy) == xcells[ix] + ycells[iy]``: two
+    gathers instead of ten integer operations per read."""
+    ix = torch.arange(width, dtype=torch.int64, device=device)
+    iy = torch.arange(height, dtype=torch.int64, device=device)
+    zero_x, zero_y = torch.zeros_like(ix[:1]), torch.zeros_like(iy[:1])
+    xcells = flat_index(ix, zero_x.expand_as(ix), tiles_x)
+    ycells = flat_index(zero_y.expand_as(iy), iy, tiles_x)
+    return xcells, ycells
+
+
+def corner_reads(
+    tiles: torch.Tensor,
+    table: torch.Tensor,
+    base: torch.Tensor,
+    u: torch.Tensor,
+    v: torch.Tensor,
+    width: int,
+    height: int,
+    axes: tuple[torch.Tensor, torch.Tensor],
+):
+    """The four cells of the bilinear read around endpoints ``(u, v)`` (``(R, B)`` float32, cell
+    units), in the order (x0, y0), (x0+1, y0), (x0, y0+1), (x0+1, y0+1).
+
+    ``base (R, 1)`` int64 first table entry of each row's map (any leading shape of ``u`` with
+    ``base`` broadcasting against it, e.g. ``(A, 6, B)`` and ``(A, 1, 1)``), ``axes`` from
+    ``axis_cells``.
+    Returns ``(x0, y0, fx, fy, words)``: the low corner (float32, clamped into the grid), the
+    bilinear weights, and ``words (R, B, 4)`` int32 (0, the empty cell, in a never-written tile).
+    """
+    gx, gy = u - 0.5, v - 0.5
+    x0 = gx.floor().clamp(0, width - 2)
+    y0 = gy.floor().clamp(0, height - 2)
+    fx = (gx - x0).clamp(0.0, 1.0)
+    fy = (gy - y0).clamp(0.0, 1.0)
+    ix, iy = x0.to(torch.int64), y0.to(torch.int64)
+    xcells, ycells = axes
+    cx = xcells[torch.stack([ix, ix + 1], -1)]  # (R, B, 2)
+    cy = ycells[torch.stack([iy, iy + 1], -1)]
+    cell = (cy[..., :, None] + cx[..., None, :]).flatten(-2)  # (R, B, 4)
+    t = table[base[..., None] + (cell >> CELL_BITS)]
+    w = tiles[(t.clamp(min=0).to(torch.int64) << CELL_BITS) | (cell & (TILE_CELLS - 1))]
+    return x0, y0, fx, fy, torch.where(t >= 0, w, 0)
 
 
 def accumulated_d2(u, v, cx, cy, w, acc, table, base, tiles_x) -> torch.Tensor:
@@ -77,7 +136,8 @@ def endpoint_values(
     tiles: torch.Tensor,
     table: torch.Tensor,
     base: torch.Tensor,
-    uv: torch.Tensor,
+    u: torch.Tensor,
+    v: torch.Tensor,
     width: int,
     height: int,
     tiles_x: int,
@@ -87,44 +147,46 @@ def endpoint_values(
     mean_hits: bool,
     acc: torch.Tensor | None = None,
     weights: torch.Tensor | None = None,
+    axes: tuple[torch.Tensor, torch.Tensor] | None = None,
+    values: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Sum over beams of the per-endpoint value, each times ``weights (R, B)`` when given (0 or 1:
     ``seen_endpoints``).
 
     ``tiles (C*1024,)`` int32 pool words and ``table (P*TT,)`` int32 tile tables
     (``slam_ann.grid.pool``), ``base (R, 1)`` int64 first table entry of each row's map,
-    ``uv (R, B, 2)`` float32 endpoints in cell units. At each of the four cell centres around an
+    ``u, v (R, B)`` float32 endpoints in cell units. At each of the four cell centres around an
     endpoint the value is ``exp(scale * d2)`` (``is_score``) or ``scale * d2`` with ``d2`` from
     ``target_d2`` (``none`` without a target), or with ``acc (C*1024*3,)`` int32 (the pool's
     accumulators, ``match_target: gmapping_mean``) from ``accumulated_d2``; the four are
-    interpolated bilinearly. Returns ``(R,)`` float32.
+    interpolated bilinearly. ``axes``: ``axis_cells`` of the grid (built when None); ``values``:
+    ``centre_values`` for these ``scale``/``is_score``/``none``, read instead of decoding the words
+    (``match_target: centres`` only). Returns ``(R,)`` float32.
     """
-    u, v = uv[..., 0], uv[..., 1]
-    x0 = (u - 0.5).floor().clamp(0, width - 2)
-    y0 = (v - 0.5).floor().clamp(0, height - 2)
-    fx = ((u - 0.5) - x0).clamp(0.0, 1.0)
-    fy = ((v - 0.5) - y0).clamp(0.0, 1.0)
-
-    def corner(cx, cy):
-        cell = flat_index(cx.to(torch.int64), cy.to(torch.int64), tiles_x)
-        t = table[base + (cell >> CELL_BITS)].to(torch.int64)
-        w = tiles[(t.clamp(min=0) << CELL_BITS) | (cell & (TILE_CELLS - 1))]
-        w = torch.where(t >= 0, w, torch.zeros_like(w))  # a never-written tile: empty cells
+    if axes is None:
+        axes = axis_cells(width, tiles_x, height, device=u.device)
+    x0, y0, fx, fy, w = corner_reads(tiles, table, base, u, v, width, height, axes)
+    if values is not None and acc is None and not mean_hits:
+        val = values[w & FIELD_MASK]
+    else:
+        uc, vc = u[..., None], v[..., None]
+        cx = torch.stack([x0, x0 + 1.0, x0, x0 + 1.0], -1)
+        cy = torch.stack([y0, y0, y0 + 1.0, y0 + 1.0], -1)
         if acc is not None:
-            d2 = accumulated_d2(u, v, cx, cy, w, acc, table, base, tiles_x)
+            d2 = accumulated_d2(uc, vc, cx, cy, w, acc, table, base[..., None], tiles_x)
         else:
-            d2 = target_d2(u, v, cx, cy, w, mean_hits)
+            d2 = target_d2(uc, vc, cx, cy, w, mean_hits)
         value = torch.exp(scale * d2) if is_score else scale * d2
-        return torch.where((w & TARGET_BIT) != 0, value, torch.full_like(value, none))
-
-    v00, v10 = corner(x0, y0), corner(x0 + 1.0, y0)
-    v01, v11 = corner(x0, y0 + 1.0), corner(x0 + 1.0, y0 + 1.0)
-    bottom = v00 + fx * (v10 - v00)
-    top = v01 + fx * (v11 - v01)
-    values = bottom + fy * (top - bottom)
+        val = torch.where((w & TARGET_BIT) != 0, value, torch.full_like(value, none))
+    # Bilinear, in kernels.c's order: along x on both rows, then along y.
+    rows = val.unflatten(-1, (2, 2))  # (R, B, [y0, y0+1], [x0, x0+1])
+    left, right = rows[..., 0], rows[..., 1]
+    along_x = left + fx[..., None] * (right - left)  # (R, B, 2): bottom, top
+    bottom, top = along_x[..., 0], along_x[..., 1]
+    out = bottom + fy * (top - bottom)
     if weights is not None:
-        values = values * weights
-    return values.sum(-1)
+        out = out * weights
+    return out.sum(-1)
 
 
 def seen_endpoints(
@@ -139,23 +201,32 @@ def seen_endpoints(
     height: int,
     tiles_x: int,
     tiles_per_map: int,
+    axes: tuple[torch.Tensor, torch.Tensor] | None = None,
 ) -> torch.Tensor:
     """``(R, B)`` float32, 1 where the endpoint of ``points (B, 2)`` seen from ``poses (R, 3)``
     lands where the map of ``map_ids (R,)`` holds something in all four cells of its bilinear
     read (a visit, or a target of the match field), else 0 (``unseen_endpoints``; why: kernels.c's
-    ``endpoint_seen``)."""
-    rot, shift = grid_transform(poses, origin, resolution)
-    uv = to_cells(points, rot, shift)
+    ``endpoint_seen``). ``axes`` as ``endpoint_values``."""
+    u, v = endpoint_cells(poses, points, origin, resolution)
     base = (map_ids.to(torch.int64) * tiles_per_map)[:, None]
-    x0 = (uv[..., 0] - 0.5).floor().clamp(0, width - 2)
-    y0 = (uv[..., 1] - 0.5).floor().clamp(0, height - 2)
-    seen = torch.ones(uv.shape[:-1], dtype=torch.bool, device=uv.device)
-    for dx, dy in ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)):
-        cell = flat_index((x0 + dx).to(torch.int64), (y0 + dy).to(torch.int64), tiles_x)
-        t = table[base + (cell >> CELL_BITS)].to(torch.int64)
-        w = tiles[(t.clamp(min=0) << CELL_BITS) | (cell & (TILE_CELLS - 1))]
-        seen &= (t >= 0) & (w != 0)
-    return seen.to(torch.float32)
+    if axes is None:
+        axes = axis_cells(width, tiles_x, height, device=u.device)
+    w = corner_reads(tiles, table, base, u, v, width, height, axes)[-1]
+    return (w != 0).all(-1).to(torch.float32)
+
+
+def endpoint_cells(poses: torch.Tensor, points: torch.Tensor, origin: torch.Tensor, resolution):
+    """``(u, v)``, each ``(..., B)`` float32: robot-frame ``points (B, 2)`` seen from ``poses
+    (..., 3)`` float64 in cell units (``grid_transform`` then ``to_cells``, the same float
+    operations, for any leading shape and without building an ``(..., B, 2)`` stack)."""
+    t = ((poses[..., :2] - origin) / resolution).to(torch.float32)
+    th = poses[..., 2]
+    c = (torch.cos(th) / resolution).to(torch.float32)[..., None]
+    s = (torch.sin(th) / resolution).to(torch.float32)[..., None]
+    px, py = points[:, 0], points[:, 1]
+    u = px * c + py * -s + t[..., 0:1]
+    v = px * s + py * c + t[..., 1:2]
+    return u, v
 
 
 def pose_scores(
@@ -176,18 +247,20 @@ def pose_scores(
     mean_hits: bool = False,
     acc: torch.Tensor | None = None,
     weights: torch.Tensor | None = None,
+    axes: tuple[torch.Tensor, torch.Tensor] | None = None,
+    values: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Score (``is_score``) or log-likelihood of each pose against its particle's map.
 
     ``tiles``/``table``: the pool and tile tables, ``acc``: its accumulators or None (see
     ``endpoint_values``),
     ``map_ids: (R,)``, ``poses: (R, 3)`` float64, ``points: (B, 2)`` float32 robot-frame endpoints,
-    ``origin (2,)`` float64, ``weights (R, B)`` per-beam weights or None -> ``(R,)`` float32.
+    ``origin (2,)`` float64, ``weights (R, B)`` per-beam weights or None, ``axes``/``values`` as
+    ``endpoint_values`` -> ``(R,)`` float32.
     """
-    rot, shift = grid_transform(poses, origin, resolution)
-    uv = to_cells(points, rot, shift)
+    u, v = endpoint_cells(poses, points, origin, resolution)
     base = (map_ids.to(torch.int64) * tiles_per_map)[:, None]
     return endpoint_values(
-        tiles, table, base, uv, width, height, tiles_x, scale, is_score, none, mean_hits, acc,
-        weights,
+        tiles, table, base, u, v, width, height, tiles_x, scale, is_score, none, mean_hits, acc,
+        weights, axes, values,
     )  # fmt: skip

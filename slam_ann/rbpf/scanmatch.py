@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import torch
 
-from slam_ann.rbpf.likelihood import pose_scores
+from slam_ann.rbpf.likelihood import endpoint_cells, endpoint_values
 
 
 def prior_penalty(
@@ -61,6 +61,9 @@ def climb_round(
     weights: torch.Tensor | None = None,
     start: torch.Tensor | None = None,
     prior: tuple[float, float, float] = (0.0, 1.0, 1.0),
+    axes: tuple[torch.Tensor, torch.Tensor] | None = None,
+    values: torch.Tensor | None = None,
+    moves: torch.Tensor | None = None,
 ):
     """One round of the batched hill climb for ``A`` active particles (pure: returns new state).
 
@@ -71,7 +74,9 @@ def climb_round(
     (``match_target: gmapping_mean``) or None; ``weights (A, B)`` the active particles'
     per-beam weights (``unseen_endpoints: skip``) or None; ``start (A, 3)`` the active particles'
     motion samples and ``prior`` ``(weight, sxy m, sth rad)`` the climb's motion prior
-    (``motion_prior``; scores are then the objective, less ``prior_penalty``). Returns
+    (``motion_prior``; scores are then the objective, less ``prior_penalty``); ``axes`` and
+    ``values`` as ``slam_ann.rbpf.likelihood.endpoint_values``; ``moves (6, 3)`` float64
+    ``MOVES`` on the poses' device (built when None). Returns
     ``(cur, cur_score, best, steps, refinements, keep)`` with ``keep (A,)`` bool: still climbing.
     """
     A = cur.shape[0]
@@ -79,27 +84,17 @@ def climb_round(
     refinements = refinements + halve.to(refinements.dtype)
     steps = torch.where(halve[:, None], steps * 0.5, steps)
     best = cur_score
-    moves = torch.tensor(MOVES, dtype=cur.dtype, device=cur.device)
-    cand = cur[:, None, :] + moves[None, :, :] * steps[:, None, :]  # (A, 6, 3)
-    scores = pose_scores(
-        tiles,
-        table,
-        ids.repeat_interleave(6),
-        cand.reshape(A * 6, 3),
-        points,
-        origin,
-        resolution,
-        width,
-        height,
-        tiles_x,
-        tiles_per_map,
-        scale,
-        True,
-        0.0,
-        mean_hits,
-        acc,
-        None if weights is None else weights.repeat_interleave(6, dim=0),
-    ).reshape(A, 6)
+    if moves is None:
+        moves = torch.tensor(MOVES, dtype=cur.dtype, device=cur.device)
+    cand = cur[:, None, :] + moves * steps[:, None, :]  # (A, 6, 3)
+    # All six candidates of every particle in one read: (A, 6, B) endpoints against the
+    # particle's map, broadcast over the candidates.
+    u, v = endpoint_cells(cand, points, origin, resolution)
+    base = (ids.to(torch.int64) * tiles_per_map)[:, None, None]
+    scores = endpoint_values(
+        tiles, table, base, u, v, width, height, tiles_x, scale, True, 0.0, mean_hits, acc,
+        None if weights is None else weights[:, None, :], axes, values,
+    )  # fmt: skip
     if prior[0] != 0.0:
         scores = scores - prior_penalty(cand, start[:, None, :], *prior)
     top, arg = scores.max(dim=1)
