@@ -66,6 +66,13 @@ def centre_values(scale: float, is_score: bool, none: float, device=None) -> tor
     return torch.where((w & TARGET_BIT) != 0, value, torch.full_like(value, none))
 
 
+def take(src: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``src[index]`` for a 1-D ``src`` and int64 ``index`` of any shape: ``index_select`` on the
+    flattened index, which on the CPU runs several times faster than advanced indexing for the
+    random reads of map words (measured on 260k reads: 0.9 ms against 8 ms)."""
+    return src.index_select(0, index.reshape(-1)).view(index.shape)
+
+
 def axis_cells(width: int, tiles_x: int, height: int, device=None):
     """``(xcells (W,), ycells (H,))`` int64: the column's and the row's parts of ``flat_index``,
     whose bit fields do not overlap, so ``flat_index(ix, iy) == xcells[ix] + ycells[iy]``: two
@@ -104,11 +111,11 @@ def corner_reads(
     fy = (gy - y0).clamp(0.0, 1.0)
     ix, iy = x0.to(torch.int64), y0.to(torch.int64)
     xcells, ycells = axes
-    cx = xcells[torch.stack([ix, ix + 1], -1)]  # (R, B, 2)
-    cy = ycells[torch.stack([iy, iy + 1], -1)]
+    cx = take(xcells, torch.stack([ix, ix + 1], -1))  # (R, B, 2)
+    cy = take(ycells, torch.stack([iy, iy + 1], -1))
     cell = (cy[..., :, None] + cx[..., None, :]).flatten(-2)  # (R, B, 4)
-    t = table[base[..., None] + (cell >> CELL_BITS)]
-    w = tiles[(t.clamp(min=0).to(torch.int64) << CELL_BITS) | (cell & (TILE_CELLS - 1))]
+    t = take(table, base[..., None] + (cell >> CELL_BITS))
+    w = take(tiles, (t.clamp(min=0).to(torch.int64) << CELL_BITS) | (cell & (TILE_CELLS - 1)))
     return x0, y0, fx, fy, torch.where(t >= 0, w, 0)
 
 
@@ -121,12 +128,12 @@ def accumulated_d2(u, v, cx, cy, w, acc, table, base, tiles_x) -> torch.Tensor:
     ox, oy = target_cell(tx), target_cell(ty)
     fx, fy = cx + ox.to(torch.float32), cy + oy.to(torch.float32)
     cell = flat_index(fx.to(torch.int64), fy.to(torch.int64), tiles_x)
-    t = table[base + (cell >> CELL_BITS)].to(torch.int64)
+    t = take(table, base + (cell >> CELL_BITS)).to(torch.int64)
     at = ((t.clamp(min=0) << CELL_BITS) | (cell & (TILE_CELLS - 1))) * ACC_FIELDS
     held = t >= 0
-    sx = torch.where(held, acc[at], 0)
-    sy = torch.where(held, acc[at + 1], 0)
-    n = torch.where(held, acc[at + 2], 0)
+    sx = torch.where(held, take(acc, at), 0)
+    sy = torch.where(held, take(acc, at + 1), 0)
+    n = torch.where(held, take(acc, at + 2), 0)
     dx = u - ((fx + 0.5) + acc_offset(sx, n))
     dy = v - ((fy + 0.5) + acc_offset(sy, n))
     return dx * dx + dy * dy
@@ -167,7 +174,7 @@ def endpoint_values(
         axes = axis_cells(width, tiles_x, height, device=u.device)
     x0, y0, fx, fy, w = corner_reads(tiles, table, base, u, v, width, height, axes)
     if values is not None and acc is None and not mean_hits:
-        val = values[w & FIELD_MASK]
+        val = take(values, (w & FIELD_MASK).to(torch.int64))
     else:
         uc, vc = u[..., None], v[..., None]
         cx = torch.stack([x0, x0 + 1.0, x0, x0 + 1.0], -1)
