@@ -100,11 +100,23 @@ def count(log, preset: str, trials: int, particles: int) -> dict:
             counter.stage = before
 
     rbpf._timed = staged
+    # The hill climb's rounds per scan (the most any particle took) multiply the scan match's
+    # operations; kept as tensors and read after the run, so reading them adds no counted op.
+    rounds = []
+    climb = rbpf.kernels.scan_match
+
+    def scan_match(*args, **kwargs):
+        out = climb(*args, **kwargs)
+        rounds.append(out[2])
+        return out
+
+    rbpf.kernels.scan_match = scan_match
     t0 = time.perf_counter()
     with counter.mode:
         result = rbpf.run(log)
     wall = time.perf_counter() - t0
     processed = max(result.processed, 1)
+    matched = [int(r) for r in rounds]
     return {
         "trials": trials,
         "particles": particles,
@@ -115,6 +127,8 @@ def count(log, preset: str, trials: int, particles: int) -> dict:
         "per_scan_by_stage": {
             k: round(v / processed, 1) for k, v in sorted(counter.by_stage.items())
         },
+        "climb_rounds_per_matched_scan": round(sum(matched) / max(len(matched), 1), 1),
+        "scan_match_ops_per_round": round(counter.by_stage["scan_match"] / max(sum(matched), 1), 1),
         "top_ops": dict(counter.by_op.most_common(12)),
         "wall_s": round(wall, 1),
     }
