@@ -3,7 +3,8 @@ buildings and bias sizes; prints JSON, writes a table and a plot.
 
     python benchmarks/selfcal_buildings.py --root runs/selfcal_buildings          # 8 x 3 gains
     python benchmarks/selfcal_buildings.py --root runs/sb --buildings 4 5 --gains 4 --trials 10
-    python benchmarks/selfcal_buildings.py --root runs/sb_sub --extra "submaps.travel=8"
+    python benchmarks/selfcal_buildings.py --root runs/sb_sub --extra "submaps.travel=8" \
+        --baseline runs/selfcal_buildings                    # an option, paired with the defaults
 
 Per building ``s`` (``world=generated world.seed=s``, a ``--size`` floor, default 24 x 15 m: a
 ward of 20-25 m corridors whose whole route is a drive of about 15 minutes; ``--size 0 0``: the
@@ -18,9 +19,12 @@ reach.py``'s steps, resumable: a step whose output exists is skipped; ``--force`
 3. **evaluate**: a second drive (noise seed 0) and ``slam-ann-evaluate`` with
    ``correctors=[wall:..,self:..]``, ``--trials`` paired trials of each condition.
 
-Per (building, gain): each condition's loops closed, mean ATE and occupied MapScore, and the
-self-calibrated condition paired with raw (ATE and occupied MapScore differences, bootstrap
-interval, sign-flip p). The acceptance checks, in ``checks``: at gains above 1, on the buildings
+Per (building, gain): each condition's loops closed, mean ATE, occupied MapScore and diverged
+trials (``slam_ann.eval.divergence``), and the self-calibrated condition paired with raw (ATE
+and occupied MapScore differences, bootstrap interval, sign-flip p); with ``--baseline`` (another
+run's root, e.g. the defaults') also paired with that run's self-calibrated trials, and in
+``vs_baseline`` the rows where the two differ significantly (Holm over the rows).
+The acceptance checks, in ``checks``: at gains above 1, on the buildings
 where raw SLAM misses a loop, the self-calibrated corrector closes at least as many loops as the
 wall-calibrated one less one trial in ten (on at least ``--share`` of them) and never fewer
 than raw; at gain 1, no building's paired ATE or occupied MapScore significantly worse than raw
@@ -51,12 +55,14 @@ from reach import (  # noqa: E402
     wall_corrector,
 )
 
+from slam_ann.eval.divergence import DivergenceRule  # noqa: E402
 from slam_ann.eval.paired import ALPHA  # noqa: E402
 from slam_ann.eval.stats import bootstrap_mean_ci, holm, sign_flip_p  # noqa: E402
 
 
 def trial_figures(report: dict, condition: str) -> dict[int, dict]:
-    """Per seed: ATE RMSE (m), occupied MapScore and whether the loop closed (None: no loop)."""
+    """Per seed: ATE RMSE (m), occupied MapScore, whether the loop closed (None: no loop) and
+    the revisit errors (m) the divergence rule reads."""
     out = {}
     for t in report["conditions"][condition]["trials"]:
         lc = t.get("loop_closure") or {}
@@ -64,8 +70,25 @@ def trial_figures(report: dict, condition: str) -> dict[int, dict]:
             "ate": (t.get("ate") or {}).get("rmse"),
             "occupied": t["mapscore"]["occupied"],
             "closed": lc.get("closed") if lc.get("applicable") else None,
+            "loop_errors": lc.get("trans_errors") if lc.get("applicable") else None,
         }
     return out
+
+
+def diverged(per: dict[str, dict[int, dict]], rule: DivergenceRule) -> dict[str, int]:
+    """Diverged trials per condition (``DivergenceRule``; its ATE threshold from the median over
+    every condition's trials, so all are judged alike)."""
+    ates = [t["ate"] for trials in per.values() for t in trials.values() if t["ate"] is not None]
+    threshold = rule.ate_threshold(ates)
+    return {
+        c: sum(
+            rule.diverged(
+                float("nan") if t["ate"] is None else t["ate"], t["loop_errors"], threshold
+            )
+            for t in trials.values()
+        )
+        for c, trials in per.items()
+    }
 
 
 def paired(a: dict[int, dict], b: dict[int, dict], key: str) -> dict:
@@ -78,9 +101,12 @@ def paired(a: dict[int, dict], b: dict[int, dict], key: str) -> dict:
     return {"pairs": len(d), "diff": bootstrap_mean_ci(d).to_json(), "p": sign_flip_p(d)}
 
 
-def summarise(report: dict) -> dict:
-    """One (building, gain)'s figures: per condition, and self against raw."""
+def summarise(report: dict, baseline: dict | None = None) -> dict:
+    """One (building, gain)'s figures: per condition, self against raw, and with ``baseline``
+    (the same building and gain's report from another run of this benchmark, e.g. without
+    ``--extra``) self against the baseline's self, paired by seed."""
     per = {c: trial_figures(report, c) for c in CONDITIONS}
+    div = diverged(per, DivergenceRule())
     out: dict = {"conditions": {}}
     for c, trials in per.items():
         closed = [t["closed"] for t in trials.values() if t["closed"] is not None]
@@ -91,12 +117,21 @@ def summarise(report: dict) -> dict:
             "loops_total": len(closed),
             "ate_mean_m": sum(ates) / len(ates) if ates else None,
             "occupied_mean": sum(t["occupied"] for t in trials.values()) / len(trials),
+            "diverged": div[c],
         }
     raw, self_ = per["without_corrector"], per["with_self"]
     out["self_vs_raw"] = {
         "ate_m": paired(raw, self_, "ate"),
         "occupied": paired(raw, self_, "occupied"),
     }
+    if baseline is not None:
+        base = trial_figures(baseline, "with_self")
+        closed = [t["closed"] for t in base.values() if t["closed"] is not None]
+        out["self_vs_baseline_self"] = {
+            "baseline_loops_closed": sum(closed),
+            "ate_m": paired(base, self_, "ate"),
+            "occupied": paired(base, self_, "occupied"),
+        }
     return out
 
 
@@ -139,6 +174,23 @@ def checks(rows: list[dict], share: float) -> dict:
     }
 
 
+def vs_baseline(rows: list[dict]) -> dict:
+    """Where this run's self-calibration differs significantly from the baseline's (sign-flip
+    tests, Holm over all rows, per figure): ``better`` and ``worse`` lists per figure."""
+    out = {}
+    for key, sign in (("ate_m", -1), ("occupied", 1)):
+        d = [r["self_vs_baseline_self"][key] for r in rows]
+        flags = holm([x["p"] for x in d], ALPHA)
+        names = [f"gen{r['building']} gain {r['gain']:g}" for r in rows]
+        est = [x["diff"]["estimate"] for x in d]
+        out[key] = {
+            "better": [n for n, f, e in zip(names, flags, est, strict=True) if f and sign * e > 0],
+            "worse": [n for n, f, e in zip(names, flags, est, strict=True) if f and sign * e < 0],
+            "mean_diff": sum(est) / len(est) if est else None,
+        }
+    return out
+
+
 def _closed(r: dict, c: str) -> int:
     return r["conditions"][c]["loops_closed"]
 
@@ -149,10 +201,12 @@ def _total(r: dict, c: str) -> int:
 
 def table(rows: list[dict]) -> str:
     """One row per (building, gain): loops closed and ATE per condition, self - raw."""
-    head = " | ".join(f"{LABELS[c]}: loops, ATE (m), occupied" for c in CONDITIONS)
+    head = " | ".join(f"{LABELS[c]}: loops, ATE (m), occupied, diverged" for c in CONDITIONS)
+    base = any("self_vs_baseline_self" in r for r in rows)
+    extra = " self - baseline self ATE (m) [95 % CI] |" if base else ""
     lines = [
-        f"| building | gain | {head} | self - raw ATE (m) [95 % CI] |",
-        "|---|---|" + "---|" * len(CONDITIONS) + "---|",
+        f"| building | gain | {head} | self - raw ATE (m) [95 % CI] |{extra}",
+        "|---|---|" + "---|" * len(CONDITIONS) + "---|" + ("---|" if base else ""),
     ]
     for r in rows:
         cells = []
@@ -160,14 +214,17 @@ def table(rows: list[dict]) -> str:
             v = r["conditions"][c]
             cells.append(
                 f"{v['loops_closed']}/{v['loops_total']}, {fmt(v['ate_mean_m'], '.3f')}, "
-                f"{fmt(v['occupied_mean'], '.3f')}"
+                f"{fmt(v['occupied_mean'], '.3f')}, {v['diverged']}"
             )
-        d = r["self_vs_raw"]["ate_m"]["diff"]
-        lines.append(
-            f"| gen{r['building']} | {r['gain']:g} | {' | '.join(cells)} | "
-            f"{fmt(d['estimate'], '+.3f')} [{fmt(d['low'], '+.3f')}, {fmt(d['high'], '+.3f')}] |"
-        )
+        cells.append(_interval(r["self_vs_raw"]["ate_m"]["diff"]))
+        if base:
+            cells.append(_interval(r["self_vs_baseline_self"]["ate_m"]["diff"]))
+        lines.append(f"| gen{r['building']} | {r['gain']:g} | {' | '.join(cells)} |")
     return "\n".join(lines) + "\n"
+
+
+def _interval(d: dict) -> str:
+    return f"{fmt(d['estimate'], '+.3f')} [{fmt(d['low'], '+.3f')}, {fmt(d['high'], '+.3f')}]"
 
 
 def plot(rows: list[dict], path: Path) -> None:
@@ -205,6 +262,12 @@ def main() -> None:
     ap.add_argument("--selfcal-seed", type=int, default=100)
     ap.add_argument("--extra", default="", help="'key=value ...' for slam-ann-selfcal")
     ap.add_argument("--share", type=float, default=0.8, help="the acceptance share")
+    ap.add_argument(
+        "--baseline",
+        type=Path,
+        default=None,
+        help="another run's --root: pair this run's self-calibrated trials with its",
+    )
     ap.add_argument("--force", action="store_true")
     ap.add_argument("--publish", action="store_true", help="copy results into benchmarks/")
     args = ap.parse_args()
@@ -233,11 +296,17 @@ def main() -> None:
             }
             report = evaluate_drive(steps, g, tag, world, truth, sens, models, args.trials)
             selfcal = json.loads((g / "selfcal" / "report.json").read_text())
+            base = None
+            if args.baseline is not None:
+                b = args.baseline / g.relative_to(args.root) / "eval" / "report.json"
+                if not b.is_file():
+                    raise SystemExit(f"error: --baseline: missing {b}")
+                base = json.loads(b.read_text())
             rows.append(
                 {
                     "building": s,
                     "gain": gain,
-                    **summarise(report),
+                    **summarise(report, base),
                     "selfcal_stopped": selfcal.get("stopped"),
                 }
             )
@@ -246,8 +315,10 @@ def main() -> None:
         "trials": args.trials,
         "size_m": args.size if all(args.size) else None,
         "selfcal_extra": args.extra,
+        "baseline": None if args.baseline is None else str(args.baseline),
         "rows": rows,
         "checks": checks(rows, args.share),
+        **({"vs_baseline": vs_baseline(rows)} if args.baseline is not None else {}),
         "step_wall_s": steps.times,
         "wall_s": time.perf_counter() - t0,
     }
