@@ -22,7 +22,13 @@ from slam_ann.grid.pool import TileMaps
 from slam_ann.grid.spec import GridSpec
 from slam_ann.rbpf import native
 from slam_ann.rbpf.config import CountMode, GMappingConfig, MatchTarget, UnseenEndpoints
-from slam_ann.rbpf.likelihood import axis_cells, centre_values, pose_scores, seen_endpoints
+from slam_ann.rbpf.likelihood import (
+    axis_cells,
+    centre_values,
+    index_dtype,
+    pose_scores,
+    seen_endpoints,
+)
 from slam_ann.rbpf.scanmatch import MOVES, climb_round, prior_penalty
 
 BACKENDS = ("auto", "native", "torch", "compile")
@@ -115,12 +121,13 @@ class Kernels:
         )
 
     def _axes_of(self, maps: TileMaps):
-        """``axis_cells`` of the pool's grid, rebuilt only when the grid grows."""
+        """``axis_cells`` of the pool's grid, rebuilt only when the grid or the pool grows."""
         g = maps.grid
-        key = (g.width, g.height, maps.tiles_x)
+        dtype = index_dtype(maps.tiles, maps.table)
+        key = (g.width, g.height, maps.tiles_x, dtype)
         if key != self._axes_key:
             self._axes_key = key
-            self._axes = axis_cells(g.width, maps.tiles_x, g.height, self.device)
+            self._axes = axis_cells(g.width, maps.tiles_x, g.height, self.device, dtype)
         return self._axes
 
     def _acc(self, maps: TileMaps):

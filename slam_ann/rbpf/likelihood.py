@@ -67,22 +67,30 @@ def centre_values(scale: float, is_score: bool, none: float, device=None) -> tor
 
 
 def take(src: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
-    """``src[index]`` for a 1-D ``src`` and int64 ``index`` of any shape: ``index_select`` on the
-    flattened index, which on the CPU runs several times faster than advanced indexing for the
-    random reads of map words (measured on 260k reads: 0.9 ms against 8 ms)."""
+    """``src[index]`` for a 1-D ``src`` and an integer ``index`` of any shape: ``index_select``
+    on the flattened index, which on the CPU runs several times faster than advanced indexing
+    for the random reads of map words (measured on 260k reads: 0.9 ms against 8 ms)."""
     return src.index_select(0, index.reshape(-1)).view(index.shape)
 
 
-def axis_cells(width: int, tiles_x: int, height: int, device=None):
-    """``(xcells (W,), ycells (H,))`` int64: the column's and the row's parts of ``flat_index``,
-    whose bit fields do not overlap, so ``flat_index(ix, iy) == xcells[ix] + ycells[iy]``: two
-    gathers instead of ten integer operations per read."""
+def axis_cells(width: int, tiles_x: int, height: int, device=None, dtype=torch.int64):
+    """``(xcells (W,), ycells (H,))``: the column's and the row's parts of ``flat_index``, whose
+    bit fields do not overlap, so ``flat_index(ix, iy) == xcells[ix] + ycells[iy]``: two gathers
+    instead of ten integer operations per read. ``dtype`` is the index arithmetic of every read
+    (``corner_reads``): int32 runs several times faster than int64 on the CPU (memory bound) and
+    is exact while the pool holds fewer than 2^31 words (``index_dtype``)."""
     ix = torch.arange(width, dtype=torch.int64, device=device)
     iy = torch.arange(height, dtype=torch.int64, device=device)
     zero_x, zero_y = torch.zeros_like(ix[:1]), torch.zeros_like(iy[:1])
     xcells = flat_index(ix, zero_x.expand_as(ix), tiles_x)
     ycells = flat_index(zero_y.expand_as(iy), iy, tiles_x)
-    return xcells, ycells
+    return xcells.to(dtype), ycells.to(dtype)
+
+
+def index_dtype(tiles: torch.Tensor, table: torch.Tensor) -> torch.dtype:
+    """int32 when every word and table index of the pool ``tiles``/``table`` fits, else int64."""
+    small = max(tiles.numel(), table.numel()) < 2**31
+    return torch.int32 if small else torch.int64
 
 
 def corner_reads(
@@ -100,22 +108,23 @@ def corner_reads(
 
     ``base (R, 1)`` int64 first table entry of each row's map (any leading shape of ``u`` with
     ``base`` broadcasting against it, e.g. ``(A, 6, B)`` and ``(A, 1, 1)``), ``axes`` from
-    ``axis_cells``.
+    ``axis_cells`` (their dtype is the index arithmetic's).
     Returns ``(x0, y0, fx, fy, words)``: the low corner (float32, clamped into the grid), the
-    bilinear weights, and ``words (R, B, 4)`` int32 (0, the empty cell, in a never-written tile).
+    bilinear weights, and ``words (4, R, B)`` int32 (0, the empty cell, in a never-written tile).
+    The corners lead: every operation on them then runs over contiguous memory.
     """
     gx, gy = u - 0.5, v - 0.5
     x0 = gx.floor().clamp(0, width - 2)
     y0 = gy.floor().clamp(0, height - 2)
     fx = (gx - x0).clamp(0.0, 1.0)
     fy = (gy - y0).clamp(0.0, 1.0)
-    ix, iy = x0.to(torch.int64), y0.to(torch.int64)
     xcells, ycells = axes
-    cx = take(xcells, torch.stack([ix, ix + 1], -1))  # (R, B, 2)
-    cy = take(ycells, torch.stack([iy, iy + 1], -1))
-    cell = (cy[..., :, None] + cx[..., None, :]).flatten(-2)  # (R, B, 4)
-    t = take(table, base[..., None] + (cell >> CELL_BITS))
-    w = take(tiles, (t.clamp(min=0).to(torch.int64) << CELL_BITS) | (cell & (TILE_CELLS - 1)))
+    ix, iy = x0.to(xcells.dtype), y0.to(xcells.dtype)
+    cx = take(xcells, torch.stack([ix, ix + 1]))  # (2, R, B)
+    cy = take(ycells, torch.stack([iy, iy + 1]))
+    cell = (cy[:, None] + cx[None]).flatten(0, 1)  # (4, R, B): [y][x]
+    t = take(table, base.to(cell.dtype) + (cell >> CELL_BITS))
+    w = take(tiles, (t.clamp(min=0).to(cell.dtype) << CELL_BITS) | (cell & (TILE_CELLS - 1)))
     return x0, y0, fx, fy, torch.where(t >= 0, w, 0)
 
 
@@ -174,22 +183,20 @@ def endpoint_values(
         axes = axis_cells(width, tiles_x, height, device=u.device)
     x0, y0, fx, fy, w = corner_reads(tiles, table, base, u, v, width, height, axes)
     if values is not None and acc is None and not mean_hits:
-        val = take(values, (w & FIELD_MASK).to(torch.int64))
+        val = take(values, w & FIELD_MASK)
     else:
-        uc, vc = u[..., None], v[..., None]
-        cx = torch.stack([x0, x0 + 1.0, x0, x0 + 1.0], -1)
-        cy = torch.stack([y0, y0, y0 + 1.0, y0 + 1.0], -1)
+        cx = torch.stack([x0, x0 + 1.0, x0, x0 + 1.0])
+        cy = torch.stack([y0, y0, y0 + 1.0, y0 + 1.0])
         if acc is not None:
-            d2 = accumulated_d2(uc, vc, cx, cy, w, acc, table, base[..., None], tiles_x)
+            d2 = accumulated_d2(u, v, cx, cy, w, acc, table, base, tiles_x)
         else:
-            d2 = target_d2(uc, vc, cx, cy, w, mean_hits)
+            d2 = target_d2(u, v, cx, cy, w, mean_hits)
         value = torch.exp(scale * d2) if is_score else scale * d2
         val = torch.where((w & TARGET_BIT) != 0, value, torch.full_like(value, none))
     # Bilinear, in kernels.c's order: along x on both rows, then along y.
-    rows = val.unflatten(-1, (2, 2))  # (R, B, [y0, y0+1], [x0, x0+1])
-    left, right = rows[..., 0], rows[..., 1]
-    along_x = left + fx[..., None] * (right - left)  # (R, B, 2): bottom, top
-    bottom, top = along_x[..., 0], along_x[..., 1]
+    v00, v10, v01, v11 = val.unbind(0)
+    bottom = v00 + fx * (v10 - v00)
+    top = v01 + fx * (v11 - v01)
     out = bottom + fy * (top - bottom)
     if weights is not None:
         out = out * weights
@@ -219,7 +226,7 @@ def seen_endpoints(
     if axes is None:
         axes = axis_cells(width, tiles_x, height, device=u.device)
     w = corner_reads(tiles, table, base, u, v, width, height, axes)[-1]
-    return (w != 0).all(-1).to(torch.float32)
+    return (w != 0).all(0).to(torch.float32)
 
 
 def endpoint_cells(poses: torch.Tensor, points: torch.Tensor, origin: torch.Tensor, resolution):
