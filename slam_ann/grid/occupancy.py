@@ -192,16 +192,26 @@ def integrate_scan(
         recompute_targets(maps, geom, dirty_idx, table, fullness, by_centres)
 
 
+def unique_entries(entries: torch.Tensor, size: int) -> torch.Tensor:
+    """``torch.unique(entries)`` (sorted) for int64 ``entries`` in ``[0, size)``, by marking a
+    ``(size,)`` bitmap and reading its set positions: linear in ``entries`` and ``size`` where
+    unique sorts, several times faster for a scan's ~10^5-10^6 cells (``size`` is the table's,
+    a few 10^5 entries)."""
+    mark = torch.zeros(size, dtype=torch.bool, device=entries.device)
+    mark.index_fill_(0, entries, True)
+    return torch.nonzero(mark).flatten()
+
+
 def _count_scan(maps: TileMaps, free_idx, hit_idx, q, fullness: float) -> torch.Tensor:
     """``count: scan`` on ``free_idx (F',)`` / ``hit_idx (E',)`` logical cells (``q (E', 2)`` the
     hits' sub-cell offsets); returns the cells whose match-field neighbourhood changed."""
     all_idx = torch.cat([free_idx, hit_idx])
-    maps.make_private(torch.unique(all_idx >> CELL_BITS))
+    maps.make_private(unique_entries(all_idx >> CELL_BITS, maps.table.numel()))
     flat = maps.tiles.view(-1)
     all_phys = maps.physical(all_idx)
 
     # Visit pass.
-    v, h, has, tx, ty = unpack(flat[all_phys])
+    v, h, has, tx, ty = unpack(flat.index_select(0, all_phys))
     occ0 = is_occupied(v, h, fullness)
     v1 = v + 1
     sat = v1 > MAX_VISITS

@@ -187,7 +187,8 @@ class TileMaps:
     def physical(self, logical: torch.Tensor) -> torch.Tensor:
         """Pool word indices of ``logical`` cells whose tiles this map owns (after
         ``make_private``)."""
-        t = self.table.view(-1)[logical >> CELL_BITS].to(torch.int64)
+        entries = (logical >> CELL_BITS).reshape(-1)
+        t = self.table.view(-1).index_select(0, entries).view(logical.shape).to(torch.int64)
         return (t << CELL_BITS) | (logical & (TILE_CELLS - 1))
 
     def map_tiles(self, p: int, box: tuple[int, int, int, int] | None = None) -> torch.Tensor:
