@@ -210,7 +210,8 @@ class Kernels:
         """``heading_search``: score every particle's headings ``cur + j * step``
         (``j = -J..J``, 0 left out) at its position in one batched call; returns ``(cur (P, 3),
         cur_score (P,))`` moved to the best heading where it scores above the motion sample.
-        The same candidates in the same order as kernels.c's climb (first maximum wins)."""
+        The same candidates in the same order as kernels.c's climb (first maximum wins).
+        ``look``: the grid's ``axis_cells`` and the score lookup table (or None)."""
         cfg = self.cfg
         J = cfg.heading_search_steps
         P = cur.shape[0]
@@ -236,7 +237,8 @@ class Kernels:
         prior=(0.0, 1.0, 1.0), start=None, look=(None, None, None),
     ):  # fmt: skip
         """Rounds until every particle stops; converged particles leave the batch. ``start
-        (P, 3)``: the motion samples, the prior's centres (default: ``cur``)."""
+        (P, 3)``: the motion samples, the prior's centres (default: ``cur``); ``look``: the
+        grid's ``axis_cells``, the score lookup table (or None) and the ``MOVES`` tensor."""
         cfg = self.cfg
         out_pose, out_score = cur.clone(), cur_score.clone()
         start = (cur if start is None else start).clone()
@@ -270,7 +272,7 @@ class Kernels:
         prior=(0.0, 1.0, 1.0), start=None, look=(None, None, None),
     ):  # fmt: skip
         """``max_rounds`` rounds for everyone; a particle that stopped keeps its pose (the same
-        result as ``_climb_compact``, with no host synchronisation)."""
+        result as ``_climb_compact``, with no host synchronisation); arguments as there."""
         cfg = self.cfg
         active = torch.ones(ids.shape[0], dtype=torch.bool, device=ids.device)
         taken = torch.zeros(ids.shape[0], dtype=torch.int64, device=ids.device)
