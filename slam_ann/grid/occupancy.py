@@ -270,7 +270,7 @@ def _count_beams(maps: TileMaps, free_idx, free_beams, hit_idx, q, fullness: flo
     n_hit.scatter_add_(0, hit_inv, torch.ones_like(hit_inv, dtype=torch.int32))
     sums = torch.zeros(U, 2, dtype=torch.int32, device=dev)
     sums.index_add_(0, hit_inv, q)
-    maps.make_private(torch.unique(cells >> CELL_BITS))
+    maps.make_private(unique_entries(cells >> CELL_BITS, maps.table.numel()))
     flat = maps.tiles.view(-1)
     phys = maps.physical(cells)
     v, h, has, tx, ty = unpack(flat[phys])
@@ -332,7 +332,7 @@ def recompute_targets(
     pick = d2.argmin(dim=1, keepdim=True)
     found = occupied.any(dim=1)
     # Reads above see the maps before any of these writes (targets depend on occupancy only).
-    maps.make_private(torch.unique(cells >> CELL_BITS))
+    maps.make_private(unique_entries(cells >> CELL_BITS, maps.table.numel()))
     flat = maps.tiles.view(-1)
     phys = maps.physical(cells)
     v, h, *_ = unpack(flat[phys])
