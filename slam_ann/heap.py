@@ -9,6 +9,14 @@ threshold keeps the per-scan arrays out of the heap; fixing it also fixes the to
 which is then raised to 32 MiB so the heap does not give back and fault in those pages every
 scan (docs/benchmarks.md, "Memory").
 
+The tensor path on the CPU (``backend=torch``/``compile``) is different: every eager operation
+allocates its result, and a hill-climb round's arrays are 1-7 MiB (four corners x particles x
+candidates x beams; the heading search's are the largest). Mapped, each one faults in its pages
+afresh: on MIT CSAIL's first 700 readings 4.6 M page faults and a fifth of the process's CPU in
+the kernel. Its profile (``TENSOR``) raises the mmap threshold to glibc's largest (32 MiB on
+64-bit) and keeps up to 256 MiB free at the top, so the arrays come from, and go back to, pages
+already faulted in (docs/benchmarks.md, "Tensor path").
+
 A ``MALLOC_MMAP_THRESHOLD_`` or ``MALLOC_TRIM_THRESHOLD_`` in the environment wins: the user chose.
 """
 
@@ -17,6 +25,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import os
+from dataclasses import dataclass
 from functools import cache
 
 #: glibc's mallopt parameters (malloc.h).
@@ -26,6 +35,21 @@ M_MMAP_THRESHOLD = -3
 MMAP_THRESHOLD_BYTES = 4 << 20
 #: Free space at the heap's top kept instead of given back (see the module docstring).
 TRIM_THRESHOLD_BYTES = 32 << 20
+
+
+@dataclass(frozen=True)
+class HeapProfile:
+    """glibc's two thresholds for one kind of run (bytes)."""
+
+    mmap_threshold: int
+    trim_threshold: int
+
+
+#: The C kernels' runs: few, long-lived arrays (module docstring).
+NATIVE = HeapProfile(MMAP_THRESHOLD_BYTES, TRIM_THRESHOLD_BYTES)
+#: The tensor path on the CPU: many short-lived arrays of 1-7 MiB per operation (module docstring;
+#: 32 MiB is glibc's ceiling for the mmap threshold on 64-bit, HEAP_MAX_SIZE / 2).
+TENSOR = HeapProfile(32 << 20, 256 << 20)
 
 
 @cache
@@ -41,16 +65,17 @@ def _libc() -> ctypes.CDLL | None:
     return lib if hasattr(lib, "mallopt") and hasattr(lib, "malloc_trim") else None
 
 
-def tune_heap() -> dict[str, int]:
-    """Fix glibc's mmap and trim thresholds for a SLAM run (module docstring); a threshold the
-    environment sets is left alone. Returns what was set (empty without glibc)."""
+def tune_heap(profile: HeapProfile = NATIVE) -> dict[str, int]:
+    """Fix glibc's mmap and trim thresholds for a SLAM run to ``profile``'s (module docstring);
+    a threshold the environment sets is left alone. Process-wide, and may be called again to
+    switch profiles. Returns what was set (empty without glibc)."""
     lib = _libc()
     if lib is None:
         return {}
     done = {}
     for env, param, value in (
-        ("MALLOC_MMAP_THRESHOLD_", M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES),
-        ("MALLOC_TRIM_THRESHOLD_", M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES),
+        ("MALLOC_MMAP_THRESHOLD_", M_MMAP_THRESHOLD, profile.mmap_threshold),
+        ("MALLOC_TRIM_THRESHOLD_", M_TRIM_THRESHOLD, profile.trim_threshold),
     ):
         if env not in os.environ and lib.mallopt(param, value) == 1:
             done[env] = value

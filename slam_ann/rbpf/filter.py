@@ -28,6 +28,7 @@ from slam_ann.grid.cells import TILE, field_table, occupancy
 from slam_ann.grid.frame import grid_transform, to_cells
 from slam_ann.grid.pool import TileMaps, tile_box_count
 from slam_ann.grid.spec import GridSpec, OccupancyMap
+from slam_ann.heap import TENSOR, tune_heap
 from slam_ann.io.log import LaserInfo, ScanLog
 from slam_ann.rbpf import gate
 from slam_ann.rbpf.config import GMappingConfig, MatchTarget, OnOutside
@@ -83,6 +84,8 @@ class RBPF:
         self.grid = grid
         self.table = field_table(config.kernel_size, config.delta, config.sigma, config.lsigma)
         self.kernels, self.backend = make_kernels(backend, config, self.table, self.device)
+        if self.backend != "native" and self.device.type == "cpu":
+            tune_heap(TENSOR)  # eager operations allocate 1-7 MiB results (slam_ann.heap)
         # One counter-based stream per trial (seed + k): all trials draw in one tensor program,
         # and a batch gives exactly what K separate runs give (slam_ann.rbpf.rng).
         self.rng = CounterRNG([self.seed + k for k in range(trials)], self.device)

@@ -24,7 +24,8 @@ if not hasattr(libc, "mallinfo2"):
 libc.mallinfo2.restype = MI
 libc.malloc.restype = ctypes.c_void_p
 libc.free.argtypes = [ctypes.c_void_p]
-set_ = tune_heap() if sys.argv[1] == "tuned" else {}
+from slam_ann.heap import TENSOR
+set_ = {"tuned": tune_heap, "tensor": lambda: tune_heap(TENSOR)}.get(sys.argv[1], dict)()
 libc.free(libc.malloc(20 << 20))
 before = libc.mallinfo2().hblkhd
 p = libc.malloc(6 << 20)
@@ -60,3 +61,29 @@ def test_environment_threshold_wins():
         pytest.skip("glibc without mallinfo2")
     # the user's 32 MiB threshold stays: 6 MiB comes from the heap, only the trim is set
     assert out == "['MALLOC_TRIM_THRESHOLD_'] False"
+
+
+def test_tensor_profile_keeps_per_operation_arrays_in_the_heap():
+    out = probe("tensor")
+    if out == "skip":
+        pytest.skip("glibc without mallinfo2")
+    # the tensor path's profile: a 6 MiB operation result is served from the heap, not mapped
+    assert out == "['MALLOC_MMAP_THRESHOLD_', 'MALLOC_TRIM_THRESHOLD_'] False"
+
+
+def test_tensor_path_on_cpu_switches_the_profile():
+    # A torch RBPF on the CPU sets the tensor profile in its process; the native one does not.
+    code = (
+        "import sys; from slam_ann import heap; "
+        "from slam_ann.rbpf import filter as f; from slam_ann.rbpf.presets import slam_config; "
+        "from slam_ann.io.log import LaserInfo; import numpy as np; "
+        "seen = []; f.tune_heap = lambda p: seen.append(p); "
+        "angles = np.linspace(-1.5, 1.5, 90); "
+        "f.RBPF(slam_config('gmapping'), LaserInfo(0.1, 10.0), angles, backend=sys.argv[1]); "
+        "print(seen == [heap.TENSOR])"
+    )
+    for backend, expected in (("torch", "True"), ("native", "False")):
+        out = subprocess.run(
+            [sys.executable, "-c", code, backend], capture_output=True, text=True, check=True
+        )
+        assert out.stdout.strip() == expected, (backend, out.stderr[-500:])
