@@ -5,10 +5,12 @@
 
 Each ``--build LABEL=SPEC`` is a git revision of this repository (run from a worktree through
 ``PYTHONPATH``, as ``benchmarks/accuracy.py --against`` does) or ``key=value`` overrides for this
-checkout (empty: its defaults). Rounds alternate the builds (A, B, C, A, B, C, ...) so that a
-machine's drift lands on all of them; every run is measured from outside (``os.wait4``: user +
-sys, wall, peak RSS of the process alone). Prints JSON: every run, the medians, and each build's
-median CPU over the first build's.
+checkout (empty: its defaults); among the overrides, ``env:NAME=VALUE`` sets an environment
+variable of that build's process instead (e.g. ``env:MALLOC_MMAP_THRESHOLD_=4194304``).
+Rounds alternate the builds (A, B, C, A, B, C, ...) so that a machine's drift lands on all of
+them; every run is measured from outside (``os.wait4``: user + sys, wall, peak RSS of the
+process alone). Prints JSON: every run, the medians, and each build's median CPU over the first
+build's.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import argparse
 import statistics
 import sys
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -47,10 +50,19 @@ def main() -> None:
             builds[label] = parse_against(what, args.work)
         else:
             builds[label] = Build(label, overrides=tuple(what.split()))
+    envs = {label: {} for label in builds}
+    for label, build in builds.items():
+        words = [w for w in build.overrides if not w.startswith("env:")]
+        for w in build.overrides:
+            if w.startswith("env:"):
+                name, _, value = w[4:].partition("=")
+                envs[label][name] = value
+        builds[label] = replace(build, overrides=tuple(words))
     runs: dict[str, list[dict]] = {label: [] for label in builds}
     for r in range(args.repeats):
         for label, build in builds.items():
             exe, env = slam_command(build)
+            env = {**env, **envs[label]}
             with tempfile.TemporaryDirectory(dir=args.work) as out:
                 cmd = [
                     *exe,

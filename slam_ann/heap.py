@@ -11,11 +11,12 @@ scan (docs/benchmarks.md, "Memory").
 
 The tensor path on the CPU (``backend=torch``/``compile``) is different: every eager operation
 allocates its result, and a hill-climb round's arrays are 1-7 MiB (four corners x particles x
-candidates x beams; the heading search's are the largest). Mapped, each one faults in its pages
-afresh: on MIT CSAIL's first 700 readings 4.6 M page faults and a fifth of the process's CPU in
-the kernel. Its profile (``TENSOR``) raises the mmap threshold to glibc's largest (32 MiB on
-64-bit) and keeps up to 256 MiB free at the top, so the arrays come from, and go back to, pages
-already faulted in (docs/benchmarks.md, "Tensor path").
+candidates x beams; the heading search's are the largest). Mapped, or trimmed off the top and
+grown back, each one faults in its pages afresh: on MIT CSAIL 12.5 M page faults and a fifth of
+the process's CPU in the kernel under the profile above. Its own profile (``TENSOR``) raises
+the mmap threshold to glibc's largest (32 MiB on 64-bit) and keeps up to 256 MiB free at the
+top, so the arrays come from, and go back to, pages already faulted in: 0.18 M faults, 0.86 x
+the CPU, 60 MiB more peak RSS (docs/benchmarks.md, "Tensor path").
 
 A ``MALLOC_MMAP_THRESHOLD_`` or ``MALLOC_TRIM_THRESHOLD_`` in the environment wins: the user chose.
 """
