@@ -41,6 +41,15 @@ def compiler_available(device: torch.device) -> bool:
     return any(shutil.which(c) for c in ("g++", "c++", "clang++"))
 
 
+def _unviewed(value):
+    """``value`` with every tensor in it (or in a tuple of it) detached from its view base."""
+    if isinstance(value, torch.Tensor):
+        return value.detach() if value._base is not None else value
+    if isinstance(value, tuple):
+        return tuple(_unviewed(v) for v in value)
+    return value
+
+
 def _origin(grid: GridSpec, device) -> torch.Tensor:
     return torch.tensor([grid.origin_x, grid.origin_y], dtype=torch.float64, device=device)
 
@@ -94,6 +103,11 @@ class Kernels:
         compiled = torch.compile(fn, dynamic=True)
 
         def call(*args, **kwargs):
+            # The pool's flat tables are views of tensors whose layout changes when the filter
+            # resamples or grows the map (a gather's (K, N, TT) result, a wider table); dynamo
+            # guards on a view's base and would recompile at each such change. The functions
+            # only read them, so they get the tensors without the view relation.
+            args = tuple(_unviewed(a) for a in args)
             # Sizes that happen to coincide (30 particles, 30 rows) must not share one symbol,
             # or a later scan where they differ recompiles. torch has no public switch for
             # duck shaping (torch.compile takes no such option), so its private config is
