@@ -50,14 +50,11 @@ def main() -> None:
             builds[label] = parse_against(what, args.work)
         else:
             builds[label] = Build(label, overrides=tuple(what.split()))
-    envs = {label: {} for label in builds}
+    envs = {}  # label -> the env:NAME=VALUE words of its overrides, as a mapping
     for label, build in builds.items():
-        words = [w for w in build.overrides if not w.startswith("env:")]
-        for w in build.overrides:
-            if w.startswith("env:"):
-                name, _, value = w[4:].partition("=")
-                envs[label][name] = value
-        builds[label] = replace(build, overrides=tuple(words))
+        envs[label] = dict(w[4:].split("=", 1) for w in build.overrides if w.startswith("env:"))
+        words = tuple(w for w in build.overrides if not w.startswith("env:"))
+        builds[label] = replace(build, overrides=words)
     runs: dict[str, list[dict]] = {label: [] for label in builds}
     for r in range(args.repeats):
         for label, build in builds.items():

@@ -71,19 +71,21 @@ def test_tensor_profile_keeps_per_operation_arrays_in_the_heap():
     assert out == "['MALLOC_MMAP_THRESHOLD_', 'MALLOC_TRIM_THRESHOLD_'] False"
 
 
-def test_tensor_path_on_cpu_switches_the_profile():
-    # A torch RBPF on the CPU sets the tensor profile in its process; the native one does not.
-    code = (
-        "import sys; from slam_ann import heap; "
-        "from slam_ann.rbpf import filter as f; from slam_ann.rbpf.presets import slam_config; "
-        "from slam_ann.io.log import LaserInfo; import numpy as np; "
-        "seen = []; f.tune_heap = lambda p: seen.append(p); "
-        "angles = np.linspace(-1.5, 1.5, 90); "
-        "f.RBPF(slam_config('gmapping'), LaserInfo(0.1, 10.0), angles, backend=sys.argv[1]); "
-        "print(seen == [heap.TENSOR])"
-    )
-    for backend, expected in (("torch", "True"), ("native", "False")):
-        out = subprocess.run(
-            [sys.executable, "-c", code, backend], capture_output=True, text=True, check=True
-        )
-        assert out.stdout.strip() == expected, (backend, out.stderr[-500:])
+def test_tensor_path_on_cpu_switches_the_profile(monkeypatch):
+    # A torch RBPF on the CPU sets the tensor profile; a native one leaves the heap alone.
+    import numpy as np
+
+    from slam_ann.io.log import LaserInfo
+    from slam_ann.rbpf import filter as rbpf_filter
+    from slam_ann.rbpf import native
+    from slam_ann.rbpf.presets import slam_config
+
+    seen = []
+    monkeypatch.setattr(rbpf_filter, "tune_heap", seen.append)
+    laser, angles = LaserInfo(0.1, 10.0), np.linspace(-1.5, 1.5, 90)
+    rbpf_filter.RBPF(slam_config("gmapping"), laser, angles, backend="torch")
+    assert seen == [heap.TENSOR]
+    if native.load() is None:
+        pytest.skip("no C compiler for the native kernels")
+    rbpf_filter.RBPF(slam_config("gmapping"), laser, angles, backend="native")
+    assert seen == [heap.TENSOR]
