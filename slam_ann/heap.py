@@ -16,7 +16,8 @@ grown back, each one faults in its pages afresh: on MIT CSAIL 12.5 M page faults
 the process's CPU in the kernel under the profile above. Its own profile (``TENSOR``) raises
 the mmap threshold to glibc's largest (32 MiB on 64-bit) and keeps up to 256 MiB free at the
 top, so the arrays come from, and go back to, pages already faulted in: 0.18 M faults, 0.86 x
-the CPU, 60 MiB more peak RSS (docs/benchmarks.md, "Tensor path").
+the CPU, 60 MiB more peak RSS at one trial and a quarter more at ten (docs/benchmarks.md,
+"Tensor path" and "Memory").
 
 A ``MALLOC_MMAP_THRESHOLD_`` or ``MALLOC_TRIM_THRESHOLD_`` in the environment wins: the user chose.
 """
