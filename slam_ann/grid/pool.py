@@ -4,13 +4,14 @@ A particle owns only the 32x32-cell tiles it changed since its lineage split fro
 GMapping's particles share patches. ``TileMaps`` holds a batch of K trials x N particles
 (``P = K * N`` maps):
 
-- ``tiles (C, 1024)`` int32: the pool, one 32x32 tile of cell words per row (word layout:
+- ``tiles (C + 1, 1024)`` int32: the pool, one 32x32 tile of cell words per row (word layout:
   ``slam_ann.grid.cells``); the match-field target bits live in the same words, so they are
-  shared too;
+  shared too. Row ``C`` is never handed out and stays zero: reads of a never-written tile go
+  there (``read_rows``), so a read is two gathers with no mask;
 - ``table (P, TT)`` int32: per map and tile position (``TT = TH * TW``, row-major), the pool row
   holding it, ``NEVER_WRITTEN`` (-1) for a tile the map never wrote (it reads as empty cells);
 - ``refcount (C,)`` int32: how many table entries point at each pool tile;
-- ``acc (C, 1024 * 3)`` int32, only with ``accumulators`` (``match_target: gmapping_mean``):
+- ``acc (C + 1, 1024 * 3)`` int32 (row ``C`` zero, as for the tiles), only with ``accumulators`` (``match_target: gmapping_mean``):
   per pool row the cells' hit accumulators ``(sum x, sum y, n)`` (``slam_ann.grid.cells``), which
   travel with their row: copied on write, grown and trimmed with it (no other mode allocates it);
 - ``free (C,)`` int32: a stack of released pool rows, and ``header`` (CPU int64): its depth, the
@@ -104,9 +105,9 @@ class TileMaps:
         if capacity is None:
             capacity = maps * tw * th if self.device.type == "cpu" else CUDA_INITIAL_TILES
         capacity = max(int(capacity), 64)
-        self.tiles = zero_words((capacity, TILE_CELLS), self.device)
+        self.tiles = zero_words((capacity + 1, TILE_CELLS), self.device)
         self._tiles_buffer = _mapping(self.tiles)
-        self.acc = zero_words((capacity, ACC_ROW), self.device) if accumulators else None
+        self.acc = zero_words((capacity + 1, ACC_ROW), self.device) if accumulators else None
         self._acc_buffer = None if self.acc is None else _mapping(self.acc)
         self.refcount = zero_words((capacity,), self.device)
         self.free = zero_words((capacity,), self.device)
@@ -166,6 +167,17 @@ class TileMaps:
         # read is one gather on any device.
         w = self.tiles.view(-1)[(t.clamp(min=0) << CELL_BITS) | (logical & (TILE_CELLS - 1))]
         return torch.where(t >= 0, w, torch.zeros_like(w))
+
+    def read_rows(self, dtype: torch.dtype = torch.int64) -> torch.Tensor:
+        """``(P * TT,)`` the first word index in ``tiles.view(-1)`` of every table entry's tile:
+        ``row << CELL_BITS``, the zero row ``capacity`` for a never-written tile. With it a cell's
+        word is ``tiles.view(-1)[rows[logical >> CELL_BITS] | (logical & 1023)]`` and reads zero
+        where the map never wrote, without a mask; likewise its accumulators, times
+        ``ACC_FIELDS``. Valid until the next write, resampling or growth; ``dtype`` must hold
+        ``(capacity + 1) * 1024``."""
+        t = self.table.view(-1)
+        rows = torch.where(t >= 0, t, self.capacity).to(dtype)
+        return rows << CELL_BITS
 
     def read_acc(self, logical: torch.Tensor) -> torch.Tensor:
         """Accumulators ``(..., 3)`` int32 ``(sum x, sum y, n)`` of ``logical`` cells (needs
@@ -277,10 +289,10 @@ class TileMaps:
     def _grow_pool(self, capacity: int) -> None:
         """Move the pool to ``capacity`` rows (only the rows ever used are copied)."""
         nf, fc = self.next_fresh, self.free_count
-        tiles = zero_words((capacity, TILE_CELLS), self.device)
+        tiles = zero_words((capacity + 1, TILE_CELLS), self.device)
         refcount = zero_words((capacity,), self.device)
         free = zero_words((capacity,), self.device)
-        acc = None if self.acc is None else zero_words((capacity, ACC_ROW), self.device)
+        acc = None if self.acc is None else zero_words((capacity + 1, ACC_ROW), self.device)
         # Chunked, so a CPU copy never holds a second full copy of a large intermediate.
         chunk = 1 << 14
         for a in range(0, nf, chunk):

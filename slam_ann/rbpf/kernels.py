@@ -23,7 +23,7 @@ from slam_ann.grid.spec import GridSpec
 from slam_ann.rbpf import native
 from slam_ann.rbpf.config import CountMode, GMappingConfig, MatchTarget, UnseenEndpoints
 from slam_ann.rbpf.likelihood import (
-    axis_cells,
+    cell_axes,
     centre_values,
     index_dtype,
     pose_scores,
@@ -134,14 +134,20 @@ class Kernels:
             maps.tiles_per_map,
         )
 
+    def _pool(self, maps: TileMaps):
+        """``(tiles (C*1024,), rows (P*TT,))``: the pool's words and ``TileMaps.read_rows`` in
+        the reads' index dtype (built once per call: a write, resampling or growth moves them)."""
+        dtype = index_dtype(maps.tiles, maps.table)
+        return maps.tiles.view(-1), maps.read_rows(dtype)
+
     def _axes_of(self, maps: TileMaps):
-        """``axis_cells`` of the pool's grid, rebuilt only when the grid or the pool grows."""
+        """``cell_axes`` of the pool's grid, rebuilt only when the grid or the pool grows."""
         g = maps.grid
         dtype = index_dtype(maps.tiles, maps.table)
         key = (g.width, g.height, maps.tiles_x, dtype)
         if key != self._axes_key:
             self._axes_key = key
-            self._axes = axis_cells(g.width, maps.tiles_x, g.height, self.device, dtype)
+            self._axes = cell_axes(g.width, maps.tiles_x, g.height, self.device, dtype)
         return self._axes
 
     def _acc(self, maps: TileMaps):
@@ -151,12 +157,12 @@ class Kernels:
         """``(R,)`` score (or log-likelihood) of ``poses (R, 3)`` against maps ``map_ids (R,)``."""
         t = self.table
         scale, none = (t.loglik_scale, t.null_loglik) if loglik else (t.score_scale, 0.0)
-        tiles, table = maps.tiles.view(-1), maps.table.view(-1)
+        tiles, rows = self._pool(maps)
         skip = self.skip_in_weight if loglik else self.skip_in_match
-        weights = self._weights(maps, map_ids, poses, points) if skip else None
+        weights = self._weights(maps, map_ids, poses, points, rows) if skip else None
         return self._scores(
             tiles,
-            table,
+            rows,
             map_ids,
             poses,
             points,
@@ -171,12 +177,13 @@ class Kernels:
             self._values[not loglik],
         )
 
-    def _weights(self, maps: TileMaps, map_ids, poses, points):
-        """``(R, B)`` the beams each pose scores: those ending where the map was observed."""
-        tiles, table = maps.tiles.view(-1), maps.table.view(-1)
+    def _weights(self, maps: TileMaps, map_ids, poses, points, rows):
+        """``(R, B)`` the beams each pose scores: those ending where the map was observed
+        (``rows``: ``maps.read_rows``, as ``_pool`` gives it)."""
         return self._seen(
-            tiles, table, map_ids, poses, points, *self._geo(maps), self._axes_of(maps)
-        )
+            maps.tiles.view(-1), rows, map_ids, poses, points, *self._geo(maps),
+            self._axes_of(maps),
+        )  # fmt: skip
 
     def scan_match(self, maps: TileMaps, poses, points, sigma=None):
         """Hill-climb ``poses (P, 3)`` (map ``p`` for pose ``p``); returns
@@ -186,21 +193,21 @@ class Kernels:
         cfg = self.cfg
         dev = self.device
         P = poses.shape[0]
-        tiles, table = maps.tiles.view(-1), maps.table.view(-1)
+        tiles, rows = self._pool(maps)
         geo = (*self._geo(maps), self.table.score_scale)
         ids = torch.arange(P, device=dev)
         cur = poses.clone()
         acc = self._acc(maps)
         look = (self._axes_of(maps), self._values[True])
         # Each particle keeps for the whole climb the beams seen from its start pose.
-        weights = self._weights(maps, ids, cur, points) if self.skip_in_match else None
+        weights = self._weights(maps, ids, cur, points, rows) if self.skip_in_match else None
         cur_score = self._scores(
-            tiles, table, ids, cur, points, *geo, True, 0.0, self.mean_hits, acc, weights, *look
+            tiles, rows, ids, cur, points, *geo, True, 0.0, self.mean_hits, acc, weights, *look
         )
         prior = _prior(cfg, sigma)
         if cfg.heading_search_steps > 0:
             cur, cur_score = self._heading_search(
-                tiles, table, geo, ids, cur, cur_score, points, acc, weights, prior, look
+                tiles, rows, geo, ids, cur, cur_score, points, acc, weights, prior, look
             )
         best = torch.full_like(cur_score, -1.0)
         steps = torch.tensor([cfg.lstep, cfg.lstep, cfg.astep], dtype=poses.dtype, device=dev)
@@ -209,7 +216,7 @@ class Kernels:
         climb = self._climb_compact if self.compact else self._climb_masked
         look = (*look, torch.tensor(MOVES, dtype=poses.dtype, device=dev))
         out_pose, out_score, rounds = climb(
-            tiles, table, geo, ids, cur, cur_score, best, steps, refinements, points, acc,
+            tiles, rows, geo, ids, cur, cur_score, best, steps, refinements, points, acc,
             weights, prior, poses, look,
         )  # fmt: skip
         if prior[0] != 0.0:  # report the score itself, not the objective
@@ -218,14 +225,14 @@ class Kernels:
         return out_pose, out_score, rounds
 
     def _heading_search(
-        self, tiles, table, geo, ids, cur, cur_score, points, acc=None, w=None,
+        self, tiles, rows, geo, ids, cur, cur_score, points, acc=None, w=None,
         prior=(0.0, 1.0, 1.0), look=(None, None),
     ):  # fmt: skip
         """``heading_search``: score every particle's headings ``cur + j * step``
         (``j = -J..J``, 0 left out) at its position in one batched call; returns ``(cur (P, 3),
         cur_score (P,))`` moved to the best heading where it scores above the motion sample.
         The same candidates in the same order as kernels.c's climb (first maximum wins).
-        ``look``: the grid's ``axis_cells`` and the score lookup table (or None)."""
+        ``look``: the grid's ``cell_axes`` and the score lookup table (or None)."""
         cfg = self.cfg
         J = cfg.heading_search_steps
         P = cur.shape[0]
@@ -235,7 +242,7 @@ class Kernels:
         cand = cur[:, None, :].expand(P, C, 3).clone()  # (P, C, 3)
         cand[..., 2] = cur[:, None, 2] + j[None, :] * cfg.heading_search_step
         scores = self._scores(
-            tiles, table, ids.repeat_interleave(C), cand.reshape(P * C, 3), points, *geo, True,
+            tiles, rows, ids.repeat_interleave(C), cand.reshape(P * C, 3), points, *geo, True,
             0.0, self.mean_hits, acc, None if w is None else w.repeat_interleave(C, dim=0),
             *look,
         ).reshape(P, C)  # fmt: skip
@@ -247,12 +254,12 @@ class Kernels:
         return torch.where(gain[:, None], picked, cur), torch.where(gain, top, cur_score)
 
     def _climb_compact(
-        self, tiles, table, geo, ids, cur, cur_score, best, steps, ref, points, acc=None, w=None,
+        self, tiles, rows, geo, ids, cur, cur_score, best, steps, ref, points, acc=None, w=None,
         prior=(0.0, 1.0, 1.0), start=None, look=(None, None, None),
     ):  # fmt: skip
         """Rounds until every particle stops; converged particles leave the batch. ``start
         (P, 3)``: the motion samples, the prior's centres (default: ``cur``); ``look``: the
-        grid's ``axis_cells``, the score lookup table (or None) and the ``MOVES`` tensor."""
+        grid's ``cell_axes``, the score lookup table (or None) and the ``MOVES`` tensor."""
         cfg = self.cfg
         out_pose, out_score = cur.clone(), cur_score.clone()
         start = (cur if start is None else start).clone()
@@ -265,7 +272,7 @@ class Kernels:
                 w = None if w is None else w.repeat(2, 1)
                 start = start.repeat(2, 1)
             cur, cur_score, best, steps, ref, keep = self._round(
-                tiles, table, ids, cur, cur_score, best, steps, ref, points, *geo,
+                tiles, rows, ids, cur, cur_score, best, steps, ref, points, *geo,
                 cfg.iterations, self.mean_hits, acc, w, start, prior, *look,
             )  # fmt: skip
             if not bool(keep.all()):
@@ -282,7 +289,7 @@ class Kernels:
         return out_pose, out_score, torch.tensor(rounds, dtype=torch.int64)
 
     def _climb_masked(
-        self, tiles, table, geo, ids, cur, cur_score, best, steps, ref, points, acc=None, w=None,
+        self, tiles, rows, geo, ids, cur, cur_score, best, steps, ref, points, acc=None, w=None,
         prior=(0.0, 1.0, 1.0), start=None, look=(None, None, None),
     ):  # fmt: skip
         """``max_rounds`` rounds for everyone; a particle that stopped keeps its pose (the same
@@ -293,7 +300,7 @@ class Kernels:
         start = (cur if start is None else start).clone()
         for _ in range(cfg.max_rounds):
             n_cur, n_score, n_best, n_steps, n_ref, keep = self._round(
-                tiles, table, ids, cur, cur_score, best, steps, ref, points, *geo,
+                tiles, rows, ids, cur, cur_score, best, steps, ref, points, *geo,
                 cfg.iterations, self.mean_hits, acc, w, start, prior, *look,
             )  # fmt: skip
             a = active[:, None]

@@ -23,6 +23,8 @@ The functions here are pure tensor programs without data-dependent control flow,
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 
 from slam_ann.grid.cells import (
@@ -87,62 +89,86 @@ def axis_cells(width: int, tiles_x: int, height: int, device=None, dtype=torch.i
     return xcells.to(dtype), ycells.to(dtype)
 
 
+class CellAxes(NamedTuple):
+    """What every read of a grid needs besides the pool, built once per grid (``cell_axes``).
+
+    ``cells (W + H,)``: ``axis_cells``'s two tables end to end, so the corners' column and row
+    parts come from one gather; ``corners (2, 2)``: the index of corner offset ``o`` (0, 1) on
+    axis ``a`` (x, y) in ``cells`` is ``cell + corners[o, a]``; ``upper (2,)`` float32: the
+    highest low corner on each axis (``W - 2``, ``H - 2``), ``lower (2,)`` zeros. Tensors, so
+    one operation clamps or offsets both axes at once."""
+
+    cells: torch.Tensor
+    corners: torch.Tensor
+    lower: torch.Tensor
+    upper: torch.Tensor
+
+
+def cell_axes(width: int, tiles_x: int, height: int, device=None, dtype=torch.int64) -> CellAxes:
+    """``CellAxes`` of a ``width x height`` grid of ``tiles_x`` tiles per row; ``dtype`` as
+    ``axis_cells``."""
+    xcells, ycells = axis_cells(width, tiles_x, height, device, dtype)
+    corners = torch.tensor([[0, width], [1, width + 1]], dtype=dtype, device=device)
+    upper = torch.tensor([width - 2, height - 2], dtype=torch.float32, device=device)
+    return CellAxes(torch.cat([xcells, ycells]), corners, torch.zeros_like(upper), upper)
+
+
+def _planes(t: torch.Tensor, dims: int) -> torch.Tensor:
+    """``t (..., 2)`` or ``(2, 2)`` as a leading-plane tensor broadcasting over ``dims`` more
+    trailing dimensions."""
+    return t.view(*t.shape, *([1] * dims))
+
+
 def index_dtype(tiles: torch.Tensor, table: torch.Tensor) -> torch.dtype:
-    """int32 when every word and table index of the pool ``tiles``/``table`` fits, else int64."""
+    """int32 when every word and table index of the pool ``tiles``/``table`` fits, else int64
+    (``tiles`` holds the zero row, so ``read_rows`` fits too)."""
     small = max(tiles.numel(), table.numel()) < 2**31
     return torch.int32 if small else torch.int64
 
 
 def corner_reads(
     tiles: torch.Tensor,
-    table: torch.Tensor,
+    rows: torch.Tensor,
     base: torch.Tensor,
-    u: torch.Tensor,
-    v: torch.Tensor,
-    width: int,
-    height: int,
-    axes: tuple[torch.Tensor, torch.Tensor],
+    uv: torch.Tensor,
+    axes: CellAxes,
 ):
-    """The four cells of the bilinear read around endpoints ``(u, v)`` (``(R, B)`` float32, cell
-    units), in the order (x0, y0), (x0+1, y0), (x0, y0+1), (x0+1, y0+1).
+    """The four cells of the bilinear read around endpoints ``uv (2, R, B)`` (float32, cell
+    units, x plane then y plane), in the order (x0, y0), (x0+1, y0), (x0, y0+1), (x0+1, y0+1).
 
-    ``base (R, 1)`` int64 first table entry of each row's map (any leading shape of ``u`` with
-    ``base`` broadcasting against it, e.g. ``(A, 6, B)`` and ``(A, 1, 1)``), ``axes`` from
-    ``axis_cells`` (their dtype is the index arithmetic's).
-    Returns ``(x0, y0, fx, fy, words)``: the low corner (float32, clamped into the grid), the
-    bilinear weights, and ``words (4, R, B)`` int32 (0, the empty cell, in a never-written tile).
-    The corners lead: every operation on them then runs over contiguous memory.
+    ``tiles (C*1024,)`` the pool's words, ``rows`` its ``TileMaps.read_rows`` in the index
+    arithmetic's dtype, ``base (R, 1)`` int64 first table entry of each row's map (any leading
+    shape of ``uv``'s planes with ``base`` broadcasting against it, e.g. ``(A, 6, B)`` and
+    ``(A, 1, 1)``), ``axes`` from ``cell_axes`` (the same dtype as ``rows``).
+    Returns ``(low, frac, words)``: ``low (2, R, B)`` the low corner (float32, clamped into the
+    grid), ``frac (2, R, B)`` the bilinear weights, and ``words (4, R, B)`` int32 (0, the empty
+    cell, in a never-written tile). Planes and corners lead: every operation runs over
+    contiguous memory, and each one serves both axes or all four corners.
     """
-    gx, gy = u - 0.5, v - 0.5
-    x0 = gx.floor().clamp(0, width - 2)
-    y0 = gy.floor().clamp(0, height - 2)
-    fx = (gx - x0).clamp(0.0, 1.0)
-    fy = (gy - y0).clamp(0.0, 1.0)
-    xcells, ycells = axes
-    ix, iy = x0.to(xcells.dtype), y0.to(xcells.dtype)
-    cx = take(xcells, torch.stack([ix, ix + 1]))  # (2, R, B)
-    cy = take(ycells, torch.stack([iy, iy + 1]))
-    cell = (cy[:, None] + cx[None]).flatten(0, 1)  # (4, R, B): [y][x]
-    t = take(table, base.to(cell.dtype) + (cell >> CELL_BITS))
-    w = take(tiles, (t.clamp(min=0).to(cell.dtype) << CELL_BITS) | (cell & (TILE_CELLS - 1)))
-    return x0, y0, fx, fy, torch.where(t >= 0, w, 0)
+    dims = uv.dim() - 1
+    g = uv - 0.5
+    low = torch.clamp(g.floor(), _planes(axes.lower, dims), _planes(axes.upper, dims))
+    frac = (g - low).clamp(0.0, 1.0)
+    # (2 offsets, 2 axes, R, B): every corner's column part and row part in one gather.
+    parts = take(axes.cells, low.to(axes.cells.dtype)[None] + _planes(axes.corners, dims))
+    cell = (parts[:, 1, None] + parts[None, :, 0]).flatten(0, 1)  # (4, R, B): [y][x]
+    first = take(rows, base.to(cell.dtype) + (cell >> CELL_BITS))
+    return low, frac, take(tiles, first | (cell & (TILE_CELLS - 1)))
 
 
-def accumulated_d2(u, v, cx, cy, w, acc, table, base, tiles_x) -> torch.Tensor:
+def accumulated_d2(u, v, cx, cy, w, acc, rows, base, tiles_x) -> torch.Tensor:
     """Squared distance (cells^2) from endpoints ``(u, v)`` to the accumulated mean hit point
     (``match_target: gmapping_mean``) of the occupied cell the words ``w`` of cells ``(cx, cy)``
-    name (``acc (C*1024*3,)`` int32 pool accumulators; ``table``/``base`` as
-    ``endpoint_values``). Operation order as kernels.c: ``u - (((cx + ox) + 0.5) + mean)``."""
+    name (``acc (C*1024*3,)`` int32 pool accumulators; ``rows``/``base`` as ``corner_reads``; a
+    never-written tile reads the zero row: no hits). Operation order as kernels.c:
+    ``u - (((cx + ox) + 0.5) + mean)``."""
     tx, ty = target_units(w)
     ox, oy = target_cell(tx), target_cell(ty)
     fx, fy = cx + ox.to(torch.float32), cy + oy.to(torch.float32)
     cell = flat_index(fx.to(torch.int64), fy.to(torch.int64), tiles_x)
-    t = take(table, base + (cell >> CELL_BITS)).to(torch.int64)
-    at = ((t.clamp(min=0) << CELL_BITS) | (cell & (TILE_CELLS - 1))) * ACC_FIELDS
-    held = t >= 0
-    sx = torch.where(held, take(acc, at), 0)
-    sy = torch.where(held, take(acc, at + 1), 0)
-    n = torch.where(held, take(acc, at + 2), 0)
+    first = take(rows, base + (cell >> CELL_BITS)).to(torch.int64)
+    at = (first | (cell & (TILE_CELLS - 1))) * ACC_FIELDS
+    sx, sy, n = take(acc, at), take(acc, at + 1), take(acc, at + 2)
     dx = u - ((fx + 0.5) + acc_offset(sx, n))
     dy = v - ((fy + 0.5) + acc_offset(sy, n))
     return dx * dx + dy * dy
@@ -150,10 +176,9 @@ def accumulated_d2(u, v, cx, cy, w, acc, table, base, tiles_x) -> torch.Tensor:
 
 def endpoint_values(
     tiles: torch.Tensor,
-    table: torch.Tensor,
+    rows: torch.Tensor,
     base: torch.Tensor,
-    u: torch.Tensor,
-    v: torch.Tensor,
+    uv: torch.Tensor,
     width: int,
     height: int,
     tiles_x: int,
@@ -163,41 +188,45 @@ def endpoint_values(
     mean_hits: bool,
     acc: torch.Tensor | None = None,
     weights: torch.Tensor | None = None,
-    axes: tuple[torch.Tensor, torch.Tensor] | None = None,
+    axes: CellAxes | None = None,
     values: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Sum over beams of the per-endpoint value, each times ``weights (R, B)`` when given (0 or 1:
     ``seen_endpoints``).
 
-    ``tiles (C*1024,)`` int32 pool words and ``table (P*TT,)`` int32 tile tables
+    ``tiles (C*1024,)`` int32 pool words and ``rows (P*TT,)`` their ``TileMaps.read_rows``
     (``slam_ann.grid.pool``), ``base (R, 1)`` int64 first table entry of each row's map,
-    ``u, v (R, B)`` float32 endpoints in cell units. At each of the four cell centres around an
-    endpoint the value is ``exp(scale * d2)`` (``is_score``) or ``scale * d2`` with ``d2`` from
-    ``target_d2`` (``none`` without a target), or with ``acc (C*1024*3,)`` int32 (the pool's
-    accumulators, ``match_target: gmapping_mean``) from ``accumulated_d2``; the four are
-    interpolated bilinearly. ``axes``: ``axis_cells`` of the grid (built when None); ``values``:
-    ``centre_values`` for these ``scale``/``is_score``/``none``, read instead of decoding the words
-    (``match_target: centres`` only). Returns ``(R,)`` float32.
+    ``uv (2, R, B)`` float32 endpoints in cell units (``endpoint_cells``). At each of the four
+    cell centres around an endpoint the value is ``exp(scale * d2)`` (``is_score``) or
+    ``scale * d2`` with ``d2`` from ``target_d2`` (``none`` without a target), or with
+    ``acc (C*1024*3,)`` int32 (the pool's accumulators, ``match_target: gmapping_mean``) from
+    ``accumulated_d2``; the four are interpolated bilinearly. ``axes``: ``cell_axes`` of the grid
+    (built when None); ``values``: ``centre_values`` for these ``scale``/``is_score``/``none``,
+    read instead of decoding the words (``match_target: centres`` only). Returns ``(R,)``
+    float32.
     """
     if axes is None:
-        axes = axis_cells(width, tiles_x, height, device=u.device)
-    x0, y0, fx, fy, w = corner_reads(tiles, table, base, u, v, width, height, axes)
+        axes = cell_axes(width, tiles_x, height, device=uv.device)
+    low, frac, w = corner_reads(tiles, rows, base, uv, axes)
     if values is not None and acc is None and not mean_hits:
         val = take(values, w & FIELD_MASK)
     else:
+        (x0, y0), (u, v) = low.unbind(0), uv.unbind(0)
         cx = torch.stack([x0, x0 + 1.0, x0, x0 + 1.0])
         cy = torch.stack([y0, y0, y0 + 1.0, y0 + 1.0])
         if acc is not None:
-            d2 = accumulated_d2(u, v, cx, cy, w, acc, table, base, tiles_x)
+            d2 = accumulated_d2(u, v, cx, cy, w, acc, rows, base, tiles_x)
         else:
             d2 = target_d2(u, v, cx, cy, w, mean_hits)
         value = torch.exp(scale * d2) if is_score else scale * d2
         val = torch.where((w & TARGET_BIT) != 0, value, torch.full_like(value, none))
-    # Bilinear, in kernels.c's order: along x on both rows, then along y.
-    v00, v10, v01, v11 = val.unbind(0)
-    bottom = v00 + fx * (v10 - v00)
-    top = v01 + fx * (v11 - v01)
-    out = bottom + fy * (top - bottom)
+    # Bilinear, in kernels.c's order: along x on both rows at once (v00 + fx (v10 - v00) and
+    # v01 + fx (v11 - v01)), then along y.
+    rows = val.unflatten(0, (2, 2))  # [y][x]
+    left = rows[:, 0]
+    row = left + frac[0] * (rows[:, 1] - left)
+    bottom = row[0]
+    out = bottom + frac[1] * (row[1] - bottom)
     if weights is not None:
         out = out * weights
     return out.sum(-1)
@@ -205,7 +234,7 @@ def endpoint_values(
 
 def seen_endpoints(
     tiles: torch.Tensor,
-    table: torch.Tensor,
+    rows: torch.Tensor,
     map_ids: torch.Tensor,
     poses: torch.Tensor,
     points: torch.Tensor,
@@ -215,37 +244,36 @@ def seen_endpoints(
     height: int,
     tiles_x: int,
     tiles_per_map: int,
-    axes: tuple[torch.Tensor, torch.Tensor] | None = None,
+    axes: CellAxes | None = None,
 ) -> torch.Tensor:
     """``(R, B)`` float32, 1 where the endpoint of ``points (B, 2)`` seen from ``poses (R, 3)``
     lands where the map of ``map_ids (R,)`` holds something in all four cells of its bilinear
     read (a visit, or a target of the match field), else 0 (``unseen_endpoints``; why: kernels.c's
-    ``endpoint_seen``). ``axes`` as ``endpoint_values``."""
-    u, v = endpoint_cells(poses, points, origin, resolution)
+    ``endpoint_seen``). ``tiles``, ``rows`` and ``axes`` as ``endpoint_values``."""
+    uv = endpoint_cells(poses, points, origin, resolution)
     base = (map_ids.to(torch.int64) * tiles_per_map)[:, None]
     if axes is None:
-        axes = axis_cells(width, tiles_x, height, device=u.device)
-    w = corner_reads(tiles, table, base, u, v, width, height, axes)[-1]
+        axes = cell_axes(width, tiles_x, height, device=uv.device)
+    w = corner_reads(tiles, rows, base, uv, axes)[-1]
     return (w != 0).all(0).to(torch.float32)
 
 
 def endpoint_cells(poses: torch.Tensor, points: torch.Tensor, origin: torch.Tensor, resolution):
-    """``(u, v)``, each ``(..., B)`` float32: robot-frame ``points (B, 2)`` seen from ``poses
-    (..., 3)`` float64 in cell units (``grid_transform`` then ``to_cells``, the same float
-    operations, for any leading shape and without building an ``(..., B, 2)`` stack)."""
+    """``uv (2, ..., B)`` float32: robot-frame ``points (B, 2)`` seen from ``poses (..., 3)``
+    float64 in cell units, x plane then y plane (``grid_transform`` then ``to_cells``, the same
+    float operations, for any leading shape). Both planes are one expression,
+    ``px * (c, s) + py * (-s, c) + (tx, ty)``, so each operation serves both axes."""
     t = ((poses[..., :2] - origin) / resolution).to(torch.float32)
     th = poses[..., 2]
-    c = (torch.cos(th) / resolution).to(torch.float32)[..., None]
-    s = (torch.sin(th) / resolution).to(torch.float32)[..., None]
-    px, py = points[:, 0], points[:, 1]
-    u = px * c + py * -s + t[..., 0:1]
-    v = px * s + py * c + t[..., 1:2]
-    return u, v
+    cs = (torch.stack([torch.cos(th), torch.sin(th)]) / resolution).to(torch.float32)
+    c, s = cs.unbind(0)
+    px, py = points.unbind(1)
+    return px * cs[..., None] + py * torch.stack([-s, c])[..., None] + t.movedim(-1, 0)[..., None]
 
 
 def pose_scores(
     tiles: torch.Tensor,
-    table: torch.Tensor,
+    rows: torch.Tensor,
     map_ids: torch.Tensor,
     poses: torch.Tensor,
     points: torch.Tensor,
@@ -261,20 +289,20 @@ def pose_scores(
     mean_hits: bool = False,
     acc: torch.Tensor | None = None,
     weights: torch.Tensor | None = None,
-    axes: tuple[torch.Tensor, torch.Tensor] | None = None,
+    axes: CellAxes | None = None,
     values: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Score (``is_score``) or log-likelihood of each pose against its particle's map.
 
-    ``tiles``/``table``: the pool and tile tables, ``acc``: its accumulators or None (see
-    ``endpoint_values``),
+    ``tiles``/``rows``: the pool's words and ``TileMaps.read_rows``, ``acc``: its accumulators or
+    None (see ``endpoint_values``),
     ``map_ids: (R,)``, ``poses: (R, 3)`` float64, ``points: (B, 2)`` float32 robot-frame endpoints,
     ``origin (2,)`` float64, ``weights (R, B)`` per-beam weights or None, ``axes``/``values`` as
     ``endpoint_values`` -> ``(R,)`` float32.
     """
-    u, v = endpoint_cells(poses, points, origin, resolution)
+    uv = endpoint_cells(poses, points, origin, resolution)
     base = (map_ids.to(torch.int64) * tiles_per_map)[:, None]
     return endpoint_values(
-        tiles, table, base, u, v, width, height, tiles_x, scale, is_score, none, mean_hits, acc,
+        tiles, rows, base, uv, width, height, tiles_x, scale, is_score, none, mean_hits, acc,
         weights, axes, values,
     )  # fmt: skip

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import torch
 
-from slam_ann.rbpf.likelihood import endpoint_cells, endpoint_values
+from slam_ann.rbpf.likelihood import CellAxes, endpoint_cells, endpoint_values
 
 
 def prior_penalty(
@@ -40,7 +40,7 @@ MOVES = (
 
 def climb_round(
     tiles: torch.Tensor,
-    table: torch.Tensor,
+    rows: torch.Tensor,
     ids: torch.Tensor,
     cur: torch.Tensor,
     cur_score: torch.Tensor,
@@ -61,13 +61,13 @@ def climb_round(
     weights: torch.Tensor | None = None,
     start: torch.Tensor | None = None,
     prior: tuple[float, float, float] = (0.0, 1.0, 1.0),
-    axes: tuple[torch.Tensor, torch.Tensor] | None = None,
+    axes: CellAxes | None = None,
     values: torch.Tensor | None = None,
     moves: torch.Tensor | None = None,
 ):
     """One round of the batched hill climb for ``A`` active particles (pure: returns new state).
 
-    ``tiles``/``table``: the map pool and tile tables (``slam_ann.grid.pool``);
+    ``tiles``/``rows``: the map pool's words and ``TileMaps.read_rows`` (``slam_ann.grid.pool``);
     ``ids (A,)`` map of each particle, ``cur (A, 3)`` float64 pose, ``cur_score (A,)`` its score,
     ``best (A,)`` the score at the start of the previous round, ``steps (A, 3)`` current
     (ldelta, ldelta, adelta), ``refinements (A,)`` int64; ``acc`` the pool's accumulators
@@ -89,10 +89,10 @@ def climb_round(
     cand = cur[:, None, :] + moves * steps[:, None, :]  # (A, 6, 3)
     # All six candidates of every particle in one read: (A, 6, B) endpoints against the
     # particle's map, broadcast over the candidates.
-    u, v = endpoint_cells(cand, points, origin, resolution)
+    uv = endpoint_cells(cand, points, origin, resolution)
     base = (ids.to(torch.int64) * tiles_per_map)[:, None, None]
     scores = endpoint_values(
-        tiles, table, base, u, v, width, height, tiles_x, scale, True, 0.0, mean_hits, acc,
+        tiles, rows, base, uv, width, height, tiles_x, scale, True, 0.0, mean_hits, acc,
         None if weights is None else weights[:, None, :], axes, values,
     )  # fmt: skip
     if prior[0] != 0.0:

@@ -210,6 +210,23 @@ def test_never_written_tiles_read_as_empty_and_stay_unallocated():
     assert int((v > 0).sum()) > 0
 
 
+@pytest.mark.parametrize("dtype", [torch.int32, torch.int64])
+def test_unmasked_reads_through_read_rows_equal_masked_reads(dtype):
+    # Written and never-written tiles of both maps, shared and private ones (after a
+    # resampling): the zero row stands in for every tile a map never wrote.
+    maps = TileMaps(3, GRID, CPU)
+    integrate(BACKENDS[-1], maps, poses_at(3, jitter=0.1), scan(6))
+    maps.gather(torch.tensor([[0, 0, 2]]))
+    integrate(BACKENDS[-1], maps, poses_at(3, x=4.0, jitter=0.1, seed=1), scan(7))
+    logical = torch.arange(0, 3 * maps.map_words, 13)
+    rows = maps.read_rows(dtype)
+    assert rows.dtype == dtype and int((maps.table == NEVER_WRITTEN).sum()) > 0
+    flat = (rows[logical >> 10] | (logical & (TILE_CELLS - 1)).to(dtype)).to(torch.int64)
+    got = maps.tiles.view(-1)[flat]
+    want = maps.read(logical)
+    assert int((want != 0).sum()) > 0 and torch.equal(got, want)
+
+
 def test_a_masked_hill_climb_equals_the_compacting_one():
     maps = TileMaps(4, GRID, CPU)
     kern = BACKENDS[0]
@@ -234,7 +251,9 @@ def test_pool_grows_when_reserved_rows_run_out():
     assert maps.capacity >= maps.next_fresh + cap * 3 - maps.free_count
     for p in range(2):
         assert torch.equal(grid_of(maps, p), before[p])
-    assert maps.tiles.shape == (maps.capacity, TILE_CELLS)
+    # One row past the capacity, never handed out: the zero row never-written tiles read.
+    assert maps.tiles.shape == (maps.capacity + 1, TILE_CELLS)
+    assert int(maps.tiles[maps.capacity].abs().sum()) == 0
 
 
 @pytest.mark.parametrize("kern", BACKENDS, ids=IDS)
@@ -296,7 +315,7 @@ def test_accumulators_travel_with_their_tiles(kern):
     integrate(kern, maps, poses_at(P, jitter=0.05), scan(30))
     maps.gather(torch.zeros(1, P, dtype=torch.int64))  # all share map 0's tiles
     shared = maps.map_acc(0).clone()
-    assert int(shared[:, 2].sum()) > 0 and maps.acc.shape == (maps.capacity, TILE_CELLS * 3)
+    assert int(shared[:, 2].sum()) > 0 and maps.acc.shape == (maps.capacity + 1, TILE_CELLS * 3)
     one = TileMaps(1, GRID, CPU, accumulators=True)
     one.table, one.tiles, one.acc, one.refcount, one.free, one.header = (
         maps.table[1:2], maps.tiles, maps.acc, maps.refcount, maps.free, maps.header,
@@ -308,7 +327,7 @@ def test_accumulators_travel_with_their_tiles(kern):
     maps.recount()
     mine = maps.map_acc(1).clone()
     maps.reserve(maps.capacity * 2)  # the pool moves: accumulators move with the tiles
-    assert torch.equal(maps.map_acc(1), mine) and maps.acc.shape[0] == maps.capacity
+    assert torch.equal(maps.map_acc(1), mine) and maps.acc.shape[0] == maps.capacity + 1
     maps.gather(torch.tensor([[1, 1, 1]]))  # map 0's private rows go free
     assert maps.trim() > 0
     free = maps.free[: maps.free_count].long()

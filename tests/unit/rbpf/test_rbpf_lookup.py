@@ -17,6 +17,7 @@ from slam_ann.rbpf.config import GMappingConfig
 from slam_ann.rbpf.kernels import Kernels
 from slam_ann.rbpf.likelihood import (
     axis_cells,
+    cell_axes,
     centre_values,
     index_dtype,
     pose_scores,
@@ -40,6 +41,14 @@ def test_axis_parts_add_up_to_the_flat_index(dtype):
     assert xcells.dtype == dtype and ycells.dtype == dtype
     got = (xcells[ix] + ycells[iy]).to(torch.int64)
     assert torch.equal(got, flat_index(ix, iy, tiles_x))
+    # The joined table and its corner offsets give the same parts, the +1 corners included.
+    axes = cell_axes(width, tiles_x, height, dtype=dtype)
+    ix1, iy1 = ix.clamp(max=width - 2), iy.clamp(max=height - 2)
+    for o in (0, 1):
+        cx = axes.cells[ix1.to(dtype) + axes.corners[o, 0]]
+        cy = axes.cells[iy1.to(dtype) + axes.corners[o, 1]]
+        assert torch.equal(cx, xcells[ix1 + o]) and torch.equal(cy, ycells[iy1 + o])
+    assert axes.upper.tolist() == [width - 2, height - 2]
 
 
 def test_the_score_table_holds_the_decoded_value_of_every_word():
@@ -101,18 +110,20 @@ def test_lookup_scores_equal_decoded_scores_on_a_mapped_room():
         maps.tiles_x,
         maps.tiles_per_map,
     )
-    words, tab = maps.tiles.view(-1), maps.table.view(-1)
+    words = maps.tiles.view(-1)
     for scale, is_score, none in (
         (table.score_scale, True, 0.0),
         (table.loglik_scale, False, table.null_loglik),
     ):
-        plain = pose_scores(words, tab, ids, poses, scan.match_points, *geo, scale, is_score, none)
+        rows = maps.read_rows()
+        plain = pose_scores(words, rows, ids, poses, scan.match_points, *geo, scale, is_score,
+                            none)  # fmt: skip
         assert plain.abs().sum() > 0  # the room is in the map
         lut = centre_values(scale, is_score, none)
         for dtype in (torch.int32, torch.int64):
-            axes = axis_cells(grid.width, maps.tiles_x, grid.height, dtype=dtype)
+            axes = cell_axes(grid.width, maps.tiles_x, grid.height, dtype=dtype)
             fast = pose_scores(
-                words, tab, ids, poses, scan.match_points, *geo, scale, is_score, none,
-                False, None, None, axes, lut,
+                words, maps.read_rows(dtype), ids, poses, scan.match_points, *geo, scale,
+                is_score, none, False, None, None, axes, lut,
             )  # fmt: skip
             assert torch.equal(fast, plain), (is_score, dtype)
