@@ -11,9 +11,10 @@ GMapping's particles share patches. ``TileMaps`` holds a batch of K trials x N p
 - ``table (P, TT)`` int32: per map and tile position (``TT = TH * TW``, row-major), the pool row
   holding it, ``NEVER_WRITTEN`` (-1) for a tile the map never wrote (it reads as empty cells);
 - ``refcount (C,)`` int32: how many table entries point at each pool tile;
-- ``acc (C + 1, 1024 * 3)`` int32 (row ``C`` zero, as for the tiles), only with ``accumulators`` (``match_target: gmapping_mean``):
-  per pool row the cells' hit accumulators ``(sum x, sum y, n)`` (``slam_ann.grid.cells``), which
-  travel with their row: copied on write, grown and trimmed with it (no other mode allocates it);
+- ``acc (C + 1, 1024 * 3)`` int32 (row ``C`` zero, as for the tiles), only with
+  ``accumulators`` (``match_target: gmapping_mean``): per pool row the cells' hit accumulators
+  ``(sum x, sum y, n)`` (``slam_ann.grid.cells``), which travel with their row: copied on write,
+  grown and trimmed with it (no other mode allocates it);
 - ``free (C,)`` int32: a stack of released pool rows, and ``header`` (CPU int64): its depth, the
   first never-used row, the capacity and an error flag (shared with the C kernels).
 
