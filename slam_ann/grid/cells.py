@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import sys
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 
@@ -101,6 +102,58 @@ def flat_index(ix: torch.Tensor, iy: torch.Tensor, tiles_x: int) -> torch.Tensor
     # whole pages and copy on write moves 4 KiB blocks.
     tile = (iy >> TILE_SHIFT) * tiles_x + (ix >> TILE_SHIFT)
     return (tile << (2 * TILE_SHIFT)) | ((iy & (TILE - 1)) << TILE_SHIFT) | (ix & (TILE - 1))
+
+
+def take(src: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``src[index]`` for a 1-D ``src`` and an integer ``index`` of any shape: ``index_select``
+    on the flattened index, which on the CPU runs several times faster than advanced indexing
+    for the random reads of map words (measured on 260k reads: 0.9 ms against 8 ms)."""
+    return src.index_select(0, index.reshape(-1)).view(index.shape)
+
+
+def axis_cells(width: int, tiles_x: int, height: int, device=None, dtype=torch.int64):
+    """``(xcells (W,), ycells (H,))``: the column's and the row's parts of ``flat_index``, whose
+    bit fields do not overlap, so ``flat_index(ix, iy) == xcells[ix] + ycells[iy]``: two gathers
+    instead of ten integer operations per read. ``dtype`` is the index arithmetic of every read
+    (``slam_ann.rbpf.likelihood.corner_reads``): int32 runs several times faster than int64 on
+    the CPU (memory bound) and is exact while the pool holds fewer than 2^31 words
+    (``slam_ann.rbpf.likelihood.index_dtype``)."""
+    ix = torch.arange(width, dtype=torch.int64, device=device)
+    iy = torch.arange(height, dtype=torch.int64, device=device)
+    zero_x, zero_y = torch.zeros_like(ix[:1]), torch.zeros_like(iy[:1])
+    xcells = flat_index(ix, zero_x.expand_as(ix), tiles_x)
+    ycells = flat_index(zero_y.expand_as(iy), iy, tiles_x)
+    return xcells.to(dtype), ycells.to(dtype)
+
+
+class CellAxes(NamedTuple):
+    """What every read of a grid needs besides the pool, built once per grid (``cell_axes``).
+
+    ``cells (W + H,)``: ``axis_cells``'s two tables end to end, so the corners' column and row
+    parts come from one gather; ``corners (2, 2)``: the index of corner offset ``o`` (0, 1) on
+    axis ``a`` (x, y) in ``cells`` is ``cell + corners[o, a]``; ``upper (2,)`` float32: the
+    highest low corner on each axis (``W - 2``, ``H - 2``), ``lower (2,)`` zeros. Tensors, so
+    one operation clamps or offsets both axes at once."""
+
+    cells: torch.Tensor
+    corners: torch.Tensor
+    lower: torch.Tensor
+    upper: torch.Tensor
+
+
+def cell_axes(width: int, tiles_x: int, height: int, device=None, dtype=torch.int64) -> CellAxes:
+    """``CellAxes`` of a ``width x height`` grid of ``tiles_x`` tiles per row; ``dtype`` as
+    ``axis_cells``."""
+    xcells, ycells = axis_cells(width, tiles_x, height, device, dtype)
+    corners = torch.tensor([[0, width], [1, width + 1]], dtype=dtype, device=device)
+    upper = torch.tensor([width - 2, height - 2], dtype=torch.float32, device=device)
+    return CellAxes(torch.cat([xcells, ycells]), corners, torch.zeros_like(upper), upper)
+
+
+def planes(t: torch.Tensor, dims: int) -> torch.Tensor:
+    """``t (..., 2)`` or ``(2, 2)`` as a leading-plane tensor broadcasting over ``dims`` more
+    trailing dimensions."""
+    return t.view(*t.shape, *([1] * dims))
 
 
 def unpack(words: torch.Tensor):

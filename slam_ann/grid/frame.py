@@ -32,3 +32,16 @@ def grid_transform(
     s = (torch.sin(poses[:, 2]) / resolution).to(torch.float32)
     rot = torch.stack([torch.stack([c, s], -1), torch.stack([-s, c], -1)], -2)
     return rot, t[:, None, :]
+
+
+def cell_planes(poses: torch.Tensor, points: torch.Tensor, origin: torch.Tensor, resolution):
+    """``uv (2, ..., B)`` float32: robot-frame ``points (B, 2)`` seen from ``poses (..., 3)``
+    float64 in cell units, x plane then y plane (``grid_transform`` then ``to_cells``, the same
+    float operations, for any leading shape). Both planes are one expression,
+    ``px * (c, s) + py * (-s, c) + (tx, ty)``, so each operation serves both axes."""
+    t = ((poses[..., :2] - origin) / resolution).to(torch.float32)
+    th = poses[..., 2]
+    cs = (torch.stack([torch.cos(th), torch.sin(th)]) / resolution).to(torch.float32)
+    c, s = cs.unbind(0)
+    px, py = points.unbind(1)
+    return px * cs[..., None] + py * torch.stack([-s, c])[..., None] + t.movedim(-1, 0)[..., None]

@@ -40,17 +40,21 @@ from slam_ann.grid.cells import (
     TILE,
     TILE_CELLS,
     TILE_SHIFT,
+    CellAxes,
     FieldTable,
     acc_target,
     acc_units,
+    cell_axes,
     flat_index,
     is_occupied,
     pack,
+    planes,
     quantize,
+    take,
     tiles_for,
     unpack,
 )
-from slam_ann.grid.frame import grid_transform, to_cells
+from slam_ann.grid.frame import cell_planes
 from slam_ann.grid.pool import CELL_BITS, TileMaps
 
 
@@ -90,21 +94,26 @@ def cell_coords(
     geom: MapGeometry,
     border: int,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Robot-frame ``points (L, 2)`` seen from each of ``poses (P, 3)``: ``uv (P, L, 2)`` float32
-    continuous cell coordinates and ``cell (P, L, 2)`` float32 their cells, clamped to keep
-    ``border`` cells free on each side (memory safety only: the filter grows the map first)."""
-    rot, shift = grid_transform(poses, origin, resolution)
-    uv = to_cells(points, rot, shift)
-    cx = uv[..., 0].floor().clamp(border, geom.width - 1 - border)
-    cy = uv[..., 1].floor().clamp(border, geom.height - 1 - border)
-    return uv, torch.stack([cx, cy], dim=-1)
+    """Robot-frame ``points (L, 2)`` seen from each of ``poses (P, 3)``: ``uv (2, P, L)`` float32
+    continuous cell coordinates (x plane, y plane) and ``cell (2, P, L)`` float32 their cells,
+    clamped to keep ``border`` cells free on each side (memory safety only: the filter grows the
+    map first)."""
+    uv = cell_planes(poses, points, origin, resolution)
+    lo = torch.tensor([border, border], dtype=uv.dtype, device=uv.device)
+    hi = torch.tensor([geom.width - 1 - border, geom.height - 1 - border], dtype=uv.dtype,
+                      device=uv.device)  # fmt: skip
+    return uv, torch.clamp(uv.floor(), planes(lo, 2), planes(hi, 2))
 
 
-def word_indices(cell: torch.Tensor, geom: MapGeometry, first_map: int = 0) -> torch.Tensor:
-    """Flat word indices ``(P, L)`` int64 of ``cell (P, L, 2)`` in maps ``first_map + p``."""
-    ix, iy = cell[..., 0].to(torch.int64), cell[..., 1].to(torch.int64)
-    maps = torch.arange(cell.shape[0], device=cell.device, dtype=torch.int64) + first_map
-    return maps[:, None] * geom.map_words + flat_index(ix, iy, geom.tiles_x)
+def word_indices(
+    cell: torch.Tensor, geom: MapGeometry, axes: CellAxes, first_map: int = 0
+) -> torch.Tensor:
+    """Flat word indices ``(P, L)`` int64 of ``cell (2, P, L)`` in maps ``first_map + p``;
+    ``axes``: ``cell_axes`` of the grid (the in-map part from two gathers)."""
+    parts = take(axes.cells, cell.to(axes.cells.dtype) + planes(axes.corners[0], 2))
+    flat = (parts[0] + parts[1]).to(torch.int64)
+    maps = torch.arange(cell.shape[1], device=cell.device, dtype=torch.int64) + first_map
+    return maps[:, None] * geom.map_words + flat
 
 
 def index_to_cell(idx: torch.Tensor, geom: MapGeometry):
@@ -165,6 +174,7 @@ def integrate_scan(
     first_map: int = 0,
     free_beams: torch.Tensor | None = None,
     by_centres: bool = True,
+    axes: CellAxes | None = None,
 ) -> None:
     """Integrate one scan into maps ``first_map .. first_map + P - 1`` of ``maps`` (in place).
 
@@ -175,15 +185,18 @@ def integrate_scan(
     the match field picks targets by cell-centre distance (``match_target: centres``), else by
     mean-hit distance. With ``maps.acc`` (``match_target: gmapping_mean``) hits go to the
     accumulators and occupied cells' targets are their quantised means. Every tile a map writes
-    is first made its own (copy on write).
+    is first made its own (copy on write). ``axes``: ``cell_axes`` of the grid (built when None).
     """
     geom = MapGeometry(maps.grid.width, maps.grid.height)
+    if axes is None:
+        axes = cell_axes(geom.width, geom.tiles_x, geom.height, device=poses.device)
     _, fcell = cell_coords(poses, free_points, origin, resolution, geom, border)
     huv, hcell = cell_coords(poses, hit_points, origin, resolution, geom, border)
-    free_idx = word_indices(fcell, geom, first_map)
-    hit_idx = word_indices(hcell, geom, first_map).reshape(-1)
+    free_idx = word_indices(fcell, geom, axes, first_map)
+    hit_idx = word_indices(hcell, geom, axes, first_map).reshape(-1)
     frac = huv - hcell
-    q = (acc_units(frac) if maps.acc is not None else quantize(frac)).reshape(-1, 2)
+    q = acc_units(frac) if maps.acc is not None else quantize(frac)
+    q = q.movedim(0, -1).reshape(-1, 2)  # (P * E, 2), as hit_idx
     if free_beams is not None:
         dirty_idx = _count_beams(maps, free_idx, free_beams, hit_idx, q, fullness)
     else:

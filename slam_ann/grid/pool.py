@@ -37,7 +37,7 @@ import numpy as np
 import torch
 
 from slam_ann.errors import SlamAnnError
-from slam_ann.grid.cells import ACC_FIELDS, TILE_CELLS, TILE_SHIFT, tiles_for
+from slam_ann.grid.cells import ACC_FIELDS, TILE_CELLS, TILE_SHIFT, take, tiles_for
 from slam_ann.grid.spec import GridSpec
 
 NEVER_WRITTEN = -1
@@ -200,9 +200,7 @@ class TileMaps:
     def physical(self, logical: torch.Tensor) -> torch.Tensor:
         """Pool word indices of ``logical`` cells whose tiles this map owns (after
         ``make_private``)."""
-        entries = (logical >> CELL_BITS).reshape(-1)
-        t = self.table.view(-1).index_select(0, entries).view(logical.shape).to(torch.int64)
-        return (t << CELL_BITS) | (logical & (TILE_CELLS - 1))
+        return take(self.read_rows(), logical >> CELL_BITS) | (logical & (TILE_CELLS - 1))
 
     def map_tiles(self, p: int, box: tuple[int, int, int, int] | None = None) -> torch.Tensor:
         """Map ``p``'s tiled words ``(TT * 1024,)`` as per-map storage lays them out (empty tiles

@@ -341,6 +341,7 @@ class Kernels:
                 first_map=p0,
                 free_beams=beams,
                 by_centres=cfg.match_target is MatchTarget.centres,
+                axes=self._axes_of(maps),
             )
 
 

@@ -23,8 +23,6 @@ The functions here are pure tensor programs without data-dependent control flow,
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import torch
 
 from slam_ann.grid.cells import (
@@ -32,11 +30,16 @@ from slam_ann.grid.cells import (
     SUBCELL,
     TARGET_BIT,
     TILE_CELLS,
+    CellAxes,
     acc_offset,
+    cell_axes,
     flat_index,
+    planes,
+    take,
     target_cell,
     target_units,
 )
+from slam_ann.grid.frame import cell_planes
 from slam_ann.grid.pool import CELL_BITS
 
 # A word's match-field value under ``match_target: centres`` depends only on its target bit and
@@ -68,61 +71,11 @@ def centre_values(scale: float, is_score: bool, none: float, device=None) -> tor
     return torch.where((w & TARGET_BIT) != 0, value, torch.full_like(value, none))
 
 
-def take(src: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
-    """``src[index]`` for a 1-D ``src`` and an integer ``index`` of any shape: ``index_select``
-    on the flattened index, which on the CPU runs several times faster than advanced indexing
-    for the random reads of map words (measured on 260k reads: 0.9 ms against 8 ms)."""
-    return src.index_select(0, index.reshape(-1)).view(index.shape)
-
-
-def axis_cells(width: int, tiles_x: int, height: int, device=None, dtype=torch.int64):
-    """``(xcells (W,), ycells (H,))``: the column's and the row's parts of ``flat_index``, whose
-    bit fields do not overlap, so ``flat_index(ix, iy) == xcells[ix] + ycells[iy]``: two gathers
-    instead of ten integer operations per read. ``dtype`` is the index arithmetic of every read
-    (``corner_reads``): int32 runs several times faster than int64 on the CPU (memory bound) and
-    is exact while the pool holds fewer than 2^31 words (``index_dtype``)."""
-    ix = torch.arange(width, dtype=torch.int64, device=device)
-    iy = torch.arange(height, dtype=torch.int64, device=device)
-    zero_x, zero_y = torch.zeros_like(ix[:1]), torch.zeros_like(iy[:1])
-    xcells = flat_index(ix, zero_x.expand_as(ix), tiles_x)
-    ycells = flat_index(zero_y.expand_as(iy), iy, tiles_x)
-    return xcells.to(dtype), ycells.to(dtype)
-
-
-class CellAxes(NamedTuple):
-    """What every read of a grid needs besides the pool, built once per grid (``cell_axes``).
-
-    ``cells (W + H,)``: ``axis_cells``'s two tables end to end, so the corners' column and row
-    parts come from one gather; ``corners (2, 2)``: the index of corner offset ``o`` (0, 1) on
-    axis ``a`` (x, y) in ``cells`` is ``cell + corners[o, a]``; ``upper (2,)`` float32: the
-    highest low corner on each axis (``W - 2``, ``H - 2``), ``lower (2,)`` zeros. Tensors, so
-    one operation clamps or offsets both axes at once."""
-
-    cells: torch.Tensor
-    corners: torch.Tensor
-    lower: torch.Tensor
-    upper: torch.Tensor
-
-
-def cell_axes(width: int, tiles_x: int, height: int, device=None, dtype=torch.int64) -> CellAxes:
-    """``CellAxes`` of a ``width x height`` grid of ``tiles_x`` tiles per row; ``dtype`` as
-    ``axis_cells``."""
-    xcells, ycells = axis_cells(width, tiles_x, height, device, dtype)
-    corners = torch.tensor([[0, width], [1, width + 1]], dtype=dtype, device=device)
-    upper = torch.tensor([width - 2, height - 2], dtype=torch.float32, device=device)
-    return CellAxes(torch.cat([xcells, ycells]), corners, torch.zeros_like(upper), upper)
-
-
-def _planes(t: torch.Tensor, dims: int) -> torch.Tensor:
-    """``t (..., 2)`` or ``(2, 2)`` as a leading-plane tensor broadcasting over ``dims`` more
-    trailing dimensions."""
-    return t.view(*t.shape, *([1] * dims))
-
-
 def index_dtype(tiles: torch.Tensor, table: torch.Tensor) -> torch.dtype:
-    """int32 when every word and table index of the pool ``tiles``/``table`` fits, else int64
-    (``tiles`` holds the zero row, so ``read_rows`` fits too)."""
-    small = max(tiles.numel(), table.numel()) < 2**31
+    """int32 when every word and table index of the pool ``tiles``/``table (P, TT)`` fits, and
+    every word index inside one map (``TT * 1024``), else int64 (``tiles`` holds the zero row, so
+    ``read_rows`` fits too)."""
+    small = max(tiles.numel(), table.numel(), table.shape[-1] * TILE_CELLS) < 2**31
     return torch.int32 if small else torch.int64
 
 
@@ -147,10 +100,10 @@ def corner_reads(
     """
     dims = uv.dim() - 1
     g = uv - 0.5
-    low = torch.clamp(g.floor(), _planes(axes.lower, dims), _planes(axes.upper, dims))
+    low = torch.clamp(g.floor(), planes(axes.lower, dims), planes(axes.upper, dims))
     frac = (g - low).clamp(0.0, 1.0)
     # (2 offsets, 2 axes, R, B): every corner's column part and row part in one gather.
-    parts = take(axes.cells, low.to(axes.cells.dtype)[None] + _planes(axes.corners, dims))
+    parts = take(axes.cells, low.to(axes.cells.dtype)[None] + planes(axes.corners, dims))
     cell = (parts[:, 1, None] + parts[None, :, 0]).flatten(0, 1)  # (4, R, B): [y][x]
     first = take(rows, base.to(cell.dtype) + (cell >> CELL_BITS))
     return low, frac, take(tiles, first | (cell & (TILE_CELLS - 1)))
@@ -196,13 +149,14 @@ def endpoint_values(
 
     ``tiles (C*1024,)`` int32 pool words and ``rows (P*TT,)`` their ``TileMaps.read_rows``
     (``slam_ann.grid.pool``), ``base (R, 1)`` int64 first table entry of each row's map,
-    ``uv (2, R, B)`` float32 endpoints in cell units (``endpoint_cells``). At each of the four
-    cell centres around an endpoint the value is ``exp(scale * d2)`` (``is_score``) or
-    ``scale * d2`` with ``d2`` from ``target_d2`` (``none`` without a target), or with
-    ``acc (C*1024*3,)`` int32 (the pool's accumulators, ``match_target: gmapping_mean``) from
-    ``accumulated_d2``; the four are interpolated bilinearly. ``axes``: ``cell_axes`` of the grid
-    (built when None); ``values``: ``centre_values`` for these ``scale``/``is_score``/``none``,
-    read instead of decoding the words (``match_target: centres`` only). Returns ``(R,)``
+    ``uv (2, R, B)`` float32 endpoints in cell units (``slam_ann.grid.frame.cell_planes``). At
+    each of the four cell centres around an endpoint the value is ``exp(scale * d2)``
+    (``is_score``) or ``scale * d2`` with ``d2`` from ``target_d2`` (``none`` without a
+    target), or with ``acc (C*1024*3,)`` int32 (the pool's accumulators, ``match_target:
+    gmapping_mean``) from ``accumulated_d2``; the four are interpolated bilinearly. ``axes``:
+    ``cell_axes`` of the grid (built when None); ``values``: ``centre_values`` for these
+    ``scale``/``is_score``/``none``, read instead of decoding the words (``match_target:
+    centres`` only). Returns ``(R,)``
     float32.
     """
     if axes is None:
@@ -250,25 +204,12 @@ def seen_endpoints(
     lands where the map of ``map_ids (R,)`` holds something in all four cells of its bilinear
     read (a visit, or a target of the match field), else 0 (``unseen_endpoints``; why: kernels.c's
     ``endpoint_seen``). ``tiles``, ``rows`` and ``axes`` as ``endpoint_values``."""
-    uv = endpoint_cells(poses, points, origin, resolution)
+    uv = cell_planes(poses, points, origin, resolution)
     base = (map_ids.to(torch.int64) * tiles_per_map)[:, None]
     if axes is None:
         axes = cell_axes(width, tiles_x, height, device=uv.device)
     w = corner_reads(tiles, rows, base, uv, axes)[-1]
     return (w != 0).all(0).to(torch.float32)
-
-
-def endpoint_cells(poses: torch.Tensor, points: torch.Tensor, origin: torch.Tensor, resolution):
-    """``uv (2, ..., B)`` float32: robot-frame ``points (B, 2)`` seen from ``poses (..., 3)``
-    float64 in cell units, x plane then y plane (``grid_transform`` then ``to_cells``, the same
-    float operations, for any leading shape). Both planes are one expression,
-    ``px * (c, s) + py * (-s, c) + (tx, ty)``, so each operation serves both axes."""
-    t = ((poses[..., :2] - origin) / resolution).to(torch.float32)
-    th = poses[..., 2]
-    cs = (torch.stack([torch.cos(th), torch.sin(th)]) / resolution).to(torch.float32)
-    c, s = cs.unbind(0)
-    px, py = points.unbind(1)
-    return px * cs[..., None] + py * torch.stack([-s, c])[..., None] + t.movedim(-1, 0)[..., None]
 
 
 def pose_scores(
@@ -300,7 +241,7 @@ def pose_scores(
     ``origin (2,)`` float64, ``weights (R, B)`` per-beam weights or None, ``axes``/``values`` as
     ``endpoint_values`` -> ``(R,)`` float32.
     """
-    uv = endpoint_cells(poses, points, origin, resolution)
+    uv = cell_planes(poses, points, origin, resolution)
     base = (map_ids.to(torch.int64) * tiles_per_map)[:, None]
     return endpoint_values(
         tiles, rows, base, uv, width, height, tiles_x, scale, is_score, none, mean_hits, acc,

@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import torch
 
-from slam_ann.rbpf.likelihood import CellAxes, endpoint_cells, endpoint_values
+from slam_ann.grid.cells import CellAxes
+from slam_ann.grid.frame import cell_planes
+from slam_ann.rbpf.likelihood import endpoint_values
 
 
 def prior_penalty(
@@ -89,7 +91,7 @@ def climb_round(
     cand = cur[:, None, :] + moves * steps[:, None, :]  # (A, 6, 3)
     # All six candidates of every particle in one read: (A, 6, B) endpoints against the
     # particle's map, broadcast over the candidates.
-    uv = endpoint_cells(cand, points, origin, resolution)
+    uv = cell_planes(cand, points, origin, resolution)
     base = (ids.to(torch.int64) * tiles_per_map)[:, None, None]
     scores = endpoint_values(
         tiles, rows, base, uv, width, height, tiles_x, scale, True, 0.0, mean_hits, acc,

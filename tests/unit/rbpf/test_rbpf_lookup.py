@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from slam_ann.grid.cells import field_table, flat_index
+from slam_ann.grid.cells import axis_cells, cell_axes, field_table, flat_index
 from slam_ann.grid.occupancy import unique_entries
 from slam_ann.grid.pool import TileMaps
 from slam_ann.grid.spec import GridSpec
@@ -16,8 +16,6 @@ from slam_ann.io.log import LaserInfo
 from slam_ann.rbpf.config import GMappingConfig
 from slam_ann.rbpf.kernels import Kernels
 from slam_ann.rbpf.likelihood import (
-    axis_cells,
-    cell_axes,
     centre_values,
     index_dtype,
     pose_scores,
