@@ -10,7 +10,10 @@ time per scan that no batch size lowers. This counts every aten operation the fi
 the device program's and any machine can track it), attributed to the filter's stages (motion,
 prepare, scan match, likelihood, resample, map update; "other" is outside every stage), at each
 K (trials) x N (particles) asked for. The budget the tensor path is held to is operations per
-processed scan that do not grow with K or N.
+processed scan that do not grow with K or N. Of those, ``kernel_ops`` are the ones that run a
+kernel (a view only writes metadata on the host) and ``host_syncs`` the ones after which the host
+waits for the device (a scalar read, a data-sized output such as ``nonzero``, boolean-mask
+indexing); on a GPU each sync also ends the overlap of host and device.
 
 Inputs: ``csail`` (``../shared/datasets/mit-csail.clf.gz``, ``slam=gmapping_carmen``; skipped
 with the missing file's name) and ``lds01`` (turtlebot3_world driven by ``slam-ann-simulate``
@@ -56,8 +59,29 @@ def load_input(name: str, readings: int, work: Path):
     return log.select(slice(0, readings)), preset
 
 
+# Operations whose result the host must wait for on a device: a scalar read, or an output whose
+# size depends on the data.
+SYNC_OPS = frozenset({"_local_scalar_dense", "nonzero", "_unique2", "unique_dim", "masked_select"})
+
+
+def is_sync(func, args) -> bool:
+    """Whether ``func(*args)`` makes the host wait for the device (see ``SYNC_OPS``; indexing
+    with a boolean mask runs a ``nonzero`` inside it)."""
+    name = func.overloadpacket.__name__
+    if name in SYNC_OPS:
+        return True
+    if name in ("index", "index_put", "index_put_", "_index_put_impl_"):
+        import torch
+
+        indices = args[1] if len(args) > 1 else ()
+        return any(isinstance(i, torch.Tensor) and i.dtype == torch.bool for i in indices)
+    return False
+
+
 class OpCounter:
-    """A ``TorchDispatchMode`` that counts aten operations per stage and per operator."""
+    """A ``TorchDispatchMode`` that counts aten operations per stage and per operator, and
+    separately the ones that launch a kernel (not views: a view only makes new metadata, on the
+    host) and the host synchronisations (``is_sync``)."""
 
     def __init__(self):
         # TorchDispatchMode is documented under this module name; torch has no public alias
@@ -70,12 +94,18 @@ class OpCounter:
             def __torch_dispatch__(self, func, types, args=(), kwargs=None):
                 counter.by_stage[counter.stage] += 1
                 counter.by_op[func.overloadpacket.__name__] += 1
+                if not func.is_view:
+                    counter.kernels[counter.stage] += 1
+                if is_sync(func, args):
+                    counter.syncs[counter.stage] += 1
                 return func(*args, **(kwargs or {}))
 
         self.mode = _Mode()
         self.stage = "other"
         self.by_stage: Counter[str] = Counter()
         self.by_op: Counter[str] = Counter()
+        self.kernels: Counter[str] = Counter()
+        self.syncs: Counter[str] = Counter()
 
 
 def count(log, preset: str, trials: int, particles: int) -> dict:
@@ -126,6 +156,14 @@ def count(log, preset: str, trials: int, particles: int) -> dict:
         "ops_per_processed_scan": round(sum(counter.by_stage.values()) / processed, 1),
         "per_scan_by_stage": {
             k: round(v / processed, 1) for k, v in sorted(counter.by_stage.items())
+        },
+        "kernel_ops_per_processed_scan": round(sum(counter.kernels.values()) / processed, 1),
+        "view_ops_per_processed_scan": round(
+            (sum(counter.by_stage.values()) - sum(counter.kernels.values())) / processed, 1
+        ),
+        "host_syncs_per_processed_scan": round(sum(counter.syncs.values()) / processed, 1),
+        "host_syncs_by_stage": {
+            k: round(v / processed, 1) for k, v in sorted(counter.syncs.items())
         },
         "climb_rounds_per_matched_scan": round(sum(matched) / max(len(matched), 1), 1),
         "scan_match_ops_per_round": round(counter.by_stage["scan_match"] / max(sum(matched), 1), 1),

@@ -202,8 +202,7 @@ class RBPF:
         # One draw of (K, N, 3) standard normals from each trial's own stream; sample_motion
         # scales them by GMapping's srr/srt/str/stt terms.
         noise = self.rng.normal(N * 3, stream="motion").view(K, N, 3)
-        d = torch.as_tensor(delta, dtype=torch.float64, device=self.device)
-        self.state.poses = sample_motion(self.state.poses, d, self.cfg, noise)
+        self.state.poses = sample_motion(self.state.poses, delta, self.cfg, noise)
 
     def _process(self, scan, stamp: float, frame: int) -> ScanRecord:
         st, cfg = self.state, self.cfg

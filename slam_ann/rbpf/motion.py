@@ -7,36 +7,41 @@ per component, then is composed onto each particle's pose.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from slam_ann.geometry import compose, wrap_angle
 from slam_ann.rbpf.config import GMappingConfig
 
 
-def motion_std(delta: torch.Tensor, cfg: GMappingConfig) -> torch.Tensor:
-    """Per-component noise std of GMapping's model. ``delta: (..., 3)`` -> ``(..., 3)``.
+def motion_std(delta, cfg: GMappingConfig):
+    """Per-component noise std of GMapping's model. ``delta: (..., 3)`` (a tensor or an array)
+    -> ``(..., 3)`` of the same kind.
 
     x: ``srr|dx| + str|dθ| + 0.3 srr|dy|``; y: ``srr|dy| + str|dθ| + 0.3 srr|dx|``;
     θ: ``stt|dθ| + srt sqrt(dx² + dy²)``.
     """
-    dx, dy, dth = delta[..., 0].abs(), delta[..., 1].abs(), delta[..., 2].abs()
+    xp = torch if isinstance(delta, torch.Tensor) else np
+    dx, dy, dth = abs(delta[..., 0]), abs(delta[..., 1]), abs(delta[..., 2])
     sxy = 0.3 * cfg.srr
     sx = cfg.srr * dx + cfg.str * dth + sxy * dy
     sy = cfg.srr * dy + cfg.str * dth + sxy * dx
-    sth = cfg.stt * dth + cfg.srt * torch.sqrt(delta[..., 0] ** 2 + delta[..., 1] ** 2)
-    return torch.stack([sx, sy, sth], dim=-1)
+    sth = cfg.stt * dth + cfg.srt * xp.sqrt(dx * dx + dy * dy)
+    return xp.stack([sx, sy, sth], -1)
 
 
-def sample_motion(
-    poses: torch.Tensor, delta: torch.Tensor, cfg: GMappingConfig, noise: torch.Tensor
-) -> torch.Tensor:
+def sample_motion(poses: torch.Tensor, delta, cfg: GMappingConfig, noise: torch.Tensor):
     """Advance every particle by a noisy odometry increment.
 
     ``poses: (K, N, 3)`` float64, ``delta: (3,)`` the odometry increment in the previous odometry
-    frame, ``noise: (K, N, 3)`` standard-normal draws (each trial's from its own generator, so a
-    batch of trials equals separate runs). Returns ``(K, N, 3)``.
+    frame (a float64 array or tensor), ``noise: (K, N, 3)`` standard-normal draws (each trial's
+    from its own generator, so a batch of trials equals separate runs). Returns ``(K, N, 3)``.
     """
-    noisy = delta + motion_std(delta, cfg) * noise
+    # The std is a function of the increment alone: on the host, so the increment and its std
+    # reach the device as one (2, 3) tensor and the per-reading program stays short.
+    d = delta.cpu().numpy() if isinstance(delta, torch.Tensor) else np.asarray(delta, np.float64)
+    inc = torch.as_tensor(np.stack([d, motion_std(d, cfg)]), device=poses.device)
+    noisy = inc[0] + inc[1] * noise
     noisy = torch.cat([noisy[..., :2], wrap_angle(noisy[..., 2:])], dim=-1)
     return compose(poses, noisy)
 
