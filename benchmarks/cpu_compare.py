@@ -4,8 +4,9 @@
         --build search="slam.heading_search=0.4" --repeats 3
 
 Each ``--build LABEL=SPEC`` is a git revision of this repository (run from a worktree through
-``PYTHONPATH``, as ``benchmarks/accuracy.py --against`` does) or ``key=value`` overrides for this
-checkout (empty: its defaults); among the overrides, ``env:NAME=VALUE`` sets an environment
+``PYTHONPATH``, as ``benchmarks/accuracy.py --against`` does), optionally followed by
+``key=value`` overrides (``--build base="2a97c3f backend=torch"``), or ``key=value`` overrides for
+this checkout (empty: its defaults); among the overrides, ``env:NAME=VALUE`` sets an environment
 variable of that build's process instead (e.g. ``env:MALLOC_MMAP_THRESHOLD_=4194304``).
 Rounds alternate the builds (A, B, C, A, B, C, ...) so that a machine's drift lands on all of
 them; every run is measured from outside (``os.wait4``: user + sys, wall, peak RSS of the
@@ -46,8 +47,10 @@ def main() -> None:
     builds = {}
     for spec in args.build:
         label, _, what = spec.partition("=")
-        if what and "=" not in what:  # a revision
-            builds[label] = parse_against(what, args.work)
+        words = what.split()
+        if words and "=" not in words[0]:  # a revision, then its overrides if any
+            build = parse_against(words[0], args.work)
+            builds[label] = replace(build, overrides=build.overrides + tuple(words[1:]))
         else:
             builds[label] = Build(label, overrides=tuple(what.split()))
     envs = {}  # label -> the env:NAME=VALUE words of its overrides, as a mapping

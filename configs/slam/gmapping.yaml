@@ -48,3 +48,4 @@ deskew: true              # undo a spinning head's motion skew from per-beam tim
 map_margin: 20.0          # m around the computed extent (lazily allocated on CPU)
 on_outside: grow          # grow | error when a scan leaves the map
 chunk_samples: 4000000    # ray samples per map-update chunk (torch backend temporaries)
+tensor_threads: 1         # torch threads for the tensor kernels on the CPU (0: torch's setting)

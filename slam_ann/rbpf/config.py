@@ -86,7 +86,9 @@ class GMappingConfig:
     head's motion skew from per-beam times), ``map_margin`` (m added around the computed extent: on
     CPU the maps are zeroed lazily, so a generous extent costs address space, not RAM),
     ``on_outside`` (``grow``/``error`` when data leave the map), ``chunk_samples`` (ray samples per
-    map-update chunk, bounds temporary memory).
+    map-update chunk, bounds temporary memory), ``tensor_threads`` (torch threads while the
+    tensor kernels run on the CPU, 0: torch's own setting; 1 by default, see
+    ``slam_ann.threads``).
     """
 
     particles: int = 30
@@ -131,6 +133,7 @@ class GMappingConfig:
     map_margin: float = 20.0
     on_outside: OnOutside = OnOutside.grow
     chunk_samples: int = 4_000_000
+    tensor_threads: int = 1
 
     def __post_init__(self) -> None:
         def need(cond: bool, key: str, what: str) -> None:
@@ -159,6 +162,7 @@ class GMappingConfig:
         need(self.max_rounds >= self.iterations + 1, "max_rounds", ">= iterations + 1")
         need(self.map_margin >= 0, "map_margin", ">= 0")
         need(self.chunk_samples >= 1, "chunk_samples", ">= 1")
+        need(self.tensor_threads >= 0, "tensor_threads", ">= 0")
         need(self.motion_prior >= 0, "motion_prior", ">= 0")
         need(0 <= self.heading_search <= math.pi, "heading_search", "in [0, pi] rad")
         need(self.heading_search_step > 0, "heading_search_step", "> 0")

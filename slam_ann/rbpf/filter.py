@@ -46,6 +46,7 @@ from slam_ann.rbpf.result import ScanRecord, SlamResult
 from slam_ann.rbpf.rng import CounterRNG
 from slam_ann.rbpf.scan import prepare_scan
 from slam_ann.rbpf.state import FilterState
+from slam_ann.threads import intra_op_threads
 from slam_ann.trajectory import Trajectory
 
 STAGES = ("motion", "prepare", "scan_match", "likelihood", "resample", "map_update")
@@ -84,8 +85,12 @@ class RBPF:
         self.grid = grid
         self.table = field_table(config.kernel_size, config.delta, config.sigma, config.lsigma)
         self.kernels, self.backend = make_kernels(backend, config, self.table, self.device)
-        if self.backend != "native" and self.device.type == "cpu":
+        tensor_cpu = self.backend != "native" and self.device.type == "cpu"
+        if tensor_cpu:
             tune_heap(TENSOR)  # eager operations allocate 1-7 MiB results (slam_ann.heap)
+        # Each reading's work runs at this many torch threads (slam_ann.threads); the C kernels
+        # take their OpenMP threads from torch's count, so they keep the caller's.
+        self._threads = config.tensor_threads if tensor_cpu else 0
         # One counter-based stream per trial (seed + k): all trials draw in one tensor program,
         # and a batch gives exactly what K separate runs give (slam_ann.rbpf.rng).
         self.rng = CounterRNG([self.seed + k for k in range(trials)], self.device)
@@ -135,6 +140,10 @@ class RBPF:
     ) -> ScanRecord | None:
         """Feed one reading: ``ranges (B,)`` metres, ``odom (3,)`` odometry pose of the robot base
         at ``stamp`` (s). Returns the scan's record when it was processed, else None."""
+        with intra_op_threads(self._threads):
+            return self._step(ranges, odom, stamp, frame)
+
+    def _step(self, ranges, odom, stamp: float, frame: int | None) -> ScanRecord | None:
         if self._finished:
             raise SlamAnnError(
                 "the filter finished its run (run() returns the result); build a new one"
