@@ -91,17 +91,16 @@ def cell_coords(
     points: torch.Tensor,
     origin: torch.Tensor,
     resolution: float,
-    geom: MapGeometry,
+    axes: CellAxes,
     border: int,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Robot-frame ``points (L, 2)`` seen from each of ``poses (P, 3)``: ``uv (2, P, L)`` float32
     continuous cell coordinates (x plane, y plane) and ``cell (2, P, L)`` float32 their cells,
     clamped to keep ``border`` cells free on each side (memory safety only: the filter grows the
-    map first)."""
+    map first). ``axes``: ``cell_axes`` of the grid, whose bounds are on the device already."""
     uv = cell_planes(poses, points, origin, resolution)
-    lo = torch.tensor([border, border], dtype=uv.dtype, device=uv.device)
-    hi = torch.tensor([geom.width - 1 - border, geom.height - 1 - border], dtype=uv.dtype,
-                      device=uv.device)  # fmt: skip
+    # [border, size - 1 - border] on each axis, from axes' [0, size - 2].
+    lo, hi = axes.lower + border, axes.upper + (1 - border)
     return uv, torch.clamp(uv.floor(), planes(lo, 2), planes(hi, 2))
 
 
@@ -190,8 +189,8 @@ def integrate_scan(
     geom = MapGeometry(maps.grid.width, maps.grid.height)
     if axes is None:
         axes = cell_axes(geom.width, geom.tiles_x, geom.height, device=poses.device)
-    _, fcell = cell_coords(poses, free_points, origin, resolution, geom, border)
-    huv, hcell = cell_coords(poses, hit_points, origin, resolution, geom, border)
+    _, fcell = cell_coords(poses, free_points, origin, resolution, axes, border)
+    huv, hcell = cell_coords(poses, hit_points, origin, resolution, axes, border)
     free_idx = word_indices(fcell, geom, axes, first_map)
     hit_idx = word_indices(hcell, geom, axes, first_map).reshape(-1)
     frac = huv - hcell
