@@ -77,7 +77,10 @@ def main() -> None:
                 with open(Path(out) / "stdout", "w") as so, open(Path(out) / "stderr", "w") as se:
                     code, usage = measure_process(cmd, so, se, env=env)
                 err = (Path(out) / "stderr").read_text().strip().splitlines()[-1:] if code else []
-            runs[label].append({**usage, "rc": code, "err": " ".join(err)})
+            if code:  # a failed run's time measures the failure: no median is quoted
+                why = " ".join(err)
+                raise SystemExit(f"error: build {label}, round {r + 1}: exit {code}: {why}")
+            runs[label].append({**usage, "rc": code})
             print(f"cpu_compare: round {r + 1}, {label}: {usage.get('cpu_s')}", file=sys.stderr)
     median = {
         label: {k: statistics.median(x[k] for x in rs) for k in ("cpu_s", "wall_s", "peak_rss_mib")}

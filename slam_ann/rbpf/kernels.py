@@ -42,11 +42,13 @@ def compiler_available(device: torch.device) -> bool:
 
 
 def _unviewed(value):
-    """``value`` with every tensor in it (or in a tuple of it) detached from its view base."""
+    """``value`` with every tensor in it (or in a tuple of it, named tuples keeping their type)
+    detached from its view base."""
     if isinstance(value, torch.Tensor):
         return value.detach() if value._base is not None else value
     if isinstance(value, tuple):
-        return tuple(_unviewed(v) for v in value)
+        items = [_unviewed(v) for v in value]
+        return type(value)(*items) if hasattr(value, "_fields") else tuple(items)
     return value
 
 

@@ -1,4 +1,5 @@
-"""backend=compile: a failing torch.compile is one error line, never a silent eager run."""
+"""backend=compile: a failing torch.compile is one error line, never a silent eager run; the
+compiled functions get their arguments whole."""
 
 from __future__ import annotations
 
@@ -26,3 +27,23 @@ def test_compile_without_a_compiler_is_refused(monkeypatch):
     monkeypatch.setattr(kernels, "compiler_available", lambda device: False)
     with pytest.raises(ConfigError, match="backend=compile needs a C\\+\\+ compiler"):
         kernels.make_kernels("compile", None, None, torch.device("cpu"))
+
+
+def test_compiled_calls_get_views_detached_and_named_tuples_whole(monkeypatch):
+    # The arguments the compiled function sees (torch.compile replaced by the identity): a view
+    # arrives without its base (dynamo would guard on the base's layout), and the grid's
+    # CellAxes arrive as CellAxes, not as a plain tuple its fields cannot be read from.
+    from slam_ann.grid.cells import CellAxes, cell_axes
+
+    monkeypatch.setattr(torch, "compile", lambda fn, **kw: fn)
+    seen = {}
+
+    def fn(words, axes):
+        seen["base"], seen["axes"] = words._base, axes
+        return axes.upper.sum()
+
+    pool = torch.zeros(4, 1024, dtype=torch.int32)
+    axes = cell_axes(70, 3, 40)
+    out = kernels.Kernels._compile(fn)(pool.view(-1), axes)
+    assert seen["base"] is None and isinstance(seen["axes"], CellAxes)
+    assert torch.equal(seen["axes"].cells, axes.cells) and float(out) == 68 + 38
