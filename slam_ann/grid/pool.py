@@ -200,7 +200,10 @@ class TileMaps:
     def physical(self, logical: torch.Tensor) -> torch.Tensor:
         """Pool word indices of ``logical`` cells whose tiles this map owns (after
         ``make_private``)."""
-        return take(self.read_rows(), logical >> CELL_BITS) | (logical & (TILE_CELLS - 1))
+        # Only the entries asked for are read (not read_rows' whole table: at K x N = 1000 the
+        # table is millions of entries and a map update asks for a few of them).
+        t = take(self.table.view(-1), logical >> CELL_BITS).to(torch.int64)
+        return (t << CELL_BITS) | (logical & (TILE_CELLS - 1))
 
     def map_tiles(self, p: int, box: tuple[int, int, int, int] | None = None) -> torch.Tensor:
         """Map ``p``'s tiled words ``(TT * 1024,)`` as per-map storage lays them out (empty tiles
