@@ -3,8 +3,9 @@
 slam-ann sets libgomp's passive wait policy (the C kernels' parallel loops run far better with
 it: docs/benchmarks.md, "CPU settings"). Under it every parallel region of an eager tensor
 operation wakes its threads from sleep, which costs more than a second core gives those
-operations: MIT CSAIL with ``backend=torch`` took 39 s CPU and 39 s wall at one thread against
-70 s and 64 s at two, whole process (docs/benchmarks.md, "Tensor path").
+operations: MIT CSAIL with ``backend=torch``, whole process, median of 3 alternating runs, took
+32.6 s CPU and 32.4 s wall at one thread against 49.1 s and 44.9 s at two (docs/benchmarks.md,
+"Tensor path").
 """
 
 from __future__ import annotations
