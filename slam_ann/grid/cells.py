@@ -52,6 +52,7 @@ TARGET_SHIFT = 16
 TARGET_BIT = 1 << TARGET_SHIFT
 TX_SHIFT = 8  # tx byte; ty is the low byte
 BYTE = 0xFF
+TARGET_FIELDS = TARGET_BIT | 0xFFFF  # the target bit and both target bytes
 SIGN_BIT = 0x80  # of a target byte: (b ^ 0x80) - 0x80 sign-extends it
 # 8 bits of visits and 4 of hits: when either would overflow both halve, which keeps their ratio
 # (the occupancy) and leaves room in the word for a target.
@@ -111,6 +112,15 @@ def take(src: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     return src.index_select(0, index.reshape(-1)).view(index.shape)
 
 
+def put(dst: torch.Tensor, index: torch.Tensor, values: torch.Tensor) -> None:
+    """``dst[index] = values`` (in place) for a 1-D ``dst`` and an int64 ``index`` of ``values``'
+    shape, by ``scatter_``: on the CPU some 8 times faster than advanced-index assignment for the
+    map update's random writes (600k int32 words: 1.4 ms against 11 ms). Entries that repeat an
+    index must carry equal values (the map update's do: they read the same word before any
+    write), so the result does not depend on which write lands last, on any device."""
+    dst.scatter_(0, index.reshape(-1), values.reshape(-1))
+
+
 def axis_cells(width: int, tiles_x: int, height: int, device=None, dtype=torch.int64):
     """``(xcells (W,), ycells (H,))``: the column's and the row's parts of ``flat_index``, whose
     bit fields do not overlap, so ``flat_index(ix, iy) == xcells[ix] + ycells[iy]``: two gathers
@@ -166,14 +176,25 @@ def unpack(words: torch.Tensor):
     return visits, hits, has, tx, ty
 
 
+def counts(words: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(visits, hits)`` int32 of int32 ``words``: ``unpack``'s first two, without decoding the
+    target."""
+    return (words >> VISITS_SHIFT) & BYTE, (words >> HITS_SHIFT) & MAX_HITS
+
+
+def with_counts(words: torch.Tensor, visits: torch.Tensor, hits: torch.Tensor) -> torch.Tensor:
+    """int32 ``words`` with their counts replaced by ``visits``/``hits`` (in range) and the target
+    kept: ``pack(visits, hits, *unpack(words)[2:])``, in four operations fewer than that."""
+    # Only the visits go through int64: at 128 and above they shift into bit 31, which an int32
+    # shift would overflow; the cast back wraps to the word's bit pattern.
+    top = (visits.to(torch.int64) << VISITS_SHIFT).to(torch.int32)
+    return top | (hits.to(torch.int32) << HITS_SHIFT) | (words & TARGET_FIELDS)
+
+
 def pack(visits, hits, has, tx, ty) -> torch.Tensor:
     """Inverse of ``unpack`` (in-range integer inputs, ``has`` bool) -> int32 words."""
-    # int64 so visits >= 128 shift into bit 31 without signed overflow; the cast wraps.
-    v = visits.to(torch.int64)
-    flag = has.to(torch.int64) * TARGET_BIT
-    word = (v << VISITS_SHIFT) | (hits.to(torch.int64) << HITS_SHIFT) | flag
-    word = word | ((tx.to(torch.int64) & BYTE) << TX_SHIFT) | (ty.to(torch.int64) & BYTE)
-    return word.to(torch.int32)
+    target = (has.to(torch.int32) << TARGET_SHIFT) | ((tx.to(torch.int32) & BYTE) << TX_SHIFT)
+    return with_counts(target | (ty.to(torch.int32) & BYTE), visits, hits)
 
 
 def is_occupied(

@@ -45,14 +45,17 @@ from slam_ann.grid.cells import (
     acc_target,
     acc_units,
     cell_axes,
+    counts,
     flat_index,
     is_occupied,
     pack,
     planes,
+    put,
     quantize,
     take,
     tiles_for,
     unpack,
+    with_counts,
 )
 from slam_ann.grid.frame import cell_planes
 from slam_ann.grid.pool import CELL_BITS, TileMaps
@@ -149,14 +152,14 @@ def accumulate(maps: TileMaps, phys: torch.Tensor, sums: torch.Tensor, n: torch.
     ``(sums (U, 2), n (U,))`` int64."""
     flat = maps.acc.view(-1)
     base = phys[:, None] * 3 + torch.arange(3, device=phys.device)
-    a = flat[base].to(torch.int64)
+    a = take(flat, base).to(torch.int64)
     s = a[:, :2] + sums.to(torch.int64)
     c = a[:, 2] + n.to(torch.int64)
     for _ in range(16):  # 16 halvings cover any int32 count
         over = c > ACC_MAX
         c = torch.where(over, (c + 1) >> 1, c)
         s = torch.where(over[:, None], s >> 1, s)
-    flat[base] = torch.cat([s, c[:, None]], dim=1).to(torch.int32)
+    put(flat, base, torch.cat([s, c[:, None]], dim=1).to(torch.int32))
     return s, c
 
 
@@ -223,13 +226,14 @@ def _count_scan(maps: TileMaps, free_idx, hit_idx, q, fullness: float) -> torch.
     all_phys = maps.physical(all_idx)
 
     # Visit pass.
-    v, h, has, tx, ty = unpack(flat.index_select(0, all_phys))
+    words = take(flat, all_phys)
+    v, h = counts(words)
     occ0 = is_occupied(v, h, fullness)
     v1 = v + 1
     sat = v1 > MAX_VISITS
     v1 = torch.where(sat, v1 >> 1, v1)
     h1 = torch.where(sat, h >> 1, h)
-    flat[all_phys] = pack(v1, h1, has, tx, ty)
+    put(flat, all_phys, with_counts(words, v1, h1))
 
     # Hit pass: one hit per endpoint cell, this scan's mean sub-cell hit position per cell.
     dirty = [all_idx[occ0 & ~is_occupied(v1, h1, fullness)]]
@@ -244,7 +248,7 @@ def _count_scan(maps: TileMaps, free_idx, hit_idx, q, fullness: float) -> torch.
         before = torch.zeros(U, dtype=torch.bool, device=flat.device)
         before.scatter_(0, inv, occ0[free_idx.shape[0] :])
         phys = maps.physical(cells)
-        v, h, has, tx, ty = unpack(flat[phys])
+        v, h, has, tx, ty = unpack(take(flat, phys))
         hh = h + 1
         sat = hh > MAX_HITS
         hh = torch.where(sat, (hh + 1) >> 1, hh)
@@ -258,7 +262,11 @@ def _count_scan(maps: TileMaps, free_idx, hit_idx, q, fullness: float) -> torch.
             one = torch.ones_like(hh)
             ntx = torch.where(before, moved_mean(tx, mean[:, 0], one, hh), mean[:, 0])
             nty = torch.where(before, moved_mean(ty, mean[:, 1], one, hh), mean[:, 1])
-        flat[phys] = pack(vv, hh, has | occ, torch.where(occ, ntx, tx), torch.where(occ, nty, ty))
+        put(
+            flat,
+            phys,
+            pack(vv, hh, has | occ, torch.where(occ, ntx, tx), torch.where(occ, nty, ty)),
+        )
         moved = occ & (~before | (ntx != tx) | (nty != ty))
         dirty.append(cells[moved | (~occ & before)])
     return torch.cat(dirty)
@@ -285,7 +293,7 @@ def _count_beams(maps: TileMaps, free_idx, free_beams, hit_idx, q, fullness: flo
     maps.make_private(unique_entries(cells >> CELL_BITS, maps.table.numel()))
     flat = maps.tiles.view(-1)
     phys = maps.physical(cells)
-    v, h, has, tx, ty = unpack(flat[phys])
+    v, h, has, tx, ty = unpack(take(flat, phys))
     before = is_occupied(v, h, fullness)
     vv, hh = saturate(v + n_visit, h + n_hit)
     occ = is_occupied(vv, hh, fullness)
@@ -295,17 +303,17 @@ def _count_beams(maps: TileMaps, free_idx, free_beams, hit_idx, q, fullness: flo
         # any occupied cell (it has hits, so a count) targets its own mean.
         acc_s, acc_n = accumulate(maps, phys, sums, n_hit)
         ntx, nty = acc_target(acc_s[:, 0], acc_n), acc_target(acc_s[:, 1], acc_n)
-        take = occ
+        adopt = occ
     else:
         mean = torch.div(sums, n_hit.clamp(min=1)[:, None], rounding_mode="trunc")
         weight = torch.minimum(n_hit, hh)
         safe = hh.clamp(min=1)
         ntx = torch.where(before, moved_mean(tx, mean[:, 0], weight, safe), mean[:, 0])
         nty = torch.where(before, moved_mean(ty, mean[:, 1], weight, safe), mean[:, 1])
-        take = occ & hit  # an occupied cell hit this scan moves its mean
-    ntx, nty = torch.where(take, ntx, tx), torch.where(take, nty, ty)
-    flat[phys] = pack(vv, hh, has | take, ntx, nty)
-    moved = take & (~before | (ntx != tx) | (nty != ty))
+        adopt = occ & hit  # an occupied cell hit this scan moves its mean
+    ntx, nty = torch.where(adopt, ntx, tx), torch.where(adopt, nty, ty)
+    put(flat, phys, pack(vv, hh, has | adopt, ntx, nty))
+    moved = adopt & (~before | (ntx != tx) | (nty != ty))
     return cells[moved | (before & ~occ)]
 
 
@@ -347,15 +355,10 @@ def recompute_targets(
     maps.make_private(unique_entries(cells >> CELL_BITS, maps.table.numel()))
     flat = maps.tiles.view(-1)
     phys = maps.physical(cells)
-    v, h, *_ = unpack(flat[phys])
+    v, h = counts(take(flat, phys))
     zero = torch.zeros_like(v)
-    flat[phys] = pack(
-        v,
-        h,
-        found,
-        torch.where(found, vx.gather(1, pick)[:, 0], zero),
-        torch.where(found, vy.gather(1, pick)[:, 0], zero),
-    )
+    tx = torch.where(found, vx.gather(1, pick)[:, 0], zero)
+    put(flat, phys, pack(v, h, found, tx, torch.where(found, vy.gather(1, pick)[:, 0], zero)))
 
 
 # Ranks a candidate target: centre distance (cells^2, at most 2 * 3^2) above, the mean-hit

@@ -163,10 +163,10 @@ class TileMaps:
     # ------------------------------------------------------------------ reads
     def read(self, logical: torch.Tensor) -> torch.Tensor:
         """Words at ``logical`` int64 indices (any shape); never-written tiles read as 0."""
-        t = self.table.view(-1)[logical >> CELL_BITS].to(torch.int64)
+        t = take(self.table.view(-1), logical >> CELL_BITS).to(torch.int64)
         # Read row 0 for a never-written tile (a valid address) and mask it: no branch, so the
         # read is one gather on any device.
-        w = self.tiles.view(-1)[(t.clamp(min=0) << CELL_BITS) | (logical & (TILE_CELLS - 1))]
+        w = take(self.tiles.view(-1), (t.clamp(min=0) << CELL_BITS) | (logical & (TILE_CELLS - 1)))
         return torch.where(t >= 0, w, torch.zeros_like(w))
 
     def read_rows(self, dtype: torch.dtype = torch.int64) -> torch.Tensor:

@@ -29,6 +29,7 @@ from slam_ann.grid.cells import (
     ACC_FIELDS,
     SUBCELL,
     TARGET_BIT,
+    TARGET_FIELDS,
     TILE_CELLS,
     CellAxes,
     acc_offset,
@@ -44,7 +45,7 @@ from slam_ann.grid.pool import CELL_BITS
 
 # A word's match-field value under ``match_target: centres`` depends only on its target bit and
 # target bytes (the low 17 bits), so one table lookup replaces the word decoding at every read.
-FIELD_MASK = TARGET_BIT | 0xFFFF
+FIELD_MASK = TARGET_FIELDS
 
 
 def target_d2(u, v, cx, cy, w, mean_hits: bool) -> torch.Tensor:
