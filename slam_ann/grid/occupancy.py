@@ -217,37 +217,64 @@ def unique_entries(entries: torch.Tensor, size: int) -> torch.Tensor:
     return torch.nonzero(mark).flatten()
 
 
+def distinct_cells(
+    maps: TileMaps, logical: torch.Tensor, entries: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The distinct cells among ``logical (M,)`` int64 indices (any order, repeats), as
+    ``(cells (U,), phys (U,))`` int64: sorted logical indices and their pool word indices.
+    ``entries (E,)``: ``unique_entries`` of their tiles, all owned by their maps
+    (``make_private``). A bitmap over only those tiles' ``E * 1024`` words marks them, so the
+    cost is linear in ``M`` and ``E`` (``torch.unique`` would sort ``M``)."""
+    dev = logical.device
+    # Each tile's slot in ``entries``; only the entries written here are ever read.
+    slot = torch.empty(maps.table.numel(), dtype=torch.int64, device=dev)
+    put(slot, entries, torch.arange(entries.numel(), device=dev))
+    inner = TILE_CELLS - 1
+    local = (take(slot, logical >> CELL_BITS) << CELL_BITS) | (logical & inner)
+    mark = torch.zeros(entries.numel() * TILE_CELLS, dtype=torch.bool, device=dev)
+    mark.index_fill_(0, local, True)
+    found = torch.nonzero(mark).flatten()
+    tile, word = found >> CELL_BITS, found & inner
+    rows = take(maps.table.view(-1), entries).to(torch.int64)
+    return (take(entries, tile) << CELL_BITS) | word, (take(rows, tile) << CELL_BITS) | word
+
+
 def _count_scan(maps: TileMaps, free_idx, hit_idx, q, fullness: float) -> torch.Tensor:
     """``count: scan`` on ``free_idx (F',)`` / ``hit_idx (E',)`` logical cells (``q (E', 2)`` the
     hits' sub-cell offsets); returns the cells whose match-field neighbourhood changed."""
     all_idx = torch.cat([free_idx, hit_idx])
-    maps.make_private(unique_entries(all_idx >> CELL_BITS, maps.table.numel()))
+    entries = unique_entries(all_idx >> CELL_BITS, maps.table.numel())
+    maps.make_private(entries)
     flat = maps.tiles.view(-1)
-    all_phys = maps.physical(all_idx)
+    # A scan's samples name each cell about three times (rays converge near the robot): the
+    # visit pass runs over the distinct cells, once each.
+    cells, phys = distinct_cells(maps, all_idx, entries)
+    if hit_idx.numel():
+        hit_cells, inv = torch.unique(hit_idx, return_inverse=True)
+        hit_phys = maps.physical(hit_cells)
+        # Occupied before this scan's visits (the hit pass moves the mean of such a cell).
+        before = is_occupied(*counts(take(flat, hit_phys)), fullness)
 
     # Visit pass.
-    words = take(flat, all_phys)
+    words = take(flat, phys)
     v, h = counts(words)
     occ0 = is_occupied(v, h, fullness)
     v1 = v + 1
     sat = v1 > MAX_VISITS
     v1 = torch.where(sat, v1 >> 1, v1)
     h1 = torch.where(sat, h >> 1, h)
-    put(flat, all_phys, with_counts(words, v1, h1))
+    put(flat, phys, with_counts(words, v1, h1))
 
     # Hit pass: one hit per endpoint cell, this scan's mean sub-cell hit position per cell.
-    dirty = [all_idx[occ0 & ~is_occupied(v1, h1, fullness)]]
+    dirty = [cells[occ0 & ~is_occupied(v1, h1, fullness)]]
     if hit_idx.numel():
-        cells, inv = torch.unique(hit_idx, return_inverse=True)
+        cells, phys = hit_cells, hit_phys
         U = cells.shape[0]
         count = torch.zeros(U, dtype=torch.int32, device=flat.device)
         count.scatter_add_(0, inv, torch.ones_like(inv, dtype=torch.int32))
         sums = torch.zeros(U, 2, dtype=torch.int32, device=flat.device)
         sums.index_add_(0, inv, q)
         mean = torch.div(sums, count[:, None], rounding_mode="trunc")
-        before = torch.zeros(U, dtype=torch.bool, device=flat.device)
-        before.scatter_(0, inv, occ0[free_idx.shape[0] :])
-        phys = maps.physical(cells)
         v, h, has, tx, ty = unpack(take(flat, phys))
         hh = h + 1
         sat = hh > MAX_HITS
