@@ -109,6 +109,11 @@ def take(src: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     """``src[index]`` for a 1-D ``src`` and an integer ``index`` of any shape: ``index_select``
     on the flattened index, which on the CPU runs several times faster than advanced indexing
     for the random reads of map words (measured on 260k reads: 0.9 ms against 8 ms)."""
+    if torch.compiler.is_compiling():
+        # Inductor fuses an indexed load of the index's own shape into its consumers; from the
+        # flattened index_select it would recover every dimension of the result by integer
+        # division, per element (measured on the climb: 20 times slower than eager).
+        return src[index]
     return src.index_select(0, index.reshape(-1)).view(index.shape)
 
 

@@ -102,7 +102,11 @@ class Kernels:
 
     @staticmethod
     def _compile(fn):
-        compiled = torch.compile(fn, dynamic=True)
+        # Automatic dynamic shapes: the first call compiles for its sizes, a later call with
+        # other sizes once more with just those dimensions symbolic. ``dynamic=True`` would make
+        # every dimension symbolic, the fixed ones too (2 planes, 6 moves, 3 pose fields), and
+        # index arithmetic on them costs the compiled climb about a fifth of its speed.
+        compiled = torch.compile(fn, dynamic=None)
 
         def call(*args, **kwargs):
             # The pool's flat tables are views of tensors whose layout changes when the filter

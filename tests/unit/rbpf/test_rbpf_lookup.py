@@ -1,6 +1,6 @@
 """The tensor scoring's shortcuts compute what the plain decoding computes: the per-axis parts of
 the cell index, the per-word score table of ``match_target: centres``, int32 index arithmetic and
-the bitmap that finds the tiles a scan writes."""
+the bitmaps that find the tiles and cells a scan writes, and the map update's word edits."""
 
 from __future__ import annotations
 
@@ -8,8 +8,17 @@ import numpy as np
 import pytest
 import torch
 
-from slam_ann.grid.cells import axis_cells, cell_axes, field_table, flat_index
-from slam_ann.grid.occupancy import unique_entries
+from slam_ann.grid.cells import (
+    axis_cells,
+    cell_axes,
+    field_table,
+    flat_index,
+    pack,
+    put,
+    unpack,
+    with_counts,
+)
+from slam_ann.grid.occupancy import distinct_cells, unique_entries
 from slam_ann.grid.pool import TileMaps
 from slam_ann.grid.spec import GridSpec
 from slam_ann.io.log import LaserInfo
@@ -79,6 +88,62 @@ def test_unique_entries_equals_torch_unique():
     e = torch.randint(0, 5000, (20000,), generator=g)
     assert torch.equal(unique_entries(e, 5000), torch.unique(e))
     assert unique_entries(e[:0], 5000).numel() == 0
+
+
+def random_words(n: int, seed: int) -> torch.Tensor:
+    """``n`` valid map words: every field over its whole range, visits past 127 included."""
+    g = torch.Generator().manual_seed(seed)
+    v = torch.randint(0, 256, (n,), generator=g, dtype=torch.int32)
+    h = torch.randint(0, 16, (n,), generator=g, dtype=torch.int32)
+    has = torch.rand(n, generator=g) < 0.5
+    tx = torch.randint(-128, 128, (n,), generator=g, dtype=torch.int32)
+    ty = torch.randint(-128, 128, (n,), generator=g, dtype=torch.int32)
+    return pack(v, h, has, tx, ty), (v, h, has, tx, ty)
+
+
+def test_pack_and_unpack_round_trip_every_field():
+    words, fields = random_words(20000, 4)
+    for got, want in zip(unpack(words), fields, strict=True):
+        assert torch.equal(got, want)
+    # The layout itself: visits in the top byte (bit 31 set from 128 up), hits below them.
+    one = pack(*(torch.tensor([x]) for x in (200, 9, True, -3, 5)))
+    want = (200 << 24) | (9 << 20) | (1 << 16) | ((-3 & 0xFF) << 8) | 5
+    assert one.item() == want - (1 << 32)
+
+
+def test_with_counts_replaces_the_counts_and_keeps_the_target():
+    words, (_, _, has, tx, ty) = random_words(20000, 5)
+    g = torch.Generator().manual_seed(6)
+    v2 = torch.randint(0, 256, words.shape, generator=g, dtype=torch.int32)
+    h2 = torch.randint(0, 16, words.shape, generator=g, dtype=torch.int32)
+    assert torch.equal(with_counts(words, v2, h2), pack(v2, h2, has, tx, ty))
+
+
+def test_put_writes_as_index_assignment_with_equal_repeats():
+    g = torch.Generator().manual_seed(7)
+    idx = torch.randint(0, 3000, (50000,), generator=g)  # many repeats
+    values = (idx * 7 - 11).to(torch.int32)  # a repeated index carries the same value
+    want = torch.zeros(3000, dtype=torch.int32)
+    want[idx] = values
+    got = torch.zeros(3000, dtype=torch.int32)
+    put(got, idx, values)
+    assert torch.equal(got, want) and got.count_nonzero() > 0
+
+
+def test_distinct_cells_equal_torch_unique_and_their_pool_words():
+    maps = TileMaps(3, GridSpec(0.0, 0.0, 0.05, 200, 150), torch.device("cpu"))
+    g = torch.Generator().manual_seed(8)
+    TT = maps.tiles_per_map
+    # Cells in a handful of tiles of each map, every cell named several times.
+    tiles = torch.unique(torch.randint(0, 3 * TT, (40,), generator=g))
+    logical = (tiles[torch.randint(0, tiles.numel(), (30000,), generator=g)] << 10) | torch.randint(
+        0, 1024, (30000,), generator=g
+    )
+    entries = unique_entries(logical >> 10, maps.table.numel())
+    maps.make_private(entries)
+    cells, phys = distinct_cells(maps, logical, entries)
+    assert torch.equal(cells, torch.unique(logical)) and cells.numel() < logical.numel()
+    assert torch.equal(phys, maps.physical(cells))
 
 
 def test_lookup_scores_equal_decoded_scores_on_a_mapped_room():
