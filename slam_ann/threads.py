@@ -4,7 +4,7 @@ slam-ann sets libgomp's passive wait policy (the C kernels' parallel loops run f
 it: docs/benchmarks.md, "CPU settings"). Under it every parallel region of an eager tensor
 operation wakes its threads from sleep, which costs more than a second core gives those
 operations: MIT CSAIL with ``backend=torch``, whole process, median of 3 alternating runs, took
-32.6 s CPU and 32.4 s wall at one thread against 49.1 s and 44.9 s at two (docs/benchmarks.md,
+40.2 s CPU and 40.0 s wall at one thread against 63.0 s and 59.6 s at two (docs/benchmarks.md,
 "Tensor path").
 """
 

@@ -105,7 +105,7 @@ class Kernels:
         # Automatic dynamic shapes: the first call compiles for its sizes, a later call with
         # other sizes once more with just those dimensions symbolic. ``dynamic=True`` would make
         # every dimension symbolic, the fixed ones too (2 planes, 6 moves, 3 pose fields), and
-        # index arithmetic on them costs the compiled climb about a fifth of its speed.
+        # index arithmetic on them costs the compiled climb some 15 % of its speed.
         compiled = torch.compile(fn, dynamic=None)
 
         def call(*args, **kwargs):
