@@ -218,13 +218,14 @@ def unique_entries(entries: torch.Tensor, size: int) -> torch.Tensor:
 
 
 def distinct_cells(
-    maps: TileMaps, logical: torch.Tensor, entries: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
+    maps: TileMaps, logical: torch.Tensor, entries: torch.Tensor, inverse: bool = False
+) -> tuple[torch.Tensor, ...]:
     """The distinct cells among ``logical (M,)`` int64 indices (any order, repeats), as
-    ``(cells (U,), phys (U,))`` int64: sorted logical indices and their pool word indices.
-    ``entries (E,)``: ``unique_entries`` of their tiles, all owned by their maps
-    (``make_private``). A bitmap over only those tiles' ``E * 1024`` words marks them, so the
-    cost is linear in ``M`` and ``E`` (``torch.unique`` would sort ``M``)."""
+    ``(cells (U,), phys (U,))`` int64: sorted logical indices and their pool word indices, and
+    with ``inverse`` ``inv (M,)`` int64, each index's position in ``cells`` (``torch.unique``'s
+    ``return_inverse``). ``entries (E,)``: ``unique_entries`` of their tiles, all owned by their
+    maps (``make_private``). A bitmap over only those tiles' ``E * 1024`` words marks them, so
+    the cost is linear in ``M`` and ``E`` (``torch.unique`` would sort ``M``)."""
     dev = logical.device
     # Each tile's slot in ``entries``; only the entries written here are ever read.
     slot = torch.empty(maps.table.numel(), dtype=torch.int64, device=dev)
@@ -236,7 +237,12 @@ def distinct_cells(
     found = torch.nonzero(mark).flatten()
     tile, word = found >> CELL_BITS, found & inner
     rows = take(maps.table.view(-1), entries).to(torch.int64)
-    return (take(entries, tile) << CELL_BITS) | word, (take(rows, tile) << CELL_BITS) | word
+    cells = (take(entries, tile) << CELL_BITS) | word
+    phys = (take(rows, tile) << CELL_BITS) | word
+    if not inverse:
+        return cells, phys
+    # A marked word's position among the marked ones: the running count of marks up to it.
+    return cells, phys, take(torch.cumsum(mark, 0) - 1, local)
 
 
 def _count_scan(maps: TileMaps, free_idx, hit_idx, q, fullness: float) -> torch.Tensor:
@@ -307,7 +313,9 @@ def _count_beams(maps: TileMaps, free_idx, free_beams, hit_idx, q, fullness: flo
     repeat[:, 1:] = (free_idx[:, 1:] == free_idx[:, :-1]) & (beam[1:] == beam[:-1])[None, :]
     crossed = free_idx[~repeat]
     every = torch.cat([crossed, hit_idx])
-    cells, inv = torch.unique(every, return_inverse=True)
+    entries = unique_entries(every >> CELL_BITS, maps.table.numel())
+    maps.make_private(entries)
+    cells, phys, inv = distinct_cells(maps, every, entries, inverse=True)
     U = cells.shape[0]
     dev = every.device
     n_visit = torch.zeros(U, dtype=torch.int32, device=dev)
@@ -317,9 +325,7 @@ def _count_beams(maps: TileMaps, free_idx, free_beams, hit_idx, q, fullness: flo
     n_hit.scatter_add_(0, hit_inv, torch.ones_like(hit_inv, dtype=torch.int32))
     sums = torch.zeros(U, 2, dtype=torch.int32, device=dev)
     sums.index_add_(0, hit_inv, q)
-    maps.make_private(unique_entries(cells >> CELL_BITS, maps.table.numel()))
     flat = maps.tiles.view(-1)
-    phys = maps.physical(cells)
     v, h, has, tx, ty = unpack(take(flat, phys))
     before = is_occupied(v, h, fullness)
     vv, hh = saturate(v + n_visit, h + n_hit)

@@ -142,8 +142,11 @@ def test_distinct_cells_equal_torch_unique_and_their_pool_words():
     entries = unique_entries(logical >> 10, maps.table.numel())
     maps.make_private(entries)
     cells, phys = distinct_cells(maps, logical, entries)
-    assert torch.equal(cells, torch.unique(logical)) and cells.numel() < logical.numel()
+    want, inv = torch.unique(logical, return_inverse=True)
+    assert torch.equal(cells, want) and cells.numel() < logical.numel()
     assert torch.equal(phys, maps.physical(cells))
+    again, _, got_inv = distinct_cells(maps, logical, entries, inverse=True)
+    assert torch.equal(again, cells) and torch.equal(got_inv, inv)
 
 
 def test_lookup_scores_equal_decoded_scores_on_a_mapped_room():
