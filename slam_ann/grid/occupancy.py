@@ -217,32 +217,28 @@ def unique_entries(entries: torch.Tensor, size: int) -> torch.Tensor:
     return torch.nonzero(mark).flatten()
 
 
-def distinct_cells(
-    maps: TileMaps, logical: torch.Tensor, entries: torch.Tensor, inverse: bool = False
-) -> tuple[torch.Tensor, ...]:
-    """The distinct cells among ``logical (M,)`` int64 indices (any order, repeats), as
-    ``(cells (U,), phys (U,))`` int64: sorted logical indices and their pool word indices, and
-    with ``inverse`` ``inv (M,)`` int64, each index's position in ``cells`` (``torch.unique``'s
-    ``return_inverse``). ``entries (E,)``: ``unique_entries`` of their tiles, all owned by their
-    maps (``make_private``). A bitmap over only those tiles' ``E * 1024`` words marks them, so
-    the cost is linear in ``M`` and ``E`` (``torch.unique`` would sort ``M``)."""
+def distinct(
+    logical: torch.Tensor, entries: torch.Tensor, size: int, inverse: bool = False
+) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+    """``torch.unique(logical)`` (sorted) for int64 cell indices ``logical (M,)`` whose tiles are
+    ``entries (E,)`` (their ``unique_entries`` in a table of ``size`` entries); with ``inverse``
+    also ``inv (M,)`` int64, each index's position in the result (``return_inverse``). A bitmap
+    over only those tiles' ``E * 1024`` words marks them, so the cost is linear in ``M`` and
+    ``E`` where ``torch.unique`` sorts ``M``."""
     dev = logical.device
     # Each tile's slot in ``entries``; only the entries written here are ever read.
-    slot = torch.empty(maps.table.numel(), dtype=torch.int64, device=dev)
+    slot = torch.empty(size, dtype=torch.int64, device=dev)
     put(slot, entries, torch.arange(entries.numel(), device=dev))
     inner = TILE_CELLS - 1
     local = (take(slot, logical >> CELL_BITS) << CELL_BITS) | (logical & inner)
     mark = torch.zeros(entries.numel() * TILE_CELLS, dtype=torch.bool, device=dev)
     mark.index_fill_(0, local, True)
     found = torch.nonzero(mark).flatten()
-    tile, word = found >> CELL_BITS, found & inner
-    rows = take(maps.table.view(-1), entries).to(torch.int64)
-    cells = (take(entries, tile) << CELL_BITS) | word
-    phys = (take(rows, tile) << CELL_BITS) | word
+    cells = (take(entries, found >> CELL_BITS) << CELL_BITS) | (found & inner)
     if not inverse:
-        return cells, phys
+        return cells
     # A marked word's position among the marked ones: the running count of marks up to it.
-    return cells, phys, take(torch.cumsum(mark, 0) - 1, local)
+    return cells, take(torch.cumsum(mark, 0) - 1, local)
 
 
 def _count_scan(maps: TileMaps, free_idx, hit_idx, q, fullness: float) -> torch.Tensor:
@@ -254,7 +250,8 @@ def _count_scan(maps: TileMaps, free_idx, hit_idx, q, fullness: float) -> torch.
     flat = maps.tiles.view(-1)
     # A scan's samples name each cell about three times (rays converge near the robot): the
     # visit pass runs over the distinct cells, once each.
-    cells, phys = distinct_cells(maps, all_idx, entries)
+    cells = distinct(all_idx, entries, maps.table.numel())
+    phys = maps.physical(cells)
     if hit_idx.numel():
         hit_cells, inv = torch.unique(hit_idx, return_inverse=True)
         hit_phys = maps.physical(hit_cells)
@@ -315,7 +312,8 @@ def _count_beams(maps: TileMaps, free_idx, free_beams, hit_idx, q, fullness: flo
     every = torch.cat([crossed, hit_idx])
     entries = unique_entries(every >> CELL_BITS, maps.table.numel())
     maps.make_private(entries)
-    cells, phys, inv = distinct_cells(maps, every, entries, inverse=True)
+    cells, inv = distinct(every, entries, maps.table.numel(), inverse=True)
+    phys = maps.physical(cells)
     U = cells.shape[0]
     dev = every.device
     n_visit = torch.zeros(U, dtype=torch.int32, device=dev)
@@ -366,7 +364,9 @@ def recompute_targets(
     cx = (ix[:, None] + offs[None, :, 0]).reshape(-1)
     cy = (iy[:, None] + offs[None, :, 1]).reshape(-1)
     mm = m[:, None].expand(-1, offs.shape[0]).reshape(-1)
-    cells = torch.unique(mm * geom.map_words + flat_index(cx, cy, geom.tiles_x))
+    window = mm * geom.map_words + flat_index(cx, cy, geom.tiles_x)
+    size = maps.table.numel()
+    cells = distinct(window, unique_entries(window >> CELL_BITS, size), size)
     v, h, *_ = unpack(maps.read(cells))
     free = ~is_occupied(v, h, fullness)
     cells = cells[free]

@@ -18,7 +18,7 @@ from slam_ann.grid.cells import (
     unpack,
     with_counts,
 )
-from slam_ann.grid.occupancy import distinct_cells, unique_entries
+from slam_ann.grid.occupancy import distinct, unique_entries
 from slam_ann.grid.pool import TileMaps
 from slam_ann.grid.spec import GridSpec
 from slam_ann.io.log import LaserInfo
@@ -130,23 +130,19 @@ def test_put_writes_as_index_assignment_with_equal_repeats():
     assert torch.equal(got, want) and got.count_nonzero() > 0
 
 
-def test_distinct_cells_equal_torch_unique_and_their_pool_words():
-    maps = TileMaps(3, GridSpec(0.0, 0.0, 0.05, 200, 150), torch.device("cpu"))
+def test_distinct_equals_torch_unique_with_its_inverse():
     g = torch.Generator().manual_seed(8)
-    TT = maps.tiles_per_map
-    # Cells in a handful of tiles of each map, every cell named several times.
-    tiles = torch.unique(torch.randint(0, 3 * TT, (40,), generator=g))
-    logical = (tiles[torch.randint(0, tiles.numel(), (30000,), generator=g)] << 10) | torch.randint(
-        0, 1024, (30000,), generator=g
-    )
-    entries = unique_entries(logical >> 10, maps.table.numel())
-    maps.make_private(entries)
-    cells, phys = distinct_cells(maps, logical, entries)
+    size = 3 * 120  # three maps of 120 tiles
+    # Cells in a handful of tiles, every cell named several times.
+    tiles = torch.unique(torch.randint(0, size, (40,), generator=g))
+    pick = torch.randint(0, tiles.numel(), (30000,), generator=g)
+    logical = (tiles[pick] << 10) | torch.randint(0, 1024, (30000,), generator=g)
+    entries = unique_entries(logical >> 10, size)
     want, inv = torch.unique(logical, return_inverse=True)
+    cells = distinct(logical, entries, size)
     assert torch.equal(cells, want) and cells.numel() < logical.numel()
-    assert torch.equal(phys, maps.physical(cells))
-    again, _, got_inv = distinct_cells(maps, logical, entries, inverse=True)
-    assert torch.equal(again, cells) and torch.equal(got_inv, inv)
+    again, got_inv = distinct(logical, entries, size, inverse=True)
+    assert torch.equal(again, want) and torch.equal(got_inv, inv)
 
 
 def test_lookup_scores_equal_decoded_scores_on_a_mapped_room():
