@@ -43,10 +43,6 @@ from slam_ann.grid.cells import (
 from slam_ann.grid.frame import cell_planes
 from slam_ann.grid.pool import CELL_BITS
 
-# A word's match-field value under ``match_target: centres`` depends only on its target bit and
-# target bytes (the low 17 bits), so one table lookup replaces the word decoding at every read.
-FIELD_MASK = TARGET_FIELDS
-
 
 def target_d2(u, v, cx, cy, w, mean_hits: bool) -> torch.Tensor:
     """Squared distance (cells^2) from endpoints ``(u, v)`` to what the words ``w`` of cells
@@ -64,9 +60,9 @@ def target_d2(u, v, cx, cy, w, mean_hits: bool) -> torch.Tensor:
 
 def centre_values(scale: float, is_score: bool, none: float, device=None) -> torch.Tensor:
     """``(2^17,)`` float32: the per-endpoint value of a cell under ``match_target: centres`` for
-    every ``word & FIELD_MASK``: ``exp(scale * d2)`` (``is_score``) or ``scale * d2``, ``none``
+    every ``word & TARGET_FIELDS``: ``exp(scale * d2)`` (``is_score``) or ``scale * d2``, ``none``
     without a target; the same operations as the decoding in ``endpoint_values``."""
-    w = torch.arange(FIELD_MASK + 1, dtype=torch.int32, device=device)
+    w = torch.arange(TARGET_FIELDS + 1, dtype=torch.int32, device=device)
     d2 = target_d2(None, None, None, None, w, False)
     value = torch.exp(scale * d2) if is_score else scale * d2
     return torch.where((w & TARGET_BIT) != 0, value, torch.full_like(value, none))
@@ -164,7 +160,9 @@ def endpoint_values(
         axes = cell_axes(width, tiles_x, height, device=uv.device)
     low, frac, w = corner_reads(tiles, rows, base, uv, axes)
     if values is not None and acc is None and not mean_hits:
-        val = take(values, w & FIELD_MASK)
+        # Under ``centres`` a word's value depends only on its target bit and bytes: one table
+        # lookup replaces the decoding.
+        val = take(values, w & TARGET_FIELDS)
     else:
         (x0, y0), (u, v) = low.unbind(0), uv.unbind(0)
         cx = torch.stack([x0, x0 + 1.0, x0, x0 + 1.0])
