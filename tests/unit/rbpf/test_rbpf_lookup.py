@@ -116,7 +116,9 @@ def test_with_counts_replaces_the_counts_and_keeps_the_target():
     g = torch.Generator().manual_seed(6)
     v2 = torch.randint(0, 256, words.shape, generator=g, dtype=torch.int32)
     h2 = torch.randint(0, 16, words.shape, generator=g, dtype=torch.int32)
-    assert torch.equal(with_counts(words, v2, h2), pack(v2, h2, has, tx, ty))
+    # unpack decodes each field on its own, independently of the packing code.
+    for got, want in zip(unpack(with_counts(words, v2, h2)), (v2, h2, has, tx, ty), strict=True):
+        assert torch.equal(got, want)
 
 
 def test_put_writes_as_index_assignment_with_equal_repeats():
