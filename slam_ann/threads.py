@@ -3,8 +3,8 @@
 slam-ann sets libgomp's passive wait policy (the C kernels' parallel loops run far better with
 it: docs/benchmarks.md, "CPU settings"). Under it every parallel region of an eager tensor
 operation wakes its threads from sleep, which costs more than a second core gives those
-operations: MIT CSAIL with ``backend=torch``, whole process, median of 3 alternating runs, took
-40.2 s CPU and 40.0 s wall at one thread against 63.0 s and 59.6 s at two (docs/benchmarks.md,
+operations: MIT CSAIL with ``backend=torch``, whole process, median of 5 alternating runs, took
+46.7 s CPU and 46.8 s wall at one thread against 70.6 s and 66.9 s at two (docs/benchmarks.md,
 "Tensor path").
 """
 
