@@ -253,7 +253,7 @@ def _count_scan(maps: TileMaps, free_idx, hit_idx, q, fullness: float) -> torch.
     cells = distinct(all_idx, entries, maps.table.numel())
     phys = maps.physical(cells)
     if hit_idx.numel():
-        hit_cells, inv = torch.unique(hit_idx, return_inverse=True)
+        hit_cells, inv = distinct(hit_idx, entries, maps.table.numel(), inverse=True)
         hit_phys = maps.physical(hit_cells)
         # Occupied before this scan's visits (the hit pass moves the mean of such a cell).
         before = is_occupied(*counts(take(flat, hit_phys)), fullness)
