@@ -85,6 +85,15 @@ class Kernels:
         self.skip_in_weight = cfg.unseen_endpoints is UnseenEndpoints.skip
         centres = cfg.match_target is MatchTarget.centres
         # Per-cell values for every word, built once: scoring reads them with one gather.
+        # Host-made constants of the scan match, made once: a CUDA graph cannot capture a copy
+        # from host memory.
+        f64 = dict(dtype=torch.float64, device=device)
+        self._steps = torch.tensor([cfg.lstep, cfg.lstep, cfg.astep], **f64)
+        self._moves = torch.tensor(MOVES, **f64)
+        J = cfg.heading_search_steps
+        j = torch.arange(-J, J + 1, **f64)
+        self._headings = j[j != 0]  # (2J,) multiples of heading_search_step, 0 left out
+        self.graphs = None
         self._values = (
             {
                 True: centre_values(table.score_scale, True, 0.0, device),
@@ -196,34 +205,52 @@ class Kernels:
         ``(matched (P, 3), score (P,), rounds)`` with ``rounds`` a 0-d int64 tensor (the most
         rounds any particle took). ``sigma`` ``(m, rad)``: the motion model's std for the climb's
         ``motion_prior`` (``slam_ann.rbpf.motion.prior_sigma``; None: no prior)."""
-        cfg = self.cfg
-        dev = self.device
-        P = poses.shape[0]
+        if self.graphs is not None:
+            return self.graphs(maps, poses, points, sigma)
         tiles, rows = self._pool(maps)
-        geo = (*self._geo(maps), self.table.score_scale)
-        ids = torch.arange(P, device=dev)
+        return self.match_core(
+            self.match_shape(maps), tiles, rows, self._acc(maps), _origin(maps.grid, self.device),
+            poses, points, _prior(self.cfg, sigma),
+        )  # fmt: skip
+
+    def match_shape(self, maps: TileMaps) -> tuple:
+        """What ``match_core`` takes from the pool's grid besides tensors: ``(resolution,
+        width, height, tiles_x, tiles_per_map, axes)``, fixed until the map grows."""
+        g = maps.grid
+        return (g.resolution, g.width, g.height, maps.tiles_x, maps.tiles_per_map,
+                self._axes_of(maps))  # fmt: skip
+
+    def match_core(self, shape, tiles, rows, acc, origin, poses, points, prior):
+        """``scan_match`` from tensors alone: ``shape`` from ``match_shape``, ``tiles``/``rows``
+        as ``_pool`` gives them, ``acc`` the flat accumulators or None, ``origin (2,)`` float64,
+        ``prior`` ``(weight, sxy, sth)`` (floats, or the two stds as 0-d float64 tensors). It
+        makes no tensor from host data and, in the masked climb, reads no value back, so a CUDA
+        graph can capture it (``slam_ann.rbpf.graphs``)."""
+        cfg = self.cfg
+        *dims, axes = shape
+        P = poses.shape[0]
+        geo = (origin, *dims, self.table.score_scale)
+        ids = torch.arange(P, device=poses.device)
         cur = poses.clone()
-        acc = self._acc(maps)
-        look = (self._axes_of(maps), self._values[True])
+        look = (axes, self._values[True])
         # Each particle keeps for the whole climb the beams seen from its start pose.
-        weights = self._weights(maps, ids, cur, points, rows) if self.skip_in_match else None
+        weights = self._seen(tiles, rows, ids, cur, points, origin, *dims, axes) if (
+            self.skip_in_match
+        ) else None  # fmt: skip
         cur_score = self._scores(
             tiles, rows, ids, cur, points, *geo, True, 0.0, self.mean_hits, acc, weights, *look
         )
-        prior = _prior(cfg, sigma)
         if cfg.heading_search_steps > 0:
             cur, cur_score = self._heading_search(
                 tiles, rows, geo, ids, cur, cur_score, points, acc, weights, prior, look
             )
         best = torch.full_like(cur_score, -1.0)
-        steps = torch.tensor([cfg.lstep, cfg.lstep, cfg.astep], dtype=poses.dtype, device=dev)
-        steps = steps.expand(P, 3).clone()
-        refinements = torch.zeros(P, dtype=torch.int64, device=dev)
+        steps = self._steps.expand(P, 3).clone()
+        refinements = torch.zeros(P, dtype=torch.int64, device=poses.device)
         climb = self._climb_compact if self.compact else self._climb_masked
-        look = (*look, torch.tensor(MOVES, dtype=poses.dtype, device=dev))
         out_pose, out_score, rounds = climb(
             tiles, rows, geo, ids, cur, cur_score, best, steps, refinements, points, acc,
-            weights, prior, poses, look,
+            weights, prior, poses, (*look, self._moves),
         )  # fmt: skip
         if prior[0] != 0.0:  # report the score itself, not the objective
             out_score = out_score + prior_penalty(out_pose, poses, *prior)
@@ -240,10 +267,8 @@ class Kernels:
         The same candidates in the same order as kernels.c's climb (first maximum wins).
         ``look``: the grid's ``cell_axes`` and the score lookup table (or None)."""
         cfg = self.cfg
-        J = cfg.heading_search_steps
         P = cur.shape[0]
-        j = torch.arange(-J, J + 1, dtype=cur.dtype, device=cur.device)
-        j = j[j != 0]
+        j = self._headings
         C = j.shape[0]
         cand = cur[:, None, :].expand(P, C, 3).clone()  # (P, C, 3)
         cand[..., 2] = cur[:, None, 2] + j[None, :] * cfg.heading_search_step
