@@ -86,12 +86,16 @@ def run_slam(cfg: SlamAppConfig):
     """Load the log, apply the corrector, run the filter, save the results; returns the result."""
     import torch
 
+    from slam_ann.device import resolve_device
     from slam_ann.gc_scope import frozen_survivors
     from slam_ann.io.open import open_log
     from slam_ann.rbpf.batches import run_trials
+    from slam_ann.rbpf.kernels import check_cuda_graphs
     from slam_ann.rbpf.output import save_trials
     from slam_ann.sensor.apply import correct_log
 
+    # A device the filter cannot run on is said before the log is read.
+    check_cuda_graphs(cfg.slam, torch.device(resolve_device(cfg.device)))
     if cfg.threads is not None:
         torch.set_num_threads(cfg.threads)
     scan_log = open_log(cfg.input, cfg.input_opts)

@@ -88,7 +88,8 @@ class GMappingConfig:
     ``on_outside`` (``grow``/``error`` when data leave the map), ``chunk_samples`` (ray samples per
     map-update chunk, bounds temporary memory), ``tensor_threads`` (torch threads while the
     tensor kernels run on the CPU, 0: torch's own setting; 1 by default, see
-    ``slam_ann.threads``).
+    ``slam_ann.threads``), ``cuda_graphs`` (CUDA only: each processed scan's scan match replays
+    one captured CUDA graph instead of dispatching its operations, ``slam_ann.rbpf.graphs``).
     """
 
     particles: int = 30
@@ -134,6 +135,7 @@ class GMappingConfig:
     on_outside: OnOutside = OnOutside.grow
     chunk_samples: int = 4_000_000
     tensor_threads: int = 1
+    cuda_graphs: bool = False
 
     def __post_init__(self) -> None:
         def need(cond: bool, key: str, what: str) -> None:

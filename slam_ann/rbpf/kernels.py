@@ -22,6 +22,7 @@ from slam_ann.grid.pool import TileMaps
 from slam_ann.grid.spec import GridSpec
 from slam_ann.rbpf import native
 from slam_ann.rbpf.config import CountMode, GMappingConfig, MatchTarget, UnseenEndpoints
+from slam_ann.rbpf.graphs import GraphedMatch
 from slam_ann.rbpf.likelihood import (
     cell_axes,
     centre_values,
@@ -50,6 +51,15 @@ def _unviewed(value):
         items = [_unviewed(v) for v in value]
         return type(value)(*items) if hasattr(value, "_fields") else tuple(items)
     return value
+
+
+def check_cuda_graphs(cfg: GMappingConfig, device: torch.device) -> None:
+    """Raise ``ConfigError`` when ``cfg`` asks for CUDA graphs on a device without them."""
+    if cfg.cuda_graphs and device.type != "cuda":
+        raise ConfigError(
+            f"slam.cuda_graphs=true captures CUDA graphs and needs a CUDA device, the device is "
+            f"{device} (set slam.cuda_graphs=false)"
+        )
 
 
 def _origin(grid: GridSpec, device) -> torch.Tensor:
@@ -94,6 +104,9 @@ class Kernels:
         j = torch.arange(-J, J + 1, **f64)
         self._headings = j[j != 0]  # (2J,) multiples of heading_search_step, 0 left out
         self.graphs = None
+        if cfg.cuda_graphs:
+            check_cuda_graphs(cfg, device)
+            self.graphs = GraphedMatch(self, capture=True)
         self._values = (
             {
                 True: centre_values(table.score_scale, True, 0.0, device),
@@ -209,9 +222,17 @@ class Kernels:
             return self.graphs(maps, poses, points, sigma)
         tiles, rows = self._pool(maps)
         return self.match_core(
-            self.match_shape(maps), tiles, rows, self._acc(maps), _origin(maps.grid, self.device),
-            poses, points, _prior(self.cfg, sigma),
+            self.match_shape(maps), tiles, rows, self._acc(maps), self.origin(maps.grid), poses,
+            points, self.prior(sigma),
         )  # fmt: skip
+
+    def origin(self, grid: GridSpec) -> torch.Tensor:
+        """``(2,)`` float64 the grid's origin on the kernels' device."""
+        return _origin(grid, self.device)
+
+    def prior(self, sigma) -> tuple[float, float, float]:
+        """``(weight, sxy, sth)`` of the climb's motion prior for ``sigma`` (see ``_prior``)."""
+        return _prior(self.cfg, sigma)
 
     def match_shape(self, maps: TileMaps) -> tuple:
         """What ``match_core`` takes from the pool's grid besides tensors: ``(resolution,
@@ -544,6 +565,7 @@ def make_kernels(backend: str, cfg: GMappingConfig, table: FieldTable, device: t
     """Pick the kernels for ``backend`` on ``device``; returns ``(kernels, resolved backend)``."""
     if backend not in BACKENDS:
         raise ConfigError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
+    check_cuda_graphs(cfg, device)
     if backend in ("auto", "native") and device.type == "cpu":
         lib = native.load()
         if lib is not None:

@@ -12,6 +12,7 @@ from slam_ann.grid.spec import GridSpec
 from slam_ann.io.log import LaserInfo
 from slam_ann.rbpf.config import GMappingConfig
 from slam_ann.rbpf.filter import RBPF
+from slam_ann.rbpf.graphs import GraphedMatch
 from slam_ann.rbpf.kernels import Kernels
 from slam_ann.rbpf.rng import CounterRNG
 from slam_ann.rbpf.scan import prepare_scan
@@ -77,3 +78,41 @@ def test_a_batched_run_on_cuda_tracks_the_cpu_tensor_programs(tb3_run):
         if a.shape == b.shape:
             same = np.isnan(a) == np.isnan(b)
             assert same.mean() > 0.99
+
+
+def test_cuda_graphs_replay_the_eager_scan_match_bit_for_bit(tb3_run):
+    # The same kernels on the same inputs: a replay gives what the eager masked climb gives, one
+    # capture per shape set however many scans replay it.
+    log = tb3_run.log.select(slice(0, 200))
+    cfg = GMappingConfig(
+        max_range=3.5, max_urange=3.5, linear_update=0.3, angular_update=0.1, particles=8,
+        motion_prior=1.0, heading_search=0.2,
+    )  # fmt: skip
+    rbpf = RBPF(cfg, log.laser, log.angles, trials=2, seed=4, device="cuda", backend="torch")
+    graphed = GraphedMatch(Kernels(cfg, rbpf.table, CUDA, False), capture=True)
+    plain = rbpf.kernels.scan_match
+    calls = []
+
+    def spy(maps, poses, points, sigma=None):
+        want = plain(maps, poses, points, sigma)
+        got = graphed(maps, poses, points, sigma)
+        calls.append(tuple(points.shape))
+        assert torch.equal(got[0], want[0]) and torch.equal(got[1], want[1])
+        return want
+
+    rbpf.kernels.scan_match = spy
+    rbpf.run(log)
+    assert len(calls) >= 10
+    # every shape set met was captured, and most scans replayed a graph made earlier
+    assert 1 <= graphed.captures == graphed.built < len(calls) / 2
+
+
+def test_a_run_with_cuda_graphs_equals_the_eager_run(tb3_run):
+    log = tb3_run.log.select(slice(0, 200))
+    base = dict(max_range=3.5, max_urange=3.5, linear_update=0.3, angular_update=0.1)
+    eager = RBPF(GMappingConfig(**base, particles=8), log.laser, log.angles, trials=2, seed=1,
+                 device="cuda").run(log)  # fmt: skip
+    graphs = RBPF(GMappingConfig(**base, particles=8, cuda_graphs=True), log.laser, log.angles,
+                  trials=2, seed=1, device="cuda").run(log)  # fmt: skip
+    for a, b in zip(eager.trajectories, graphs.trajectories, strict=True):
+        assert np.array_equal(a.poses, b.poses)
