@@ -21,7 +21,9 @@ stdout):
    must read), on CUDA also the synchronisations ``torch.cuda.set_sync_debug_mode`` reports, and
    the device's peak allocated memory.
 
-``cuda_graphs`` is reported as not available: the step is not yet captured as a graph.
+Steps 2 and 3 run twice per K: eager, and with ``slam.cuda_graphs=true`` (each scan match one
+replayed CUDA graph, ``slam_ann.rbpf.graphs``). A dry run on the CPU skips the graph processes
+(the option needs CUDA) and counts the graph path's static buffers uncaptured.
 """
 
 from __future__ import annotations
@@ -61,8 +63,11 @@ def cut_log(src: Path, readings: int, dst: Path) -> Path:
     return dst
 
 
-def slam_process(log: Path, out: Path, device: str, trials: int, particles: int) -> dict:
-    """One ``slam-ann-slam`` process; its figures and trial 0's ATE (m) against the reference."""
+def slam_process(
+    log: Path, out: Path, device: str, trials: int, particles: int, graphs: bool = False
+) -> dict:
+    """One ``slam-ann-slam`` process (``graphs``: with ``slam.cuda_graphs=true``); its figures
+    and trial 0's ATE (m) against the reference."""
     cmd = [
         str(Path(sys.executable).with_name("slam-ann-slam")),
         f"input={log}",
@@ -75,6 +80,7 @@ def slam_process(log: Path, out: Path, device: str, trials: int, particles: int)
         f"trials={trials}",
         "progress=false",
         "tensorboard=false",
+        f"slam.cuda_graphs={str(graphs).lower()}",
     ]
     with open(out.with_suffix(".log"), "w") as fh:
         code, usage = measure_process(cmd, fh, fh)
@@ -98,16 +104,22 @@ def trial0_ate(out: Path) -> float | None:
     return ate(est, ref, max_dt=0.05, align="se2", interpolate_reference=True).rmse
 
 
-def count(log, device: str, trials: int, particles: int) -> dict:
-    """Operations, host synchronisations and peak device memory of the filter over ``log``."""
+def count(log, device: str, trials: int, particles: int, graphs: bool = False) -> dict:
+    """Operations, host synchronisations and peak device memory of the filter over ``log``;
+    ``graphs``: the scan match from ``slam_ann.rbpf.graphs`` (captured on CUDA; on the CPU the
+    same buffers run uncaptured, so a dry run goes through every step)."""
     import torch
 
     from slam_ann.rbpf.filter import RBPF
+    from slam_ann.rbpf.graphs import GraphedMatch
     from slam_ann.rbpf.presets import slam_config
 
-    cfg = slam_config(PRESET, particles=particles)
+    cuda = torch.device(device).type == "cuda"
+    cfg = slam_config(PRESET, particles=particles, cuda_graphs=graphs and cuda)
     rbpf = RBPF(cfg, log.laser, log.angles, trials=trials, seed=0, device=device, backend="torch")
-    cuda = rbpf.device.type == "cuda"
+    if graphs and not cuda:
+        rbpf.kernels.compact = False  # the masked climb, as on CUDA
+        rbpf.kernels.graphs = GraphedMatch(rbpf.kernels, capture=False)
     if cuda:
         torch.cuda.reset_peak_memory_stats(rbpf.device)
         torch.cuda.set_sync_debug_mode("warn")
@@ -123,6 +135,8 @@ def count(log, device: str, trials: int, particles: int) -> dict:
     reported = [w for w in caught if "synchroniz" in str(w.message).lower()]
     return {
         "trials": trials,
+        "cuda_graphs": graphs,
+        "graphs_captured": rbpf.kernels.graphs.captures if graphs else None,
         "readings": log.num_scans,
         "processed": result.processed,
         "ops_per_processed_scan": round(sum(counter.by_stage.values()) / processed, 1),
@@ -175,24 +189,32 @@ def main() -> None:
         "input": str(args.csail),
         "readings": args.readings,
         "particles": args.particles,
-        "cuda_graphs": "not available: the step is not captured as a CUDA graph yet",
         "steps": [],
     }
     log_path = cut_log(args.csail, args.readings, work / "csail.clf")
     ref = slam_process(log_path, work / "reference_cpu", "cpu", 1, args.particles)
     emit(report, "reference", ref)
+    cuda = args.device.startswith("cuda")
     for k in args.trials:
-        row = slam_process(log_path, work / f"run_k{k}", args.device, k, args.particles)
-        wall = row["process"]["wall_s"]
-        row["wall_per_processed_scan_ms"] = 1000 * wall / max(row["processed"] or 1, 1)
-        if row["ate_m"] is not None and ref["ate_m"] is not None:
-            row["ate_minus_cpu_m"] = row["ate_m"] - ref["ate_m"]
-        emit(report, f"run K={k}", row)
+        for graphs in (False, True):
+            step = f"run K={k}" + (" cuda_graphs" if graphs else "")
+            if graphs and not cuda:
+                emit(report, step, {"skipped": "slam.cuda_graphs needs a CUDA device"})
+                continue
+            run_dir = work / (f"run_k{k}" + ("_graphs" if graphs else ""))
+            row = slam_process(log_path, run_dir, args.device, k, args.particles, graphs)
+            wall = row["process"]["wall_s"]
+            row["wall_per_processed_scan_ms"] = 1000 * wall / max(row["processed"] or 1, 1)
+            if row["ate_m"] is not None and ref["ate_m"] is not None:
+                row["ate_minus_cpu_m"] = row["ate_m"] - ref["ate_m"]
+            emit(report, step, row)
     short = read_carmen(
         cut_log(args.csail, args.count_readings, work / "short.clf"), time_offset=0.0
     )
     for k in args.trials:
-        emit(report, f"count K={k}", count(short, args.device, k, args.particles))
+        for graphs in (False, True):
+            step = f"count K={k}" + (" cuda_graphs" if graphs else "")
+            emit(report, step, count(short, args.device, k, args.particles, graphs))
     report["wall_s"] = time.perf_counter() - t0
     print(json.dumps(report, indent=1))
 

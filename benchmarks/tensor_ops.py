@@ -23,6 +23,7 @@ with the LDS-01 model, ``slam=lds01``), each cut to its first ``--readings`` rea
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import subprocess
 import sys
@@ -92,6 +93,8 @@ class OpCounter:
 
         class _Mode(TorchDispatchMode):
             def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+                if counter.hidden:
+                    return func(*args, **(kwargs or {}))
                 counter.by_stage[counter.stage] += 1
                 counter.by_op[func.overloadpacket.__name__] += 1
                 if not func.is_view:
@@ -102,20 +105,53 @@ class OpCounter:
 
         self.mode = _Mode()
         self.stage = "other"
+        self.hidden = False  # inside a region a CUDA graph replays: not dispatched one by one
         self.by_stage: Counter[str] = Counter()
         self.by_op: Counter[str] = Counter()
         self.kernels: Counter[str] = Counter()
         self.syncs: Counter[str] = Counter()
 
 
-def count(log, preset: str, trials: int, particles: int) -> dict:
-    """Run the torch RBPF over ``log`` under an ``OpCounter``; per-scan counts by stage."""
+def replay_region(kernels, counter: OpCounter) -> None:
+    """Give ``kernels`` the graph path's scan match (the masked climb from static buffers,
+    uncaptured) and count each run of its captured region as one operation of ``counter``."""
+    from slam_ann.rbpf.graphs import GraphedMatch
+
+    kernels.compact = False
+    graphs = kernels.graphs = GraphedMatch(kernels, capture=False)
+    region = graphs._run
+
+    def replay(*args, **kwargs):
+        counter.by_stage[counter.stage] += 1
+        counter.kernels[counter.stage] += 1
+        counter.by_op["cuda_graph_replay"] += 1
+        counter.hidden = True
+        try:
+            return region(*args, **kwargs)
+        finally:
+            counter.hidden = False
+
+    graphs._run = replay
+
+
+def count(log, preset: str, trials: int, particles: int, program: str = "eager") -> dict:
+    """Run the torch RBPF over ``log`` under an ``OpCounter``; per-scan counts by stage.
+
+    ``program``: ``eager`` (as ``backend=torch`` runs on the CPU) or ``graphs``, the program
+    ``slam.cuda_graphs`` runs on CUDA: the masked climb from the graph's static buffers
+    (``slam_ann.rbpf.graphs``), uncaptured here, with everything inside the captured region
+    counted as the one graph replay the host dispatches there (the copies in and out count
+    one by one)."""
     from slam_ann.rbpf.filter import RBPF
     from slam_ann.rbpf.presets import slam_config
 
     cfg = slam_config(preset, particles=particles)
     rbpf = RBPF(cfg, log.laser, log.angles, trials=trials, seed=0, backend="torch")
     counter = OpCounter()
+    if program == "graphs":
+        replay_region(rbpf.kernels, counter)
+    elif program != "eager":
+        raise SystemExit(f"error: --programs: unknown program {program!r} (eager, graphs)")
     # The filter's own stage timer marks the stage boundaries; wrapping it attributes each
     # operation to the stage it serves without a hook in the filter's hot path.
     timed = rbpf._timed
@@ -148,6 +184,7 @@ def count(log, preset: str, trials: int, particles: int) -> dict:
     processed = max(result.processed, 1)
     matched = [int(r) for r in rounds]
     return {
+        "program": program,
         "trials": trials,
         "particles": particles,
         "readings": log.num_scans,
@@ -179,6 +216,9 @@ def main() -> None:
     ap.add_argument("--trials", nargs="+", type=int, default=[1, 10])
     ap.add_argument("--particles", nargs="+", type=int, default=[30, 100])
     ap.add_argument("--readings", type=int, default=300, help="first readings of each input")
+    ap.add_argument(
+        "--programs", nargs="+", default=["eager", "graphs"], help="eager and/or graphs (see count)"
+    )
     args = ap.parse_args()
     import torch
 
@@ -191,15 +231,14 @@ def main() -> None:
                 report["skipped"][name] = preset
                 continue
             rows = []
-            for k in args.trials:
-                for n in args.particles:
-                    row = count(log, preset, k, n)
-                    print(
-                        f"tensor_ops: {name} K={k} N={n}: {row['ops_per_processed_scan']} ops "
-                        f"per processed scan ({row['wall_s']} s)",
-                        file=sys.stderr,
-                    )
-                    rows.append(row)
+            for program, k, n in itertools.product(args.programs, args.trials, args.particles):
+                row = count(log, preset, k, n, program)
+                print(
+                    f"tensor_ops: {name} {program} K={k} N={n}: "
+                    f"{row['ops_per_processed_scan']} ops per processed scan ({row['wall_s']} s)",
+                    file=sys.stderr,
+                )
+                rows.append(row)
             report["inputs"][name] = {"preset": preset, "runs": rows}
     print(json.dumps(report, indent=1))
 

@@ -28,13 +28,25 @@ def wrap_angle(theta: Array) -> Array:
     return (theta + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def _fields(a: Array):
+    """``(x, y, yaw)`` views of poses ``a (..., 3)``: one operation on a tensor, where three
+    indexings would be three (a tensor program's per-reading motion step counts them)."""
+    return a.unbind(-1) if isinstance(a, torch.Tensor) else tuple(np.moveaxis(a, -1, 0))
+
+
 def compose(a: Array, b: Array) -> Array:
     """Pose composition a ⊕ b (b expressed in a's frame). ``a, b: (..., 3)`` broadcastable."""
+    return compose_fields(a, *_fields(b))
+
+
+def compose_fields(a: Array, bx: Array, by: Array, bth: Array) -> Array:
+    """``compose(a, b)`` with ``b`` given as its fields ``(x, y, yaw)``, each ``(...)``."""
     xp = _xp(a)
-    c, s = xp.cos(a[..., 2]), xp.sin(a[..., 2])
-    x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
-    y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
-    return _stack(xp, [x, y, wrap_angle(a[..., 2] + b[..., 2])])
+    ax, ay, ath = _fields(a)
+    c, s = xp.cos(ath), xp.sin(ath)
+    x = ax + c * bx - s * by
+    y = ay + s * bx + c * by
+    return _stack(xp, [x, y, wrap_angle(ath + bth)])
 
 
 def relative(a: Array, b: Array) -> Array:

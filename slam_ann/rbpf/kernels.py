@@ -293,10 +293,12 @@ class Kernels:
         C = j.shape[0]
         cand = cur[:, None, :].expand(P, C, 3).clone()  # (P, C, 3)
         cand[..., 2] = cur[:, None, 2] + j[None, :] * cfg.heading_search_step
+        # Each particle's map id and beam weights once per candidate, by expand: a
+        # repeat_interleave may read its output size back from the device.
+        rep_w = None if w is None else w[:, None, :].expand(P, C, w.shape[1]).reshape(P * C, -1)
         scores = self._scores(
-            tiles, rows, ids.repeat_interleave(C), cand.reshape(P * C, 3), points, *geo, True,
-            0.0, self.mean_hits, acc, None if w is None else w.repeat_interleave(C, dim=0),
-            *look,
+            tiles, rows, ids[:, None].expand(P, C).reshape(-1), cand.reshape(P * C, 3), points,
+            *geo, True, 0.0, self.mean_hits, acc, rep_w, *look,
         ).reshape(P, C)  # fmt: skip
         if prior[0] != 0.0:
             scores = scores - prior_penalty(cand, cur[:, None, :], *prior)
@@ -565,8 +567,8 @@ def make_kernels(backend: str, cfg: GMappingConfig, table: FieldTable, device: t
     """Pick the kernels for ``backend`` on ``device``; returns ``(kernels, resolved backend)``."""
     if backend not in BACKENDS:
         raise ConfigError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
-    check_cuda_graphs(cfg, device)
     if backend in ("auto", "native") and device.type == "cpu":
+        check_cuda_graphs(cfg, device)
         lib = native.load()
         if lib is not None:
             return NativeKernels(cfg, table, lib), "native"

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from slam_ann.geometry import compose, wrap_angle
+from slam_ann.geometry import compose_fields, wrap_angle
 from slam_ann.rbpf.config import GMappingConfig
 
 
@@ -40,10 +40,9 @@ def sample_motion(poses: torch.Tensor, delta, cfg: GMappingConfig, noise: torch.
     # The std is a function of the increment alone: on the host, so the increment and its std
     # reach the device as one (2, 3) tensor and the per-reading program stays short.
     d = delta.cpu().numpy() if isinstance(delta, torch.Tensor) else np.asarray(delta, np.float64)
-    inc = torch.as_tensor(np.stack([d, motion_std(d, cfg)]), device=poses.device)
-    noisy = inc[0] + inc[1] * noise
-    noisy = torch.cat([noisy[..., :2], wrap_angle(noisy[..., 2:])], dim=-1)
-    return compose(poses, noisy)
+    mean, std = torch.as_tensor(np.stack([d, motion_std(d, cfg)]), device=poses.device).unbind(0)
+    dx, dy, dth = (mean + std * noise).unbind(-1)
+    return compose_fields(poses, dx, dy, wrap_angle(dth))
 
 
 def prior_sigma(cfg: GMappingConfig, linear: float, angular: float) -> tuple[float, float]:

@@ -12,7 +12,11 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 CSAIL = REPO.parent / "shared" / "datasets" / "mit-csail.clf.gz"
-STEPS = ["reference", "run K=1", "run K=2", "count K=1", "count K=2"]
+STEPS = [
+    "reference",
+    *[f"run K={k}{g}" for k in (1, 2) for g in ("", " cuda_graphs")],
+    *[f"count K={k}{g}" for k in (1, 2) for g in ("", " cuda_graphs")],
+]
 
 
 @pytest.mark.slow
@@ -36,7 +40,18 @@ def test_the_dry_run_takes_every_step_and_reports_each(tmp_path):
     # The "device" is the CPU here: the same tensor program, seed and input as the reference.
     assert k1["ate_m"] == pytest.approx(ref["ate_m"], abs=1e-9) and ref["ate_m"] < 1.0
     assert k1["processed"] == ref["processed"] > 10
-    for c in report["steps"][3:]:
-        assert c["processed"] == ref["processed"] and c["ops_per_processed_scan"] > 0
-        assert c["host_sync_ops_per_processed_scan"] >= 0
-        assert c["peak_device_mib"] is None and c["cuda_reported_syncs_per_processed_scan"] is None
+    steps = {s["step"]: s for s in report["steps"]}
+    for k in (1, 2):
+        # graph processes need CUDA: skipped, saying so
+        assert "CUDA" in steps[f"run K={k} cuda_graphs"]["skipped"]
+        eager, graphs = steps[f"count K={k}"], steps[f"count K={k} cuda_graphs"]
+        for c in (eager, graphs):
+            assert c["processed"] == ref["processed"] and c["ops_per_processed_scan"] > 0
+            assert c["peak_device_mib"] is None
+            assert c["cuda_reported_syncs_per_processed_scan"] is None
+        # the graph path's scan match reads nothing back: the compacting climb's per-round
+        # reads are gone; nothing is captured on the CPU
+        assert (
+            graphs["host_sync_ops_per_processed_scan"] < eager["host_sync_ops_per_processed_scan"]
+        )
+        assert graphs["graphs_captured"] == 0 and eager["graphs_captured"] is None
