@@ -8,7 +8,8 @@ per operation however small its tensors, so operations per processed scan set a 
 time per scan that no batch size lowers. This counts every aten operation the filter dispatches
 (a ``TorchDispatchMode`` around ``RBPF.run`` with ``backend=torch`` on the CPU, so the count is
 the device program's and any machine can track it), attributed to the filter's stages (motion,
-prepare, scan match, likelihood, resample, map update; "other" is outside every stage), at each
+prepare, scan match, likelihood, resample, map update and within it the match-field update;
+"other" is the rest of the step; the end of the run, once per run, is counted apart), at each
 K (trials) x N (particles) asked for. The budget the tensor path is held to is operations per
 processed scan that do not grow with K or N. Of those, ``kernel_ops`` are the ones that run a
 kernel (a view only writes metadata on the host) and ``host_syncs`` the ones after which the host
@@ -177,12 +178,43 @@ def count(log, preset: str, trials: int, particles: int, program: str = "eager")
         return out
 
     rbpf.kernels.scan_match = scan_match
+    # The end of the run (each trial's best map built and copied to the host) is counted apart:
+    # it happens once per run and per trial, not per scan.
+    collect = rbpf.result
+
+    def result_of_run(*args, **kwargs):
+        counter.stage = "finish"
+        try:
+            return collect(*args, **kwargs)
+        finally:
+            counter.stage = "other"
+
+    rbpf.result = result_of_run
+    # The match-field update is a part of the map update: its own stage here.
+    from slam_ann.grid import occupancy
+
+    targets = occupancy.recompute_targets
+
+    def match_field(*args, **kwargs):
+        before, counter.stage = counter.stage, "match_field"
+        try:
+            return targets(*args, **kwargs)
+        finally:
+            counter.stage = before
+
+    occupancy.recompute_targets = match_field
     t0 = time.perf_counter()
-    with counter.mode:
-        result = rbpf.run(log)
+    try:
+        with counter.mode:
+            result = rbpf.run(log)
+    finally:
+        occupancy.recompute_targets = targets
     wall = time.perf_counter() - t0
     processed = max(result.processed, 1)
     matched = [int(r) for r in rounds]
+    finish = counter.by_stage.pop("finish", 0)
+    finish_kernels = counter.kernels.pop("finish", 0)
+    counter.syncs.pop("finish", 0)
     return {
         "program": program,
         "trials": trials,
@@ -194,6 +226,8 @@ def count(log, preset: str, trials: int, particles: int, program: str = "eager")
         "per_scan_by_stage": {
             k: round(v / processed, 1) for k, v in sorted(counter.by_stage.items())
         },
+        "run_end_ops": finish,
+        "run_end_kernel_ops": finish_kernels,
         "kernel_ops_per_processed_scan": round(sum(counter.kernels.values()) / processed, 1),
         "view_ops_per_processed_scan": round(
             (sum(counter.by_stage.values()) - sum(counter.kernels.values())) / processed, 1

@@ -25,8 +25,10 @@ from dataclasses import dataclass, field
 
 import torch
 
-# Graphs kept for one pool and grid, one per beam count: enough for a laser whose valid-beam
-# count moves between scans to replay mostly, while each graph's kernels and buffers stay bounded.
+# A bound on the graphs kept for one pool and grid (one per beam count), not tuned on a device:
+# each holds its kernels and input buffers, and a laser whose valid-beam count moves between
+# scans would otherwise keep one per count it ever met. Beams are not padded to fixed sizes, so
+# such a log captures often (a padded sum would no longer equal the eager one bit for bit).
 MAX_GRAPHS = 16
 # Eager runs before a capture, on a side stream, as torch.cuda.graph's documentation asks: they
 # make the libraries' lazy state (handles, workspaces, compiled kernels) outside the capture.
