@@ -2,6 +2,7 @@
 
     python benchmarks/tensor_ops.py                         # CSAIL and a simulated LDS-01 run
     python benchmarks/tensor_ops.py --inputs csail --trials 1 --particles 30 --readings 300
+    python benchmarks/tensor_ops.py --set chunk_samples=64000000   # a slam config field
 
 On an accelerator an eager tensor program pays at least one kernel launch and Python dispatch
 per operation however small its tensors, so operations per processed scan set a floor on the
@@ -135,18 +136,20 @@ def replay_region(kernels, counter: OpCounter) -> None:
     graphs._run = replay
 
 
-def count(log, preset: str, trials: int, particles: int, program: str = "eager") -> dict:
+def count(
+    log, preset: str, trials: int, particles: int, program: str = "eager", overrides=None
+) -> dict:
     """Run the torch RBPF over ``log`` under an ``OpCounter``; per-scan counts by stage.
 
     ``program``: ``eager`` (as ``backend=torch`` runs on the CPU) or ``graphs``, the program
     ``slam.cuda_graphs`` runs on CUDA: the masked climb from the graph's static buffers
     (``slam_ann.rbpf.graphs``), uncaptured here, with everything inside the captured region
     counted as the one graph replay the host dispatches there (the copies in and out count
-    one by one)."""
+    one by one). ``overrides``: slam config fields for this run (``{"chunk_samples": ...}``)."""
     from slam_ann.rbpf.filter import RBPF
     from slam_ann.rbpf.presets import slam_config
 
-    cfg = slam_config(preset, particles=particles)
+    cfg = slam_config(preset, **{**(overrides or {}), "particles": particles})
     rbpf = RBPF(cfg, log.laser, log.angles, trials=trials, seed=0, backend="torch")
     counter = OpCounter()
     if program == "graphs":
@@ -243,6 +246,26 @@ def count(log, preset: str, trials: int, particles: int, program: str = "eager")
     }
 
 
+def parse_sets(items: list[str]) -> dict:
+    """``["chunk_samples=64000000", ...]`` as ``{"chunk_samples": 64000000}`` (values as YAML)."""
+    import yaml
+
+    out = {}
+    for item in items:
+        field, eq, value = item.partition("=")
+        if not eq or not field:
+            raise SystemExit(f"error: --set: expected FIELD=VALUE, got {item!r}")
+        out[field] = yaml.safe_load(value)
+    from slam_ann.errors import ConfigError
+    from slam_ann.rbpf.presets import slam_config
+
+    try:  # checked before any input is read or simulated
+        slam_config("gmapping", **out)
+    except ConfigError as err:
+        raise SystemExit(f"error: --set: {err}") from None
+    return out
+
+
 def main() -> None:
     """Count operations for every input x K x N asked for; print JSON."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
@@ -253,11 +276,19 @@ def main() -> None:
     ap.add_argument(
         "--programs", nargs="+", default=["eager", "graphs"], help="eager and/or graphs (see count)"
     )
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="a slam config field for every run (GMappingConfig name, YAML value)",
+    )
     args = ap.parse_args()
+    overrides = parse_sets(args.set)
     import torch
 
     torch.set_num_threads(1)  # the count does not depend on threads; the wall figure does
-    report = {"inputs": {}, "skipped": {}}
+    report = {"overrides": overrides, "inputs": {}, "skipped": {}}
     with tempfile.TemporaryDirectory(prefix="slam-ann-ops-") as tmp:
         for name in args.inputs:
             log, preset = load_input(name, args.readings, Path(tmp))
@@ -266,7 +297,7 @@ def main() -> None:
                 continue
             rows = []
             for program, k, n in itertools.product(args.programs, args.trials, args.particles):
-                row = count(log, preset, k, n, program)
+                row = count(log, preset, k, n, program, overrides)
                 print(
                     f"tensor_ops: {name} {program} K={k} N={n}: "
                     f"{row['ops_per_processed_scan']} ops per processed scan ({row['wall_s']} s)",
