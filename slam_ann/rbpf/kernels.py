@@ -94,7 +94,6 @@ class Kernels:
         self.skip_in_match = cfg.unseen_endpoints is not UnseenEndpoints.miss
         self.skip_in_weight = cfg.unseen_endpoints is UnseenEndpoints.skip
         centres = cfg.match_target is MatchTarget.centres
-        # Per-cell values for every word, built once: scoring reads them with one gather.
         # Host-made constants of the scan match, made once: a CUDA graph cannot capture a copy
         # from host memory.
         f64 = dict(dtype=torch.float64, device=device)
@@ -107,6 +106,7 @@ class Kernels:
         if cfg.cuda_graphs:
             check_cuda_graphs(cfg, device)
             self.graphs = GraphedMatch(self, capture=True)
+        # Per-cell values for every word, built once: scoring reads them with one gather.
         self._values = (
             {
                 True: centre_values(table.score_scale, True, 0.0, device),
