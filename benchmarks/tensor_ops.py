@@ -241,6 +241,7 @@ def count(
         },
         "climb_rounds_per_matched_scan": round(sum(matched) / max(len(matched), 1), 1),
         "scan_match_ops_per_round": round(counter.by_stage["scan_match"] / max(sum(matched), 1), 1),
+        "graph_replays": counter.by_op["cuda_graph_replay"],
         "top_ops": dict(counter.by_op.most_common(12)),
         "wall_s": round(wall, 1),
     }
