@@ -327,7 +327,9 @@ class TileMaps:
         # A copied particle's table row names the same pool rows as its parent's: the tiles are
         # shared until one of them writes (copy on write), as GMapping's patches are.
         tab = self.table.view(K, N, TT)
-        self.table = torch.gather(tab, 1, idx[..., None].expand(K, N, TT)).reshape(K * N, TT)
+        # Into the table it replaces, so the table keeps its address (a captured map update
+        # writes it in place: slam_ann.rbpf.graphs).
+        self.table.copy_(torch.gather(tab, 1, idx[..., None].expand(K, N, TT)).reshape(K * N, TT))
         self.recount()
 
     def recount(self) -> None:

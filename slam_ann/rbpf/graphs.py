@@ -132,3 +132,182 @@ class GraphedMatch:
             g.outputs = self._run(g, weight)
         g.graph = graph
         self.captures += 1
+
+
+# Caps of the fixed-size map update, per map, before any scan has shown what it needs: rows
+# handed out for the samples' tiles, cells whose match-field window changed (samples, so a cell
+# named by several samples counts for each) and rows for the windows' tiles. A scan that needs
+# more finishes eagerly and raises the cap to the next power of two above its need, so a run
+# settles after a few scans (one capture per cap set).
+ROWS_PER_MAP = 64
+DIRTY_PER_MAP = 1024
+WINDOW_ROWS_PER_MAP = 16
+
+
+def padded(n: int) -> int:
+    """``n`` rounded up to one of 8 sizes per power of two (at most 12.5 % more): a scan's
+    free-sample count, which moves with every scan, then meets a few graphs, not one per count."""
+    if n <= 8:
+        return n
+    step = 1 << (n.bit_length() - 4)
+    return -(-n // step) * step
+
+
+def _pow2(n: int) -> int:
+    return 1 << max(0, int(n) - 1).bit_length()
+
+
+@dataclass
+class _Update:
+    """One shape set of the fixed-size map update: input buffers and the two parts' graphs."""
+
+    poses: torch.Tensor
+    free: torch.Tensor
+    hits: torch.Tensor
+    weight: torch.Tensor
+    origin: torch.Tensor
+    counters: torch.Tensor
+    graphs: list = field(default_factory=lambda: [None, None])
+    outputs: list = field(default_factory=lambda: [None, None])
+    runs: int = 0
+
+
+class GraphedUpdate:
+    """``Kernels.integrate`` for ``count: scan`` as the two fixed-size parts of
+    ``slam_ann.grid.fixed_update``, each captured as a CUDA graph per shape set and replayed
+    (``capture``), or run directly from the same buffers (``capture=False``, any device).
+
+    A shape set is the particle count, the padded free-sample and the endpoint counts, the caps,
+    the grid and the pool's tensors (``TileMaps.gather`` and the map update edit them in place;
+    a growth reallocates them). The first scan of a shape set runs uncaptured (it is the
+    warm-up a capture needs, and a capture records without running), the next captures. Between
+    the parts the host reads one count (whether the samples' tiles fitted their cap) and after
+    the second one more, with the pool's row counters: a scan over a cap finishes eagerly."""
+
+    def __init__(
+        self,
+        kernels,
+        capture: bool,
+        per_map: tuple[int, int, int] = (ROWS_PER_MAP, DIRTY_PER_MAP, WINDOW_ROWS_PER_MAP),
+    ):
+        self.kernels = kernels
+        self.capture = bool(capture)
+        self.per_map = per_map  # the first caps: rows, changed cells, window rows per map
+        self.caps: dict[str, int] = {}
+        self.captures = 0
+        self.eager_finishes = 0  # scans whose needs passed a cap
+        self._base = None
+        self._sets: OrderedDict[tuple, _Update] = OrderedDict()
+        self._mempool = torch.cuda.graph_pool_handle() if self.capture else None
+
+    def __call__(self, maps, poses, free_points, hit_points, border: int) -> None:
+        """Integrate one scan into every map of ``maps`` (as ``Kernels.integrate``)."""
+        from slam_ann.grid import fixed_update as fu
+        from slam_ann.grid.occupancy import MapGeometry, recompute_targets, unique_entries
+        from slam_ann.grid.pool import CELL_BITS, FREE_COUNT, NEXT_FRESH
+
+        k = self.kernels
+        cfg = k.cfg
+        F, E = free_points.shape[0], hit_points.shape[0]
+        if F + E == 0:
+            return
+        P = poses.shape[0]
+        if not self.caps or self.caps["maps"] != P:
+            rows, dirty, window_rows = self.per_map
+            self.caps = {
+                "maps": P,
+                "rows": P * rows,
+                "dirty": P * dirty,
+                "window_rows": P * window_rows,
+            }
+        geom = MapGeometry(maps.grid.width, maps.grid.height)
+        axes = k._axes_of(maps)
+        base = (
+            maps.tiles.data_ptr(), maps.table.data_ptr(), maps.refcount.data_ptr(),
+            maps.free.data_ptr(), maps.capacity, tuple(maps.table.shape),
+        )  # fmt: skip
+        if base != self._base:  # a grown pool or grid: no graph of the old ones can replay
+            self._sets.clear()
+            self._base = base
+        Fp, Ep = padded(F), E
+        caps = (self.caps["rows"], self.caps["dirty"], self.caps["window_rows"])
+        key = (P, Fp, Ep, caps)
+        u = self._sets.get(key)
+        if u is None:
+            dev = poses.device
+            u = _Update(
+                torch.empty_like(poses),
+                torch.empty(Fp, 2, dtype=free_points.dtype, device=dev),
+                torch.empty(Ep, 2, dtype=hit_points.dtype, device=dev),
+                torch.empty(Ep, dtype=torch.int32, device=dev),
+                torch.empty(2, dtype=torch.float64, device=dev),
+                torch.empty(2, dtype=torch.int64, device=dev),
+            )
+            self._sets[key] = u
+            while len(self._sets) > MAX_GRAPHS:
+                self._sets.popitem(last=False)
+        else:
+            self._sets.move_to_end(key)
+        # Padding repeats a real sample: a free sample names a cell the scan visits anyway, an
+        # endpoint (weight 0) a cell the real one hits; neither changes a count.
+        u.poses.copy_(poses)
+        fill = free_points[-1:] if F else hit_points[:1]
+        u.free.copy_(torch.cat([free_points, fill.expand(Fp - F, 2)]) if Fp > F else free_points)
+        u.hits.copy_(hit_points)
+        u.weight.fill_(1)
+        u.origin.copy_(k.origin(maps.grid))
+        u.counters.copy_(maps.header[:2])
+        consts = (geom, axes, maps.grid.resolution, border)
+
+        def part_a():
+            return fu.private_part(
+                maps, geom, axes, u.poses, u.origin, consts[2], u.free, u.hits, border,
+                u.counters, caps[0],
+            )  # fmt: skip
+
+        def part_b():
+            return fu.count_part(
+                maps, geom, axes, u.poses, u.origin, consts[2], u.free, u.hits, u.weight,
+                border, u.counters, k._offsets, cfg.fullness_threshold,
+                k.by_centres, caps[1], caps[2],
+            )  # fmt: skip
+
+        fresh = u.runs == 0
+        u.runs += 1
+        need_rows = int(self._run(u, 0, part_a, fresh))
+        if need_rows > caps[0]:  # the rest of the samples' tiles, eagerly
+            maps.header[FREE_COUNT], maps.header[NEXT_FRESH] = u.counters.tolist()
+            free_idx, hit_idx, _ = fu.sample_cells(
+                geom, axes, u.poses, u.origin, consts[2], u.free, u.hits, border
+            )
+            every = torch.cat([free_idx, hit_idx]) >> CELL_BITS
+            maps.make_private(unique_entries(every, maps.table.numel()))
+            u.counters.copy_(maps.header[:2])
+            self.caps["rows"] = _pow2(need_rows)
+            self.eager_finishes += 1
+        needs, cells, dirty = self._run(u, 1, part_b, fresh)
+        packed = torch.cat([needs, u.counters]).tolist()
+        maps.header[FREE_COUNT], maps.header[NEXT_FRESH] = packed[2], packed[3]
+        if packed[0] > caps[1] or packed[1] > caps[2]:
+            # Recomputing targets is idempotent: the capped pass's cells come out the same.
+            recompute_targets(
+                maps, geom, cells[dirty], k.table, cfg.fullness_threshold, k.by_centres
+            )
+            self.caps["dirty"] = max(caps[1], _pow2(packed[0]))
+            self.caps["window_rows"] = max(caps[2], _pow2(packed[1]))
+            self.eager_finishes += 1
+        maps._note_peak()
+
+    def _run(self, u: _Update, part: int, fn, fresh: bool):
+        """Run ``fn`` (part ``part`` of ``u``) directly, or replay its graph (captured on its
+        second run)."""
+        if not self.capture or fresh:
+            return fn()
+        if u.graphs[part] is None:
+            graph = torch.cuda.CUDAGraph()
+            with torch.cuda.graph(graph, pool=self._mempool):
+                u.outputs[part] = fn()
+            u.graphs[part] = graph
+            self.captures += 1
+        u.graphs[part].replay()
+        return u.outputs[part]

@@ -22,7 +22,7 @@ from slam_ann.grid.pool import TileMaps
 from slam_ann.grid.spec import GridSpec
 from slam_ann.rbpf import native
 from slam_ann.rbpf.config import CountMode, GMappingConfig, MatchTarget, UnseenEndpoints
-from slam_ann.rbpf.graphs import GraphedMatch
+from slam_ann.rbpf.graphs import GraphedMatch, GraphedUpdate
 from slam_ann.rbpf.likelihood import (
     cell_axes,
     centre_values,
@@ -60,6 +60,13 @@ def check_cuda_graphs(cfg: GMappingConfig, device: torch.device) -> None:
             f"slam.cuda_graphs=true captures CUDA graphs and needs a CUDA device, the device is "
             f"{device} (set slam.cuda_graphs=false)"
         )
+
+
+def fixed_update_applies(cfg: GMappingConfig) -> bool:
+    """Whether ``cuda_graphs`` also captures the map update: the fixed-size update covers
+    ``count: scan`` with targets in the cell words (``centres``, ``mean_hits``); under ``count:
+    beam`` or ``gmapping_mean`` the map update runs eagerly."""
+    return cfg.count is CountMode.scan and cfg.match_target is not MatchTarget.gmapping_mean
 
 
 def _origin(grid: GridSpec, device) -> torch.Tensor:
@@ -102,10 +109,15 @@ class Kernels:
         J = cfg.heading_search_steps
         j = torch.arange(-J, J + 1, **f64)
         self._headings = j[j != 0]  # (2J,) multiples of heading_search_step, 0 left out
+        self.by_centres = centres
+        self._offsets = table.offsets.to(device)
         self.graphs = None
+        self.update = None
         if cfg.cuda_graphs:
             check_cuda_graphs(cfg, device)
             self.graphs = GraphedMatch(self, capture=True)
+            if fixed_update_applies(cfg):
+                self.update = GraphedUpdate(self, capture=True)
         # Per-cell values for every word, built once: scoring reads them with one gather.
         self._values = (
             {
@@ -374,6 +386,9 @@ class Kernels:
         copy on write); ``free_beams (F,)`` the beam of each free sample (needed for
         ``count: beam``)."""
         cfg = self.cfg
+        if self.update is not None:
+            self.update(maps, poses, free_points, hit_points, border)
+            return
         beams = _beams_for(cfg, free_beams, free_points)
         _acc_of(cfg, maps)  # checks the pool has the accumulators this mode needs
         g = maps.grid
