@@ -76,7 +76,7 @@ def make_private(
     and updated in place. Returns how many entries needed a row (0-d int64): past ``cap`` the
     ones after the first ``cap`` are left as they were."""
     tf = maps.table.view(-1)
-    C = maps.capacity  # the zero row, never handed out
+    C = maps.tiles.shape[0] - 1  # the zero row (never handed out) and the capacity
     t = tf.to(torch.int64)
     held = t >= 0
     refs = take(maps.refcount, t.clamp(min=0))
