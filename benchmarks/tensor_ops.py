@@ -112,28 +112,43 @@ class OpCounter:
         self.by_op: Counter[str] = Counter()
         self.kernels: Counter[str] = Counter()
         self.syncs: Counter[str] = Counter()
+        self.replays: Counter[str] = Counter()  # graph replays per stage (graph program)
 
 
 def replay_region(kernels, counter: OpCounter) -> None:
-    """Give ``kernels`` the graph path's scan match (the masked climb from static buffers,
-    uncaptured) and count each run of its captured region as one operation of ``counter``."""
-    from slam_ann.rbpf.graphs import GraphedMatch
+    """Give ``kernels`` the graph program (``slam.cuda_graphs``) uncaptured: the scan match, the
+    motion step and, where it applies, the fixed-size map update from their static buffers, each
+    run of a captured region counted as one operation of ``counter``. A map-update part's first
+    run of a shape set runs uncaptured on a device too (a capture records without running), so
+    its operations count one by one."""
+    from slam_ann.rbpf.graphs import GraphedFunction, GraphedMatch, GraphedUpdate
+    from slam_ann.rbpf.kernels import fixed_update_applies
+
+    def counted(region, replays=lambda args: True):
+        def replay(*args, **kwargs):
+            if not replays(args):
+                return region(*args, **kwargs)
+            counter.by_stage[counter.stage] += 1
+            counter.kernels[counter.stage] += 1
+            counter.by_op["cuda_graph_replay"] += 1
+            counter.replays[counter.stage] += 1
+            counter.hidden = True
+            try:
+                return region(*args, **kwargs)
+            finally:
+                counter.hidden = False
+
+        return replay
 
     kernels.compact = False
     graphs = kernels.graphs = GraphedMatch(kernels, capture=False)
-    region = graphs._run
-
-    def replay(*args, **kwargs):
-        counter.by_stage[counter.stage] += 1
-        counter.kernels[counter.stage] += 1
-        counter.by_op["cuda_graph_replay"] += 1
-        counter.hidden = True
-        try:
-            return region(*args, **kwargs)
-        finally:
-            counter.hidden = False
-
-    graphs._run = replay
+    graphs._run = counted(graphs._run)
+    motion = kernels.motion = GraphedFunction(kernels.motion, capture=False)
+    motion._run = counted(motion._run)
+    if fixed_update_applies(kernels.cfg):
+        update = kernels.update = GraphedUpdate(kernels, capture=False)
+        # _run(u, part, fn, fresh): a fresh shape set runs its operations one by one.
+        update._run = counted(update._run, lambda args: not args[3])
 
 
 def count(
@@ -242,6 +257,7 @@ def count(
         "climb_rounds_per_matched_scan": round(sum(matched) / max(len(matched), 1), 1),
         "scan_match_ops_per_round": round(counter.by_stage["scan_match"] / max(sum(matched), 1), 1),
         "graph_replays": counter.by_op["cuda_graph_replay"],
+        "graph_replays_by_stage": dict(sorted(counter.replays.items())),
         "top_ops": dict(counter.by_op.most_common(12)),
         "wall_s": round(wall, 1),
     }

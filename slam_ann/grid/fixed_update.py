@@ -284,19 +284,25 @@ def private_part(maps, geom, axes, poses, origin, resolution, free_points, hit_p
     return make_private(maps, tile_marks(maps, torch.cat([free_idx, hit_idx])), counters, cap)
 
 
-def count_part(maps, geom, axes, poses, origin, resolution, free_points, hit_points, hit_weight,
-               border, counters, offsets, fullness, by_centres, cap_dirty, cap_rows):  # fmt: skip
+def count_part(maps, geom, axes, poses, origin, resolution, free_points, hit_points, free_weight,
+               hit_weight, border, counters, offsets, fullness, by_centres, cap_dirty,
+               cap_rows):  # fmt: skip
     """The second part (the samples' tiles already private): counts, then the match field around
     at most ``cap_dirty`` changed cells (at most ``cap_rows`` new rows for its tiles).
-    ``hit_weight (E,)`` int32 per endpoint (0 for padding). Returns ``(needs (2,), cells (S,),
+    ``free_weight (F,)`` / ``hit_weight (E,)`` int32 per sample, 0 for padding (a padding
+    sample repeats a real one, whose cell it updates the same way; it is never listed as
+    changed, so the caps count real samples only). Returns ``(needs (2,), cells (S,),
     dirty (S,))``: ``needs (2,)`` int64 the changed cells and the window tiles that needed a
     row; above a cap the match field needs ``occupancy.recompute_targets`` over the ``cells``
     where ``dirty`` holds (run before anything else writes)."""
     free_idx, hit_idx, q = sample_cells(
         geom, axes, poses, origin, resolution, free_points, hit_points, border
     )
-    weight = hit_weight.expand(poses.shape[0], -1).reshape(-1)
+    P = poses.shape[0]
+    weight = hit_weight.expand(P, -1).reshape(-1)
     cells, dirty = count_scan(maps, free_idx, hit_idx, weight, q, fullness)
+    real = torch.cat([free_weight.expand(P, -1).reshape(-1), weight]) > 0
+    dirty = dirty & real
     changed, n_dirty, _ = compact(dirty, cells, cap_dirty, cells[:1])
     window, free = target_windows(maps, geom, changed, offsets, fullness)
     n_rows = make_private(maps, tile_marks(maps, window, free), counters, cap_rows)

@@ -35,7 +35,7 @@ from slam_ann.rbpf.config import GMappingConfig, MatchTarget, OnOutside
 from slam_ann.rbpf.extent import BORDER_CELLS, extent_around, extent_from_log
 from slam_ann.rbpf.history import History
 from slam_ann.rbpf.kernels import make_kernels
-from slam_ann.rbpf.motion import prior_sigma, sample_motion
+from slam_ann.rbpf.motion import increment_and_std, prior_sigma
 from slam_ann.rbpf.resample import (
     effective_sample_size,
     keep_survivors_in_place,
@@ -211,7 +211,10 @@ class RBPF:
         # One draw of (K, N, 3) standard normals from each trial's own stream; sample_motion
         # scales them by GMapping's srr/srt/str/stt terms.
         noise = self.rng.normal(N * 3, stream="motion").view(K, N, 3)
-        self.state.poses = sample_motion(self.state.poses, delta, self.cfg, noise)
+        st = self.state
+        st.poses = self.kernels.motion(
+            st.poses, increment_and_std(delta, self.cfg, self.device), noise
+        )
 
     def _process(self, scan, stamp: float, frame: int) -> ScanRecord:
         st, cfg = self.state, self.cfg

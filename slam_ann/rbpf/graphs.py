@@ -134,6 +134,54 @@ class GraphedMatch:
         self.captures += 1
 
 
+class GraphedFunction:
+    """A function of tensors alone (no host reads, no tensors made from host data, no writes to
+    its inputs), run from static input buffers: captured as one CUDA graph per input shape set
+    and replayed (``capture``), or called directly (``capture=False``). The outputs are cloned
+    out, since graphs share one memory pool."""
+
+    def __init__(self, fn, capture: bool):
+        self.fn = fn
+        self.capture = bool(capture)
+        self.captures = 0
+        self._graphs: OrderedDict[tuple, list] = OrderedDict()  # [graph, buffers, output]
+        self._mempool = torch.cuda.graph_pool_handle() if self.capture else None
+
+    def __call__(self, *inputs: torch.Tensor):
+        """``fn(*inputs)``."""
+        key = tuple((tuple(x.shape), x.dtype) for x in inputs)
+        entry = self._graphs.get(key)
+        fresh = entry is None
+        if fresh:
+            entry = self._graphs[key] = [None, tuple(torch.empty_like(x) for x in inputs), None]
+            while len(self._graphs) > MAX_GRAPHS:
+                self._graphs.popitem(last=False)
+        else:
+            self._graphs.move_to_end(key)
+        buffers = entry[1]
+        for b, x in zip(buffers, inputs, strict=True):
+            b.copy_(x)
+        if not self.capture:
+            return self._run(buffers).clone()
+        if fresh:
+            side = torch.cuda.Stream()
+            side.wait_stream(torch.cuda.current_stream())
+            with torch.cuda.stream(side):
+                for _ in range(WARMUP_RUNS):
+                    self._run(buffers)
+            torch.cuda.current_stream().wait_stream(side)
+            graph = torch.cuda.CUDAGraph()
+            with torch.cuda.graph(graph, pool=self._mempool):
+                entry[2] = self._run(buffers)
+            entry[0] = graph
+            self.captures += 1
+        entry[0].replay()
+        return entry[2].clone()
+
+    def _run(self, buffers):
+        return self.fn(*buffers)
+
+
 # Caps of the fixed-size map update, per map, before any scan has shown what it needs: rows
 # handed out for the samples' tiles, cells whose match-field window changed (samples, so a cell
 # named by several samples counts for each) and rows for the windows' tiles. A scan that needs
@@ -145,12 +193,14 @@ WINDOW_ROWS_PER_MAP = 16
 
 
 def padded(n: int) -> int:
-    """``n`` rounded up to one of 8 sizes per power of two (at most 12.5 % more): a scan's
-    free-sample count, which moves with every scan, then meets a few graphs, not one per count."""
-    if n <= 8:
+    """``n`` rounded up to one of 2 sizes per power of two (``2^k`` and ``1.5 * 2^k``: at most
+    50 % more, a third on average): a scan's sample counts, which move with every scan, then
+    meet a few graphs, not one each. Finer steps capture more often: each first meeting of a
+    size runs uncaptured."""
+    if n <= 4:
         return n
-    step = 1 << (n.bit_length() - 4)
-    return -(-n // step) * step
+    top = 1 << (n - 1).bit_length()
+    return top * 3 // 4 if n <= top * 3 // 4 else top
 
 
 def _pow2(n: int) -> int:
@@ -164,6 +214,7 @@ class _Update:
     poses: torch.Tensor
     free: torch.Tensor
     hits: torch.Tensor
+    free_weight: torch.Tensor
     weight: torch.Tensor
     origin: torch.Tensor
     counters: torch.Tensor
@@ -229,7 +280,7 @@ class GraphedUpdate:
         if base != self._base:  # a grown pool or grid: no graph of the old ones can replay
             self._sets.clear()
             self._base = base
-        Fp, Ep = padded(F), E
+        Fp, Ep = padded(F), padded(E)
         caps = (self.caps["rows"], self.caps["dirty"], self.caps["window_rows"])
         key = (P, Fp, Ep, caps)
         u = self._sets.get(key)
@@ -239,6 +290,7 @@ class GraphedUpdate:
                 torch.empty_like(poses),
                 torch.empty(Fp, 2, dtype=free_points.dtype, device=dev),
                 torch.empty(Ep, 2, dtype=hit_points.dtype, device=dev),
+                torch.empty(Fp, dtype=torch.int32, device=dev),
                 torch.empty(Ep, dtype=torch.int32, device=dev),
                 torch.empty(2, dtype=torch.float64, device=dev),
                 torch.empty(2, dtype=torch.int64, device=dev),
@@ -253,8 +305,13 @@ class GraphedUpdate:
         u.poses.copy_(poses)
         fill = free_points[-1:] if F else hit_points[:1]
         u.free.copy_(torch.cat([free_points, fill.expand(Fp - F, 2)]) if Fp > F else free_points)
-        u.hits.copy_(hit_points)
+        u.hits.copy_(
+            torch.cat([hit_points, hit_points[:1].expand(Ep - E, 2)]) if Ep > E else hit_points
+        )
+        u.free_weight.fill_(1)
+        u.free_weight[F:] = 0
         u.weight.fill_(1)
+        u.weight[E:] = 0
         u.origin.copy_(k.origin(maps.grid))
         u.counters.copy_(maps.header[:2])
         consts = (geom, axes, maps.grid.resolution, border)
@@ -267,8 +324,8 @@ class GraphedUpdate:
 
         def part_b():
             return fu.count_part(
-                maps, geom, axes, u.poses, u.origin, consts[2], u.free, u.hits, u.weight,
-                border, u.counters, k._offsets, cfg.fullness_threshold,
+                maps, geom, axes, u.poses, u.origin, consts[2], u.free, u.hits,
+                u.free_weight, u.weight, border, u.counters, k._offsets, cfg.fullness_threshold,
                 k.by_centres, caps[1], caps[2],
             )  # fmt: skip
 

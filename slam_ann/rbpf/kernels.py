@@ -22,7 +22,7 @@ from slam_ann.grid.pool import TileMaps
 from slam_ann.grid.spec import GridSpec
 from slam_ann.rbpf import native
 from slam_ann.rbpf.config import CountMode, GMappingConfig, MatchTarget, UnseenEndpoints
-from slam_ann.rbpf.graphs import GraphedMatch, GraphedUpdate
+from slam_ann.rbpf.graphs import GraphedFunction, GraphedMatch, GraphedUpdate
 from slam_ann.rbpf.likelihood import (
     cell_axes,
     centre_values,
@@ -30,6 +30,7 @@ from slam_ann.rbpf.likelihood import (
     pose_scores,
     seen_endpoints,
 )
+from slam_ann.rbpf.motion import motion_step
 from slam_ann.rbpf.scanmatch import MOVES, climb_round, prior_penalty
 
 BACKENDS = ("auto", "native", "torch", "compile")
@@ -113,9 +114,12 @@ class Kernels:
         self._offsets = table.offsets.to(device)
         self.graphs = None
         self.update = None
+        # One reading's motion sample (K, N, 3) from (poses, increment and std, noise).
+        self.motion = motion_step
         if cfg.cuda_graphs:
             check_cuda_graphs(cfg, device)
             self.graphs = GraphedMatch(self, capture=True)
+            self.motion = GraphedFunction(motion_step, capture=True)
             if fixed_update_applies(cfg):
                 self.update = GraphedUpdate(self, capture=True)
         # Per-cell values for every word, built once: scoring reads them with one gather.
@@ -460,6 +464,7 @@ class NativeKernels:
         self.mode = native.target_mode(cfg.match_target)
         self.skip_in_match = int(cfg.unseen_endpoints is not UnseenEndpoints.miss)
         self.skip_in_weight = int(cfg.unseen_endpoints is UnseenEndpoints.skip)
+        self.motion = motion_step  # as Kernels.motion
 
     @staticmethod
     def _threads() -> int:

@@ -37,10 +37,22 @@ def sample_motion(poses: torch.Tensor, delta, cfg: GMappingConfig, noise: torch.
     frame (a float64 array or tensor), ``noise: (K, N, 3)`` standard-normal draws (each trial's
     from its own generator, so a batch of trials equals separate runs). Returns ``(K, N, 3)``.
     """
+    return motion_step(poses, increment_and_std(delta, cfg, poses.device), noise)
+
+
+def increment_and_std(delta, cfg: GMappingConfig, device) -> torch.Tensor:
+    """``(2, 3)`` float64 on ``device``: the odometry increment ``delta (3,)`` and its noise std
+    (``motion_std``)."""
     # The std is a function of the increment alone: on the host, so the increment and its std
     # reach the device as one (2, 3) tensor and the per-reading program stays short.
     d = delta.cpu().numpy() if isinstance(delta, torch.Tensor) else np.asarray(delta, np.float64)
-    mean, std = torch.as_tensor(np.stack([d, motion_std(d, cfg)]), device=poses.device).unbind(0)
+    return torch.as_tensor(np.stack([d, motion_std(d, cfg)]), device=device)
+
+
+def motion_step(poses: torch.Tensor, mean_std: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+    """``sample_motion`` from tensors alone (a CUDA graph can capture it): ``poses (K, N, 3)``,
+    ``mean_std (2, 3)`` from ``increment_and_std``, ``noise (K, N, 3)``; returns ``(K, N, 3)``."""
+    mean, std = mean_std.unbind(0)
     dx, dy, dth = (mean + std * noise).unbind(-1)
     return compose_fields(poses, dx, dy, wrap_angle(dth))
 

@@ -1,6 +1,7 @@
-"""``benchmarks/tensor_ops.py``'s counter on the tests' CSAIL slice: the graph program's scan match
-counts as one replay per matched scan, the two programs run the same filter, and ``--set``
-reaches the filter's config (a count that ignored it would quote the default's figures)."""
+"""``benchmarks/tensor_ops.py``'s counter on the tests' CSAIL slice: the graph program counts one
+replay per matched scan, per reading's motion step and per captured map-update part, the two
+programs run the same filter, and ``--set`` reaches the filter's config (a count that ignored it
+would quote the default's figures)."""
 
 from __future__ import annotations
 
@@ -44,17 +45,25 @@ def test_graph_program_counts_one_replay_per_matched_scan(counts):
     eager, graphs = counts["eager"], counts["graphs"]
     assert eager["processed"] == graphs["processed"] > 3
     matched = graphs["processed"] - 1  # the first processed scan is only integrated
-    assert graphs["graph_replays"] == matched and eager["graph_replays"] == 0
+    replays = graphs["graph_replays_by_stage"]
+    assert replays["scan_match"] == matched and eager["graph_replays"] == 0
+    # One motion replay per reading once the filter has a state (from its first processed scan).
+    assert graphs["processed"] < replays["motion"] < graphs["readings"]
+    # Two map-update parts per scan, less the first meeting of each shape set (uncaptured).
+    assert graphs["processed"] <= replays["map_update"] < 2 * graphs["processed"]
+    assert graphs["graph_replays"] == sum(replays.values())
     # The same climb (masked there, compacting here) takes the same rounds.
     assert graphs["climb_rounds_per_matched_scan"] == eager["climb_rounds_per_matched_scan"]
-    # Outside the scan match both programs dispatch the same operations.
-    for stage in ("motion", "likelihood", "map_update", "match_field"):
-        assert graphs["per_scan_by_stage"][stage] == eager["per_scan_by_stage"][stage], stage
+    # The likelihood is eager in both programs: the same operations.
+    assert graphs["per_scan_by_stage"]["likelihood"] == eager["per_scan_by_stage"]["likelihood"]
     # A replay stands for every round: what is left of the match is its copies in and out.
     rounds = eager["climb_rounds_per_matched_scan"]
     assert (
         eager["scan_match_ops_per_round"] * rounds > 10 * graphs["per_scan_by_stage"]["scan_match"]
     )
+    for stage in ("motion", "map_update"):  # captured regions: fewer operations than eager
+        assert 2 * graphs["per_scan_by_stage"][stage] < eager["per_scan_by_stage"][stage], stage
+    assert graphs["ops_per_processed_scan"] <= 500
 
 
 def test_set_reaches_the_filter(tensor_ops, log, counts):

@@ -57,6 +57,7 @@ def run_pair(overrides: dict, per_map=None, readings: int = 300):
                 ("tiles", "table", "refcount", "free", "header", "poses"),
                 pool_state(eager),
                 pool_state(fixed),
+                strict=True,
             ):
                 assert torch.equal(x, y), f"{name} differs after reading {t}"
             compared += 1
@@ -91,8 +92,8 @@ def test_compact_keeps_order_counts_and_flags_overflow():
 def test_padded_sizes_are_few_and_close():
     sizes = {padded(n) for n in range(1, 100_000)}
     assert all(padded(n) >= n for n in range(1, 5000))
-    assert max(padded(n) / n for n in range(1, 100_000)) <= 1.125
-    assert len(sizes) < 120  # about 8 per power of two
+    assert max(padded(n) / n for n in range(1, 100_000)) <= 1.5
+    assert len(sizes) <= 40  # 2 per power of two
 
 
 def test_fixed_parts_hold_nothing_a_capture_cannot(monkeypatch):
