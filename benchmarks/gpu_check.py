@@ -137,6 +137,12 @@ def count(log, device: str, trials: int, particles: int, graphs: bool = False) -
         "trials": trials,
         "cuda_graphs": graphs,
         "graphs_captured": rbpf.kernels.graphs.captures if graphs else None,
+        "update_graphs_captured": (
+            rbpf.kernels.update.captures if graphs and rbpf.kernels.update else None
+        ),
+        "update_eager_finishes": (
+            rbpf.kernels.update.eager_finishes if graphs and rbpf.kernels.update else None
+        ),
         "readings": log.num_scans,
         "processed": result.processed,
         "ops_per_processed_scan": round(sum(counter.by_stage.values()) / processed, 1),

@@ -49,4 +49,4 @@ map_margin: 20.0          # m around the computed extent (lazily allocated on CP
 on_outside: grow          # grow | error when a scan leaves the map
 chunk_samples: 4000000    # ray samples per map-update chunk (torch backend temporaries)
 tensor_threads: 1         # torch threads for the tensor kernels on the CPU (0: torch's setting)
-cuda_graphs: false        # CUDA only: each scan match replays one captured CUDA graph
+cuda_graphs: false        # CUDA only: scan match, motion and (count: scan) map update replay captured CUDA graphs

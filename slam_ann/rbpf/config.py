@@ -88,8 +88,10 @@ class GMappingConfig:
     ``on_outside`` (``grow``/``error`` when data leave the map), ``chunk_samples`` (ray samples per
     map-update chunk, bounds temporary memory), ``tensor_threads`` (torch threads while the
     tensor kernels run on the CPU, 0: torch's own setting; 1 by default, see
-    ``slam_ann.threads``), ``cuda_graphs`` (CUDA only: each processed scan's scan match replays
-    one captured CUDA graph instead of dispatching its operations, ``slam_ann.rbpf.graphs``).
+    ``slam_ann.threads``), ``cuda_graphs`` (CUDA only: the scan match, each reading's motion step
+    and, under ``count: scan``, the map update replay captured CUDA graphs instead of
+    dispatching their operations, ``slam_ann.rbpf.graphs``; ``chunk_samples`` then does not
+    apply to a captured map update).
     """
 
     particles: int = 30

@@ -1,4 +1,6 @@
-"""The scan match as one CUDA graph per processed scan (``slam.cuda_graphs: true``).
+"""The filter's step as captured CUDA graphs (``slam.cuda_graphs: true``): the scan match
+(``GraphedMatch``), each reading's motion step (``GraphedFunction``) and, under ``count: scan``,
+the map update's two fixed-size parts (``GraphedUpdate``, ``slam_ann.grid.fixed_update``).
 
 On a GPU an eager tensor program pays a kernel launch and Python dispatch for every operation,
 however small its tensors, and the masked hill climb (``max_rounds`` rounds for every particle,

@@ -116,3 +116,24 @@ def test_a_run_with_cuda_graphs_equals_the_eager_run(tb3_run):
                   trials=2, seed=1, device="cuda").run(log)  # fmt: skip
     for a, b in zip(eager.trajectories, graphs.trajectories, strict=True):
         assert np.array_equal(a.poses, b.poses)
+
+
+def test_cuda_graphs_capture_motion_and_map_update_and_keep_the_maps(tb3_run):
+    # The captured motion step and map-update parts leave maps and poses as the eager run does,
+    # and replay graphs captured earlier rather than capturing every scan.
+    log = tb3_run.log.select(slice(0, 200))
+    base = dict(max_range=3.5, max_urange=3.5, linear_update=0.3, angular_update=0.1)
+    runs = []
+    for graphs in (False, True):
+        cfg = GMappingConfig(**base, particles=8, cuda_graphs=graphs)
+        rbpf = RBPF(cfg, log.laser, log.angles, trials=2, seed=2, device="cuda", backend="torch")
+        for t in range(log.num_scans):
+            rbpf.step(log.ranges[t], log.odom[t], float(log.stamps[t]), frame=t)
+        m = rbpf.state.maps
+        runs.append((rbpf, m.tiles[: m.next_fresh].cpu(), m.table.cpu(), rbpf.state.poses.cpu()))
+    (_, *want), (graphed, *got) = runs
+    for a, b in zip(want, got, strict=True):
+        assert torch.equal(a, b)
+    update, motion = graphed.kernels.update, graphed.kernels.motion
+    processed = len(graphed.records)
+    assert 1 <= update.captures < processed and motion.captures == 1
