@@ -45,7 +45,11 @@ def mix32(x: torch.Tensor) -> torch.Tensor:
 # generating ahead changes no value, and it turns ~60 small tensor operations per reading into a
 # few per block (the motion draws took 2.2 s of a 21 s MIT CSAIL run one call at a time).
 BLOCK_CALLS = 64
-BLOCK_DRAWS = 1 << 16  # at most this many draws (all trials) generated ahead: large calls go alone
+# At most this many draws (all trials) generated ahead; larger calls come in fewer per block.
+# 2^18 keeps whole blocks of BLOCK_CALLS motion draws (K x N x 3 each) up to K x N = 1365, so
+# the per-reading operations do not grow with the batch there; a block's generation holds a few
+# int64 temporaries of four words per draw, some 40 MiB at this bound.
+BLOCK_DRAWS = 1 << 18
 
 
 class CounterRNG:

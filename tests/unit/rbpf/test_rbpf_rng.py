@@ -83,3 +83,26 @@ def test_drawing_ahead_in_blocks_changes_no_value(monkeypatch):
     r = CounterRNG([3, 9])
     first = r.normal(12, stream="motion")
     assert torch.equal(first, blocked[0])
+
+
+def test_motion_draws_cost_the_same_operations_per_reading_up_to_a_thousand_particles():
+    # The tensor path's per-reading budget: a block holds BLOCK_CALLS motion draws for K x N up
+    # to 1,000 (and beyond), so a large batch generates no more often than a small one.
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    class Count(TorchDispatchMode):
+        ops = 0
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            Count.ops += 1
+            return func(*args, **(kwargs or {}))
+
+    per_reading = {}
+    for K, N in [(1, 30), (10, 100)]:
+        r = CounterRNG(list(range(K)))
+        Count.ops = 0
+        with Count():
+            for _ in range(256):
+                r.normal(N * 3, stream="motion")
+        per_reading[K * N] = Count.ops / 256
+    assert per_reading[1000] == per_reading[30] < 6
