@@ -30,7 +30,6 @@ import torch
 from slam_ann.grid.cells import (
     MAX_HITS,
     MAX_VISITS,
-    SUBCELL,
     TILE_CELLS,
     CellAxes,
     counts,
@@ -44,12 +43,11 @@ from slam_ann.grid.cells import (
     with_counts,
 )
 from slam_ann.grid.occupancy import (
-    NO_TARGET,
     MapGeometry,
     cell_coords,
     index_to_cell,
     moved_mean,
-    target_key,
+    nearest_targets,
     word_indices,
 )
 from slam_ann.grid.pool import CELL_BITS, FREE_COUNT, NEXT_FRESH, TileMaps
@@ -225,18 +223,7 @@ def write_targets(
     """``recompute_targets``' writes for ``cells (M,)`` (duplicates allowed) after the tiles of
     the ``free (M,)`` ones were made private: a free cell takes the nearest occupied cell's mean
     in its window, an occupied one is written back unchanged."""
-    m, cx, cy = index_to_cell(cells, geom)
-    nx = cx[:, None] + offsets[None, :, 0]
-    ny = cy[:, None] + offsets[None, :, 1]
-    nq = m[:, None] * geom.map_words + flat_index(nx, ny, geom.tiles_x)
-    qv, qh, _, qtx, qty = unpack(maps.read(nq))
-    occupied = is_occupied(qv, qh, fullness)
-    vx = offsets[None, :, 0].to(torch.int32) * SUBCELL + qtx
-    vy = offsets[None, :, 1].to(torch.int32) * SUBCELL + qty
-    key = target_key(offsets[None, :, 0], offsets[None, :, 1], vx, vy, by_centres)
-    d2 = torch.where(occupied, key, torch.full_like(key, NO_TARGET))
-    pick = d2.argmin(dim=1, keepdim=True)
-    found = occupied.any(dim=1)
+    found, tx, ty = nearest_targets(maps, geom, cells, offsets, fullness, by_centres)
     flat = maps.tiles.view(-1)
     # Only a free cell in a tile its map owns alone is rewritten; any other cell (an occupied
     # one, possibly in a tile other maps share, or one whose tile a capped ``make_private`` left
@@ -246,9 +233,6 @@ def write_targets(
     phys = (t.clamp(min=0) << CELL_BITS) | (cells & (TILE_CELLS - 1))
     words = take(flat, phys)
     v, h = counts(words)
-    zero = torch.zeros_like(v)
-    tx = torch.where(found, vx.gather(1, pick)[:, 0], zero)
-    ty = torch.where(found, vy.gather(1, pick)[:, 0], zero)
     put(flat, phys, torch.where(free & owned, pack(v, h, found, tx, ty), words))
 
 

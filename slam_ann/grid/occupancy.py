@@ -372,6 +372,26 @@ def recompute_targets(
     cells = cells[free]
     if not cells.numel():
         return
+    found, tx, ty = nearest_targets(maps, geom, cells, offs, fullness, by_centres)
+    # Reads above see the maps before any of these writes (targets depend on occupancy only).
+    maps.make_private(unique_entries(cells >> CELL_BITS, maps.table.numel()))
+    flat = maps.tiles.view(-1)
+    phys = maps.physical(cells)
+    v, h = counts(take(flat, phys))
+    put(flat, phys, pack(v, h, found, tx, ty))
+
+
+def nearest_targets(
+    maps: TileMaps,
+    geom: MapGeometry,
+    cells: torch.Tensor,
+    offs: torch.Tensor,
+    fullness: float,
+    by_centres: bool,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The target each of ``cells (M,)`` (logical) takes from its window ``offs (O, 2)``:
+    ``(found (M,) bool, tx (M,), ty (M,) int32)``, the mean hit point of the occupied cell
+    nearest by ``target_key`` (0 where there is none)."""
     m, cx, cy = index_to_cell(cells, geom)
     nx = cx[:, None] + offs[None, :, 0]
     ny = cy[:, None] + offs[None, :, 1]
@@ -384,14 +404,9 @@ def recompute_targets(
     d2 = torch.where(occupied, key, torch.full_like(key, NO_TARGET))
     pick = d2.argmin(dim=1, keepdim=True)
     found = occupied.any(dim=1)
-    # Reads above see the maps before any of these writes (targets depend on occupancy only).
-    maps.make_private(unique_entries(cells >> CELL_BITS, maps.table.numel()))
-    flat = maps.tiles.view(-1)
-    phys = maps.physical(cells)
-    v, h = counts(take(flat, phys))
-    zero = torch.zeros_like(v)
-    tx = torch.where(found, vx.gather(1, pick)[:, 0], zero)
-    put(flat, phys, pack(v, h, found, tx, torch.where(found, vy.gather(1, pick)[:, 0], zero)))
+    tx = vx.gather(1, pick)[:, 0]
+    zero = torch.zeros_like(tx)
+    return found, torch.where(found, tx, zero), torch.where(found, vy.gather(1, pick)[:, 0], zero)
 
 
 # Ranks a candidate target: centre distance (cells^2, at most 2 * 3^2) above, the mean-hit
