@@ -29,7 +29,6 @@ import torch
 
 from slam_ann.grid.cells import (
     MAX_HITS,
-    MAX_VISITS,
     TILE_CELLS,
     CellAxes,
     counts,
@@ -40,7 +39,6 @@ from slam_ann.grid.cells import (
     quantize,
     take,
     unpack,
-    with_counts,
 )
 from slam_ann.grid.occupancy import (
     MapGeometry,
@@ -48,6 +46,7 @@ from slam_ann.grid.occupancy import (
     index_to_cell,
     moved_mean,
     nearest_targets,
+    visit_pass,
     word_indices,
 )
 from slam_ann.grid.pool import CELL_BITS, FREE_COUNT, NEXT_FRESH, TileMaps
@@ -150,16 +149,7 @@ def count_scan(
     # Occupied before this scan's visits (the hit pass moves the mean of such a cell).
     before = is_occupied(*counts(take(flat, hit_phys)), fullness)
 
-    # Visit pass: every named cell gains one visit.
-    words = take(flat, phys)
-    v, h = counts(words)
-    occ0 = is_occupied(v, h, fullness)
-    v1 = v + 1
-    sat = v1 > MAX_VISITS
-    v1 = torch.where(sat, v1 >> 1, v1)
-    h1 = torch.where(sat, h >> 1, h)
-    put(flat, phys, with_counts(words, v1, h1))
-    dirty = occ0 & ~is_occupied(v1, h1, fullness)
+    dirty = visit_pass(flat, phys, fullness)  # every named cell gains one visit
 
     # Hit pass: one hit per endpoint cell at the scan's mean sub-cell position there. A cell's
     # endpoints are a run of the sorted pool indices; its totals are summed per run.

@@ -241,6 +241,21 @@ def distinct(
     return cells, take(torch.cumsum(mark, 0) - 1, local)
 
 
+def visit_pass(flat: torch.Tensor, phys: torch.Tensor, fullness: float) -> torch.Tensor:
+    """``count: scan``'s visit pass: every word of the pool ``flat`` at ``phys (M,)`` (owned
+    tiles; repeats allowed, they write equal words) gains one visit, both counts halving at
+    ``MAX_VISITS``. Returns ``(M,)`` bool: the cells the visit left no longer occupied."""
+    words = take(flat, phys)
+    v, h = counts(words)
+    occ0 = is_occupied(v, h, fullness)
+    v1 = v + 1
+    sat = v1 > MAX_VISITS
+    v1 = torch.where(sat, v1 >> 1, v1)
+    h1 = torch.where(sat, h >> 1, h)
+    put(flat, phys, with_counts(words, v1, h1))
+    return occ0 & ~is_occupied(v1, h1, fullness)
+
+
 def _count_scan(maps: TileMaps, free_idx, hit_idx, q, fullness: float) -> torch.Tensor:
     """``count: scan`` on ``free_idx (F',)`` / ``hit_idx (E',)`` logical cells (``q (E', 2)`` the
     hits' sub-cell offsets); returns the cells whose match-field neighbourhood changed."""
@@ -258,18 +273,9 @@ def _count_scan(maps: TileMaps, free_idx, hit_idx, q, fullness: float) -> torch.
         # Occupied before this scan's visits (the hit pass moves the mean of such a cell).
         before = is_occupied(*counts(take(flat, hit_phys)), fullness)
 
-    # Visit pass.
-    words = take(flat, phys)
-    v, h = counts(words)
-    occ0 = is_occupied(v, h, fullness)
-    v1 = v + 1
-    sat = v1 > MAX_VISITS
-    v1 = torch.where(sat, v1 >> 1, v1)
-    h1 = torch.where(sat, h >> 1, h)
-    put(flat, phys, with_counts(words, v1, h1))
+    dirty = [cells[visit_pass(flat, phys, fullness)]]
 
     # Hit pass: one hit per endpoint cell, this scan's mean sub-cell hit position per cell.
-    dirty = [cells[occ0 & ~is_occupied(v1, h1, fullness)]]
     if hit_idx.numel():
         cells, phys = hit_cells, hit_phys
         U = cells.shape[0]
