@@ -7,7 +7,7 @@ GMapping's particles share patches. ``TileMaps`` holds a batch of K trials x N p
 - ``tiles (C + 1, 1024)`` int32: the pool, one 32x32 tile of cell words per row (word layout:
   ``slam_ann.grid.cells``); the match-field target bits live in the same words, so they are
   shared too. Row ``C`` is never handed out and stays zero: reads of a never-written tile go
-  there (``read_rows``), so a read is two gathers with no mask;
+  there (``read_offsets``), so a read is two gathers with no mask;
 - ``table (P, TT)`` int32: per map and tile position (``TT = TH * TW``, row-major), the pool row
   holding it, ``NEVER_WRITTEN`` (-1) for a tile the map never wrote (it reads as empty cells);
 - ``refcount (C,)`` int32: how many table entries point at each pool tile;
@@ -169,16 +169,18 @@ class TileMaps:
         w = take(self.tiles.view(-1), (t.clamp(min=0) << CELL_BITS) | (logical & (TILE_CELLS - 1)))
         return torch.where(t >= 0, w, torch.zeros_like(w))
 
-    def read_rows(self, dtype: torch.dtype = torch.int64) -> torch.Tensor:
-        """``(P * TT,)`` the first word index in ``tiles.view(-1)`` of every table entry's tile:
-        ``row << CELL_BITS``, the zero row ``capacity`` for a never-written tile. With it a cell's
-        word is ``tiles.view(-1)[rows[logical >> CELL_BITS] | (logical & 1023)]`` and reads zero
-        where the map never wrote, without a mask; likewise its accumulators, times
-        ``ACC_FIELDS``. Valid until the next write, resampling or growth; ``dtype`` must hold
-        ``(capacity + 1) * 1024``."""
+    def read_offsets(self, dtype: torch.dtype = torch.int64) -> torch.Tensor:
+        """``(P * TT,)`` for every table entry, the first word index in ``tiles.view(-1)`` of
+        its tile (the zero row ``capacity`` for a never-written tile) less the entry's own first
+        logical word (``entry * 1024``). With it a cell's word is
+        ``tiles.view(-1)[logical + offsets[logical >> CELL_BITS]]`` and reads zero where the map
+        never wrote, without a mask; likewise its accumulators, times ``ACC_FIELDS``. Valid until
+        the next write, resampling or growth; ``dtype`` must hold ``(capacity + 1) * 1024`` and
+        ``P * TT * 1024``."""
         t = self.table.view(-1)
         rows = torch.where(t >= 0, t, self.capacity).to(dtype)
-        return rows << CELL_BITS
+        entry = torch.arange(t.numel(), dtype=dtype, device=t.device)
+        return (rows - entry) * TILE_CELLS
 
     def read_acc(self, logical: torch.Tensor) -> torch.Tensor:
         """Accumulators ``(..., 3)`` int32 ``(sum x, sum y, n)`` of ``logical`` cells (needs
@@ -200,7 +202,7 @@ class TileMaps:
     def physical(self, logical: torch.Tensor) -> torch.Tensor:
         """Pool word indices of ``logical`` cells whose tiles this map owns (after
         ``make_private``)."""
-        # Only the entries asked for are read (not read_rows' whole table: at K x N = 1000 the
+        # Only the entries asked for are read (not read_offsets' whole table: at K x N = 1000 the
         # table is millions of entries and a map update asks for a few of them).
         t = take(self.table.view(-1), logical >> CELL_BITS).to(torch.int64)
         return (t << CELL_BITS) | (logical & (TILE_CELLS - 1))

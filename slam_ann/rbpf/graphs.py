@@ -44,7 +44,7 @@ class _Graph:
 
     poses: torch.Tensor
     points: torch.Tensor
-    rows: torch.Tensor
+    offsets: torch.Tensor
     origin: torch.Tensor
     sigma: torch.Tensor
     reads: tuple
@@ -73,12 +73,12 @@ class GraphedMatch:
         """``(matched (P, 3), score (P,), rounds)`` as ``Kernels.scan_match`` for these
         arguments."""
         k = self.kernels
-        tiles, rows = k._pool(maps)
+        tiles, offsets = k._pool(maps)
         acc = k._acc(maps)
         shape = k.match_shape(maps)
         weight, sxy, sth = k.prior(sigma)
         base = (
-            tuple(poses.shape), tiles.data_ptr(), tiles.numel(), rows.numel(), rows.dtype,
+            tuple(poses.shape), tiles.data_ptr(), tiles.numel(), offsets.numel(), offsets.dtype,
             None if acc is None else (acc.data_ptr(), acc.numel()), shape[:5], weight != 0.0,
         )  # fmt: skip
         if base != self._base:  # a new pool, grid or table: no graph of the old ones can replay
@@ -89,7 +89,7 @@ class GraphedMatch:
         fresh = g is None
         if fresh:
             g = _Graph(
-                torch.empty_like(poses), torch.empty_like(points), torch.empty_like(rows),
+                torch.empty_like(poses), torch.empty_like(points), torch.empty_like(offsets),
                 torch.empty(2, dtype=torch.float64, device=poses.device),
                 torch.empty(2, dtype=torch.float64, device=poses.device), (tiles, acc, shape),
             )  # fmt: skip
@@ -101,7 +101,7 @@ class GraphedMatch:
             self._graphs.move_to_end(key)
         g.poses.copy_(poses)
         g.points.copy_(points)
-        g.rows.copy_(rows)
+        g.offsets.copy_(offsets)
         g.origin.copy_(k.origin(maps.grid))
         g.sigma[0], g.sigma[1] = sxy, sth
         if fresh and self.capture:
@@ -119,7 +119,7 @@ class GraphedMatch:
         # Python floats would be constants of the capture.
         prior = (weight, g.sigma[0], g.sigma[1]) if weight != 0.0 else (0.0, 1.0, 1.0)
         return self.kernels.match_core(
-            shape, tiles, g.rows, acc, g.origin, g.poses, g.points, prior
+            shape, tiles, g.offsets, acc, g.origin, g.poses, g.points, prior
         )
 
     def _capture(self, g: _Graph, weight: float) -> None:

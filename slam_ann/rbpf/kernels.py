@@ -179,10 +179,10 @@ class Kernels:
         )
 
     def _pool(self, maps: TileMaps):
-        """``(tiles (C*1024,), rows (P*TT,))``: the pool's words and ``TileMaps.read_rows`` in
-        the reads' index dtype (built once per call: a write, resampling or growth moves them)."""
+        """``(tiles (C*1024,), offsets (P*TT,))``: the pool's words and ``TileMaps.read_offsets``
+        in the reads' index dtype (built once per call: a write, resampling or growth moves them)."""
         dtype = index_dtype(maps.tiles, maps.table)
-        return maps.tiles.view(-1), maps.read_rows(dtype)
+        return maps.tiles.view(-1), maps.read_offsets(dtype)
 
     def _axes_of(self, maps: TileMaps):
         """``cell_axes`` of the pool's grid, rebuilt only when the grid or the pool grows."""
@@ -201,12 +201,12 @@ class Kernels:
         """``(R,)`` score (or log-likelihood) of ``poses (R, 3)`` against maps ``map_ids (R,)``."""
         t = self.table
         scale, none = (t.loglik_scale, t.null_loglik) if loglik else (t.score_scale, 0.0)
-        tiles, rows = self._pool(maps)
+        tiles, offsets = self._pool(maps)
         skip = self.skip_in_weight if loglik else self.skip_in_match
-        weights = self._weights(maps, map_ids, poses, points, rows) if skip else None
+        weights = self._weights(maps, map_ids, poses, points, offsets) if skip else None
         return self._scores(
             tiles,
-            rows,
+            offsets,
             map_ids,
             poses,
             points,
@@ -221,11 +221,11 @@ class Kernels:
             self._values[not loglik],
         )
 
-    def _weights(self, maps: TileMaps, map_ids, poses, points, rows):
+    def _weights(self, maps: TileMaps, map_ids, poses, points, offsets):
         """``(R, B)`` the beams each pose scores: those ending where the map was observed
-        (``rows``: ``maps.read_rows``, as ``_pool`` gives it)."""
+        (``offsets``: ``maps.read_offsets``, as ``_pool`` gives it)."""
         return self._seen(
-            maps.tiles.view(-1), rows, map_ids, poses, points, *self._geo(maps),
+            maps.tiles.view(-1), offsets, map_ids, poses, points, *self._geo(maps),
             self._axes_of(maps),
         )  # fmt: skip
 
@@ -236,9 +236,9 @@ class Kernels:
         ``motion_prior`` (``slam_ann.rbpf.motion.prior_sigma``; None: no prior)."""
         if self.graphs is not None:
             return self.graphs(maps, poses, points, sigma)
-        tiles, rows = self._pool(maps)
+        tiles, offsets = self._pool(maps)
         return self.match_core(
-            self.match_shape(maps), tiles, rows, self._acc(maps), self.origin(maps.grid), poses,
+            self.match_shape(maps), tiles, offsets, self._acc(maps), self.origin(maps.grid), poses,
             points, self.prior(sigma),
         )  # fmt: skip
 
@@ -257,8 +257,8 @@ class Kernels:
         return (g.resolution, g.width, g.height, maps.tiles_x, maps.tiles_per_map,
                 self._axes_of(maps))  # fmt: skip
 
-    def match_core(self, shape, tiles, rows, acc, origin, poses, points, prior):
-        """``scan_match`` from tensors alone: ``shape`` from ``match_shape``, ``tiles``/``rows``
+    def match_core(self, shape, tiles, offsets, acc, origin, poses, points, prior):
+        """``scan_match`` from tensors alone: ``shape`` from ``match_shape``, ``tiles``/``offsets``
         as ``_pool`` gives them, ``acc`` the flat accumulators or None, ``origin (2,)`` float64,
         ``prior`` ``(weight, sxy, sth)`` (floats, or the two stds as 0-d float64 tensors). It
         makes no tensor from host data and, in the masked climb, reads no value back, so a CUDA
@@ -271,22 +271,22 @@ class Kernels:
         cur = poses.clone()
         look = (axes, self._values[True])
         # Each particle keeps for the whole climb the beams seen from its start pose.
-        weights = self._seen(tiles, rows, ids, cur, points, origin, *dims, axes) if (
+        weights = self._seen(tiles, offsets, ids, cur, points, origin, *dims, axes) if (
             self.skip_in_match
         ) else None  # fmt: skip
         cur_score = self._scores(
-            tiles, rows, ids, cur, points, *geo, True, 0.0, self.mean_hits, acc, weights, *look
+            tiles, offsets, ids, cur, points, *geo, True, 0.0, self.mean_hits, acc, weights, *look
         )
         if cfg.heading_search_steps > 0:
             cur, cur_score = self._heading_search(
-                tiles, rows, geo, ids, cur, cur_score, points, acc, weights, prior, look
+                tiles, offsets, geo, ids, cur, cur_score, points, acc, weights, prior, look
             )
         best = torch.full_like(cur_score, -1.0)
         steps = self._steps.expand(P, 3).clone()
         refinements = torch.zeros(P, dtype=torch.int64, device=poses.device)
         climb = self._climb_compact if self.compact else self._climb_masked
         out_pose, out_score, rounds = climb(
-            tiles, rows, geo, ids, cur, cur_score, best, steps, refinements, points, acc,
+            tiles, offsets, geo, ids, cur, cur_score, best, steps, refinements, points, acc,
             weights, prior, poses, (*look, self._moves),
         )  # fmt: skip
         if prior[0] != 0.0:  # report the score itself, not the objective
@@ -295,7 +295,7 @@ class Kernels:
         return out_pose, out_score, rounds
 
     def _heading_search(
-        self, tiles, rows, geo, ids, cur, cur_score, points, acc=None, w=None,
+        self, tiles, offsets, geo, ids, cur, cur_score, points, acc=None, w=None,
         prior=(0.0, 1.0, 1.0), look=(None, None),
     ):  # fmt: skip
         """``heading_search``: score every particle's headings ``cur + j * step``
@@ -313,7 +313,7 @@ class Kernels:
         # repeat_interleave may read its output size back from the device.
         rep_w = None if w is None else w[:, None, :].expand(P, C, w.shape[1]).reshape(P * C, -1)
         scores = self._scores(
-            tiles, rows, ids[:, None].expand(P, C).reshape(-1), cand.reshape(P * C, 3), points,
+            tiles, offsets, ids[:, None].expand(P, C).reshape(-1), cand.reshape(P * C, 3), points,
             *geo, True, 0.0, self.mean_hits, acc, rep_w, *look,
         ).reshape(P, C)  # fmt: skip
         if prior[0] != 0.0:
@@ -324,7 +324,7 @@ class Kernels:
         return torch.where(gain[:, None], picked, cur), torch.where(gain, top, cur_score)
 
     def _climb_compact(
-        self, tiles, rows, geo, ids, cur, cur_score, best, steps, ref, points, acc=None, w=None,
+        self, tiles, offsets, geo, ids, cur, cur_score, best, steps, ref, points, acc=None, w=None,
         prior=(0.0, 1.0, 1.0), start=None, look=(None, None, None),
     ):  # fmt: skip
         """Rounds until every particle stops; converged particles leave the batch. ``start
@@ -342,7 +342,7 @@ class Kernels:
                 w = None if w is None else w.repeat(2, 1)
                 start = start.repeat(2, 1)
             cur, cur_score, best, steps, ref, keep = self._round(
-                tiles, rows, ids, cur, cur_score, best, steps, ref, points, *geo,
+                tiles, offsets, ids, cur, cur_score, best, steps, ref, points, *geo,
                 cfg.iterations, self.mean_hits, acc, w, start, prior, *look,
             )  # fmt: skip
             if not bool(keep.all()):
@@ -359,7 +359,7 @@ class Kernels:
         return out_pose, out_score, torch.tensor(rounds, dtype=torch.int64)
 
     def _climb_masked(
-        self, tiles, rows, geo, ids, cur, cur_score, best, steps, ref, points, acc=None, w=None,
+        self, tiles, offsets, geo, ids, cur, cur_score, best, steps, ref, points, acc=None, w=None,
         prior=(0.0, 1.0, 1.0), start=None, look=(None, None, None),
     ):  # fmt: skip
         """``max_rounds`` rounds for everyone; a particle that stopped keeps its pose (the same
@@ -370,7 +370,7 @@ class Kernels:
         start = (cur if start is None else start).clone()
         for _ in range(cfg.max_rounds):
             n_cur, n_score, n_best, n_steps, n_ref, keep = self._round(
-                tiles, rows, ids, cur, cur_score, best, steps, ref, points, *geo,
+                tiles, offsets, ids, cur, cur_score, best, steps, ref, points, *geo,
                 cfg.iterations, self.mean_hits, acc, w, start, prior, *look,
             )  # fmt: skip
             a = active[:, None]

@@ -69,16 +69,16 @@ def centre_values(scale: float, is_score: bool, none: float, device=None) -> tor
 
 
 def index_dtype(tiles: torch.Tensor, table: torch.Tensor) -> torch.dtype:
-    """int32 when every word and table index of the pool ``tiles``/``table (P, TT)`` fits, and
-    every word index inside one map (``TT * 1024``), else int64 (``tiles`` holds the zero row, so
-    ``read_rows`` fits too)."""
-    small = max(tiles.numel(), table.numel(), table.shape[-1] * TILE_CELLS) < 2**31
+    """int32 when every word index of the pool ``tiles`` and every logical word index of the
+    maps of ``table (P, TT)`` (``P * TT * 1024``) fits, else int64 (``tiles`` holds the zero row,
+    so ``read_offsets`` fits too)."""
+    small = max(tiles.numel(), table.numel() * TILE_CELLS) < 2**31
     return torch.int32 if small else torch.int64
 
 
 def corner_reads(
     tiles: torch.Tensor,
-    rows: torch.Tensor,
+    offsets: torch.Tensor,
     base: torch.Tensor,
     uv: torch.Tensor,
     axes: CellAxes,
@@ -86,10 +86,10 @@ def corner_reads(
     """The four cells of the bilinear read around endpoints ``uv (2, R, B)`` (float32, cell
     units, x plane then y plane), in the order (x0, y0), (x0+1, y0), (x0, y0+1), (x0+1, y0+1).
 
-    ``tiles (C*1024,)`` the pool's words, ``rows`` its ``TileMaps.read_rows`` in the index
+    ``tiles (C*1024,)`` the pool's words, ``offsets`` its ``TileMaps.read_offsets`` in the index
     arithmetic's dtype, ``base (R, 1)`` int64 first table entry of each row's map (any leading
     shape of ``uv``'s planes with ``base`` broadcasting against it, e.g. ``(A, 6, B)`` and
-    ``(A, 1, 1)``), ``axes`` from ``cell_axes`` (the same dtype as ``rows``).
+    ``(A, 1, 1)``), ``axes`` from ``cell_axes`` (the same dtype as ``offsets``).
     Returns ``(low, frac, words)``: ``low (2, R, B)`` the low corner (float32, clamped into the
     grid), ``frac (2, R, B)`` the bilinear weights, and ``words (4, R, B)`` int32 (0, the empty
     cell, in a never-written tile). Planes and corners lead: every operation runs over
@@ -101,23 +101,25 @@ def corner_reads(
     frac = (g - low).clamp(0.0, 1.0)
     # (2 offsets, 2 axes, R, B): every corner's column part and row part in one gather.
     parts = take(axes.cells, low.to(axes.cells.dtype)[None] + planes(axes.corners, dims))
-    cell = (parts[:, 1, None] + parts[None, :, 0]).flatten(0, 1)  # (4, R, B): [y][x]
-    first = take(rows, base.to(cell.dtype) + (cell >> CELL_BITS))
-    return low, frac, take(tiles, first | (cell & (TILE_CELLS - 1)))
+    # The row part carries the map's first logical word, so each corner's index names its table
+    # entry in its top bits and its pool word is one offset away: two passes fewer per corner
+    # than adding the entry's base and splitting the index into tile and cell.
+    row_part = parts[:, 1] + (base.to(parts.dtype) << CELL_BITS)
+    cell = (row_part[:, None] + parts[None, :, 0]).flatten(0, 1)  # (4, R, B): [y][x]
+    return low, frac, take(tiles, cell + take(offsets, cell >> CELL_BITS))
 
 
-def accumulated_d2(u, v, cx, cy, w, acc, rows, base, tiles_x) -> torch.Tensor:
+def accumulated_d2(u, v, cx, cy, w, acc, offsets, base, tiles_x) -> torch.Tensor:
     """Squared distance (cells^2) from endpoints ``(u, v)`` to the accumulated mean hit point
     (``match_target: gmapping_mean``) of the occupied cell the words ``w`` of cells ``(cx, cy)``
-    name (``acc (C*1024*3,)`` int32 pool accumulators; ``rows``/``base`` as ``corner_reads``; a
+    name (``acc (C*1024*3,)`` int32 pool accumulators; ``offsets``/``base`` as ``corner_reads``; a
     never-written tile reads the zero row: no hits). Operation order as kernels.c:
     ``u - (((cx + ox) + 0.5) + mean)``."""
     tx, ty = target_units(w)
     ox, oy = target_cell(tx), target_cell(ty)
     fx, fy = cx + ox.to(torch.float32), cy + oy.to(torch.float32)
-    cell = flat_index(fx.to(torch.int64), fy.to(torch.int64), tiles_x)
-    first = take(rows, base + (cell >> CELL_BITS)).to(torch.int64)
-    at = (first | (cell & (TILE_CELLS - 1))) * ACC_FIELDS
+    cell = flat_index(fx.to(torch.int64), fy.to(torch.int64), tiles_x) + (base << CELL_BITS)
+    at = (cell + take(offsets, cell >> CELL_BITS).to(torch.int64)) * ACC_FIELDS
     sx, sy, n = take(acc, at), take(acc, at + 1), take(acc, at + 2)
     dx = u - ((fx + 0.5) + acc_offset(sx, n))
     dy = v - ((fy + 0.5) + acc_offset(sy, n))
@@ -126,7 +128,7 @@ def accumulated_d2(u, v, cx, cy, w, acc, rows, base, tiles_x) -> torch.Tensor:
 
 def endpoint_values(
     tiles: torch.Tensor,
-    rows: torch.Tensor,
+    offsets: torch.Tensor,
     base: torch.Tensor,
     uv: torch.Tensor,
     width: int,
@@ -144,7 +146,7 @@ def endpoint_values(
     """Sum over beams of the per-endpoint value, each times ``weights (R, B)`` when given (0 or 1:
     ``seen_endpoints``).
 
-    ``tiles (C*1024,)`` int32 pool words and ``rows (P*TT,)`` their ``TileMaps.read_rows``
+    ``tiles (C*1024,)`` int32 pool words and ``offsets (P*TT,)`` their ``TileMaps.read_offsets``
     (``slam_ann.grid.pool``), ``base (R, 1)`` int64 first table entry of each row's map,
     ``uv (2, R, B)`` float32 endpoints in cell units (``slam_ann.grid.frame.cell_planes``). At
     each of the four cell centres around an endpoint the value is ``exp(scale * d2)``
@@ -158,7 +160,7 @@ def endpoint_values(
     """
     if axes is None:
         axes = cell_axes(width, tiles_x, height, device=uv.device)
-    low, frac, w = corner_reads(tiles, rows, base, uv, axes)
+    low, frac, w = corner_reads(tiles, offsets, base, uv, axes)
     if values is not None and acc is None and not mean_hits:
         # Under ``centres`` a word's value depends only on its target bit and bytes: one table
         # lookup replaces the decoding.
@@ -168,16 +170,16 @@ def endpoint_values(
         cx = torch.stack([x0, x0 + 1.0, x0, x0 + 1.0])
         cy = torch.stack([y0, y0, y0 + 1.0, y0 + 1.0])
         if acc is not None:
-            d2 = accumulated_d2(u, v, cx, cy, w, acc, rows, base, tiles_x)
+            d2 = accumulated_d2(u, v, cx, cy, w, acc, offsets, base, tiles_x)
         else:
             d2 = target_d2(u, v, cx, cy, w, mean_hits)
         value = torch.exp(scale * d2) if is_score else scale * d2
         val = torch.where((w & TARGET_BIT) != 0, value, torch.full_like(value, none))
     # Bilinear, in kernels.c's order: along x on both rows at once (v00 + fx (v10 - v00) and
     # v01 + fx (v11 - v01)), then along y.
-    rows = val.unflatten(0, (2, 2))  # [y][x]
-    left = rows[:, 0]
-    row = left + frac[0] * (rows[:, 1] - left)
+    pairs = val.unflatten(0, (2, 2))  # [y][x]
+    left = pairs[:, 0]
+    row = left + frac[0] * (pairs[:, 1] - left)
     bottom = row[0]
     out = bottom + frac[1] * (row[1] - bottom)
     if weights is not None:
@@ -187,7 +189,7 @@ def endpoint_values(
 
 def seen_endpoints(
     tiles: torch.Tensor,
-    rows: torch.Tensor,
+    offsets: torch.Tensor,
     map_ids: torch.Tensor,
     poses: torch.Tensor,
     points: torch.Tensor,
@@ -202,18 +204,18 @@ def seen_endpoints(
     """``(R, B)`` float32, 1 where the endpoint of ``points (B, 2)`` seen from ``poses (R, 3)``
     lands where the map of ``map_ids (R,)`` holds something in all four cells of its bilinear
     read (a visit, or a target of the match field), else 0 (``unseen_endpoints``; why: kernels.c's
-    ``endpoint_seen``). ``tiles``, ``rows`` and ``axes`` as ``endpoint_values``."""
+    ``endpoint_seen``). ``tiles``, ``offsets`` and ``axes`` as ``endpoint_values``."""
     uv = cell_planes(poses, points, origin, resolution)
     base = (map_ids.to(torch.int64) * tiles_per_map)[:, None]
     if axes is None:
         axes = cell_axes(width, tiles_x, height, device=uv.device)
-    w = corner_reads(tiles, rows, base, uv, axes)[-1]
+    w = corner_reads(tiles, offsets, base, uv, axes)[-1]
     return (w != 0).all(0).to(torch.float32)
 
 
 def pose_scores(
     tiles: torch.Tensor,
-    rows: torch.Tensor,
+    offsets: torch.Tensor,
     map_ids: torch.Tensor,
     poses: torch.Tensor,
     points: torch.Tensor,
@@ -234,7 +236,7 @@ def pose_scores(
 ) -> torch.Tensor:
     """Score (``is_score``) or log-likelihood of each pose against its particle's map.
 
-    ``tiles``/``rows``: the pool's words and ``TileMaps.read_rows``, ``acc``: its accumulators or
+    ``tiles``/``offsets``: the pool's words and ``TileMaps.read_offsets``, ``acc``: its accumulators or
     None (see ``endpoint_values``),
     ``map_ids: (R,)``, ``poses: (R, 3)`` float64, ``points: (B, 2)`` float32 robot-frame endpoints,
     ``origin (2,)`` float64, ``weights (R, B)`` per-beam weights or None, ``axes``/``values`` as
@@ -243,6 +245,6 @@ def pose_scores(
     uv = cell_planes(poses, points, origin, resolution)
     base = (map_ids.to(torch.int64) * tiles_per_map)[:, None]
     return endpoint_values(
-        tiles, rows, base, uv, width, height, tiles_x, scale, is_score, none, mean_hits, acc,
+        tiles, offsets, base, uv, width, height, tiles_x, scale, is_score, none, mean_hits, acc,
         weights, axes, values,
     )  # fmt: skip

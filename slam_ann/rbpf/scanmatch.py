@@ -42,7 +42,7 @@ MOVES = (
 
 def climb_round(
     tiles: torch.Tensor,
-    rows: torch.Tensor,
+    offsets: torch.Tensor,
     ids: torch.Tensor,
     cur: torch.Tensor,
     cur_score: torch.Tensor,
@@ -69,7 +69,7 @@ def climb_round(
 ):
     """One round of the batched hill climb for ``A`` active particles (pure: returns new state).
 
-    ``tiles``/``rows``: the map pool's words and ``TileMaps.read_rows`` (``slam_ann.grid.pool``);
+    ``tiles``/``offsets``: the map pool's words and ``TileMaps.read_offsets`` (``slam_ann.grid.pool``);
     ``ids (A,)`` map of each particle, ``cur (A, 3)`` float64 pose, ``cur_score (A,)`` its score,
     ``best (A,)`` the score at the start of the previous round, ``steps (A, 3)`` current
     (ldelta, ldelta, adelta), ``refinements (A,)`` int64; ``acc`` the pool's accumulators
@@ -94,7 +94,7 @@ def climb_round(
     uv = cell_planes(cand, points, origin, resolution)
     base = (ids.to(torch.int64) * tiles_per_map)[:, None, None]
     scores = endpoint_values(
-        tiles, rows, base, uv, width, height, tiles_x, scale, True, 0.0, mean_hits, acc,
+        tiles, offsets, base, uv, width, height, tiles_x, scale, True, 0.0, mean_hits, acc,
         None if weights is None else weights[:, None, :], axes, values,
     )  # fmt: skip
     if prior[0] != 0.0:

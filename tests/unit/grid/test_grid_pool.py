@@ -211,7 +211,7 @@ def test_never_written_tiles_read_as_empty_and_stay_unallocated():
 
 
 @pytest.mark.parametrize("dtype", [torch.int32, torch.int64])
-def test_unmasked_reads_through_read_rows_equal_masked_reads(dtype):
+def test_unmasked_reads_through_read_offsets_equal_masked_reads(dtype):
     # Written and never-written tiles of both maps, shared and private ones (after a
     # resampling): the zero row stands in for every tile a map never wrote.
     maps = TileMaps(3, GRID, CPU)
@@ -219,9 +219,10 @@ def test_unmasked_reads_through_read_rows_equal_masked_reads(dtype):
     maps.gather(torch.tensor([[0, 0, 2]]))
     integrate(BACKENDS[-1], maps, poses_at(3, x=4.0, jitter=0.1, seed=1), scan(7))
     logical = torch.arange(0, 3 * maps.map_words, 13)
-    rows = maps.read_rows(dtype)
-    assert rows.dtype == dtype and int((maps.table == NEVER_WRITTEN).sum()) > 0
-    flat = (rows[logical >> 10] | (logical & (TILE_CELLS - 1)).to(dtype)).to(torch.int64)
+    offsets = maps.read_offsets(dtype)
+    assert offsets.dtype == dtype and int((maps.table == NEVER_WRITTEN).sum()) > 0
+    at = logical.to(dtype)
+    flat = (at + offsets[logical >> 10]).to(torch.int64)
     got = maps.tiles.view(-1)[flat]
     want = maps.read(logical)
     assert int((want != 0).sum()) > 0 and torch.equal(got, want)

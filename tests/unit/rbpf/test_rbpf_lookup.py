@@ -179,7 +179,7 @@ def test_lookup_scores_equal_decoded_scores_on_a_mapped_room():
         (table.score_scale, True, 0.0),
         (table.loglik_scale, False, table.null_loglik),
     ):
-        rows = maps.read_rows()
+        rows = maps.read_offsets()
         plain = pose_scores(words, rows, ids, poses, scan.match_points, *geo, scale, is_score,
                             none)  # fmt: skip
         assert plain.abs().sum() > 0  # the room is in the map
@@ -187,7 +187,7 @@ def test_lookup_scores_equal_decoded_scores_on_a_mapped_room():
         for dtype in (torch.int32, torch.int64):
             axes = cell_axes(grid.width, maps.tiles_x, grid.height, dtype=dtype)
             fast = pose_scores(
-                words, maps.read_rows(dtype), ids, poses, scan.match_points, *geo, scale,
+                words, maps.read_offsets(dtype), ids, poses, scan.match_points, *geo, scale,
                 is_score, none, False, None, None, axes, lut,
             )  # fmt: skip
             assert torch.equal(fast, plain), (is_score, dtype)

@@ -128,7 +128,7 @@ def test_seen_endpoints_needs_all_four_cells_of_the_read_touched():
     ids = torch.tensor([0, 0, 1])
     g = maps.grid
     seen = seen_endpoints(
-        maps.tiles.view(-1), maps.read_rows(), ids, poses, scan.match_points,
+        maps.tiles.view(-1), maps.read_offsets(), ids, poses, scan.match_points,
         torch.tensor([g.origin_x, g.origin_y], dtype=torch.float64), g.resolution, g.width,
         g.height, maps.tiles_x, maps.tiles_per_map,
     )  # fmt: skip
