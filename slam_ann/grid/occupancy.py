@@ -207,38 +207,56 @@ def integrate_scan(
         recompute_targets(maps, geom, dirty_idx, table, fullness, by_centres)
 
 
-def unique_entries(entries: torch.Tensor, size: int) -> torch.Tensor:
-    """``torch.unique(entries)`` (sorted) for int64 ``entries`` in ``[0, size)``, by marking a
-    ``(size,)`` bitmap and reading its set positions: linear in ``entries`` and ``size`` where
-    unique sorts, several times faster for a scan's ~10^5-10^6 cells (``size`` is the table's,
-    a few 10^5 entries)."""
-    mark = torch.zeros(size, dtype=torch.bool, device=entries.device)
-    mark.index_fill_(0, entries, True)
+def mark_at(mark: torch.Tensor, index: torch.Tensor) -> None:
+    """``mark[index] = True`` (in place) for a 1-D bool ``mark`` and an int64 ``index``."""
+    # scatter_ from an expanded True: on the CPU some 1.5 times faster than index_fill_ for a
+    # scan's ray samples (900k clustered indices: 2.3 ms against 3.5 ms).
+    mark.scatter_(0, index, torch.ones((), dtype=torch.bool, device=mark.device).expand(index.shape))
+
+
+def unique_entries(entries: torch.Tensor | tuple[torch.Tensor, ...], size: int) -> torch.Tensor:
+    """``torch.unique(entries)`` (sorted) for int64 ``entries`` in ``[0, size)`` (a tensor, or a
+    tuple of tensors taken together), by marking a ``(size,)`` bitmap and reading its set
+    positions: linear in ``entries`` and ``size`` where unique sorts, several times faster for a
+    scan's ~10^5-10^6 cells (``size`` is the table's, a few 10^5 entries)."""
+    parts = entries if isinstance(entries, tuple) else (entries,)
+    mark = torch.zeros(size, dtype=torch.bool, device=parts[0].device)
+    for part in parts:
+        mark_at(mark, part)
     return torch.nonzero(mark).flatten()
 
 
 def distinct(
-    logical: torch.Tensor, entries: torch.Tensor, size: int, inverse: bool = False
+    logical: torch.Tensor | tuple[torch.Tensor, ...],
+    entries: torch.Tensor,
+    size: int,
+    inverse: bool = False,
 ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
-    """``torch.unique(logical)`` (sorted) for int64 cell indices ``logical (M,)`` whose tiles are
-    ``entries (E,)`` (their ``unique_entries`` in a table of ``size`` entries); with ``inverse``
-    also ``inv (M,)`` int64, each index's position in the result (``return_inverse``). A bitmap
-    over only those tiles' ``E * 1024`` words marks them, so the cost is linear in ``M`` and
-    ``E`` where ``torch.unique`` sorts ``M``."""
-    dev = logical.device
+    """``torch.unique(logical)`` (sorted) for int64 cell indices ``logical (M,)`` (or a tuple of
+    such tensors, taken together) whose tiles are ``entries (E,)`` (their ``unique_entries`` in a
+    table of ``size`` entries); with ``inverse`` also ``inv (M,)`` int64, each index's position
+    in the result (``return_inverse``; a single tensor only). A bitmap over only those tiles'
+    ``E * 1024`` words marks them, so the cost is linear in ``M`` and ``E`` where
+    ``torch.unique`` sorts ``M``; for a few thousand indices ``torch.unique`` is the faster."""
+    parts = logical if isinstance(logical, tuple) else (logical,)
+    dev = parts[0].device
     # Each tile's slot in ``entries``; only the entries written here are ever read.
     slot = torch.empty(size, dtype=torch.int64, device=dev)
     put(slot, entries, torch.arange(entries.numel(), device=dev))
     inner = TILE_CELLS - 1
-    local = (take(slot, logical >> CELL_BITS) << CELL_BITS) | (logical & inner)
     mark = torch.zeros(entries.numel() * TILE_CELLS, dtype=torch.bool, device=dev)
-    mark.index_fill_(0, local, True)
+    for part in parts:
+        local = (take(slot, part >> CELL_BITS) << CELL_BITS) | (part & inner)
+        mark_at(mark, local)
     found = torch.nonzero(mark).flatten()
     cells = (take(entries, found >> CELL_BITS) << CELL_BITS) | (found & inner)
     if not inverse:
         return cells
-    # A marked word's position among the marked ones: the running count of marks up to it.
-    return cells, take(torch.cumsum(mark, 0) - 1, local)
+    # A marked word's position among the marked ones, written at the marked words only: the
+    # rest of the bitmap is never read.
+    position = torch.empty(mark.numel(), dtype=torch.int64, device=dev)
+    put(position, found, torch.arange(found.numel(), device=dev))
+    return cells, take(position, local)
 
 
 def visit_pass(flat: torch.Tensor, phys: torch.Tensor, fullness: float) -> torch.Tensor:
@@ -259,16 +277,17 @@ def visit_pass(flat: torch.Tensor, phys: torch.Tensor, fullness: float) -> torch
 def _count_scan(maps: TileMaps, free_idx, hit_idx, q, fullness: float) -> torch.Tensor:
     """``count: scan`` on ``free_idx (F',)`` / ``hit_idx (E',)`` logical cells (``q (E', 2)`` the
     hits' sub-cell offsets); returns the cells whose match-field neighbourhood changed."""
-    all_idx = torch.cat([free_idx, hit_idx])
-    entries = unique_entries(all_idx >> CELL_BITS, maps.table.numel())
+    size = maps.table.numel()
+    entries = unique_entries((free_idx >> CELL_BITS, hit_idx >> CELL_BITS), size)
     maps.make_private(entries)
     flat = maps.tiles.view(-1)
     # A scan's samples name each cell about three times (rays converge near the robot): the
     # visit pass runs over the distinct cells, once each.
-    cells = distinct(all_idx, entries, maps.table.numel())
+    cells = distinct((free_idx, hit_idx), entries, size)
     phys = maps.physical(cells)
     if hit_idx.numel():
-        hit_cells, inv = distinct(hit_idx, entries, maps.table.numel(), inverse=True)
+        # A few thousand endpoints: sorting them beats a bitmap over every tile of the scan.
+        hit_cells, inv = torch.unique(hit_idx, sorted=True, return_inverse=True)
         hit_phys = maps.physical(hit_cells)
         # Occupied before this scan's visits (the hit pass moves the mean of such a cell).
         before = is_occupied(*counts(take(flat, hit_phys)), fullness)
