@@ -177,8 +177,10 @@ def integrate_scan(
     free_beams: torch.Tensor | None = None,
     by_centres: bool = True,
     axes: CellAxes | None = None,
-) -> None:
-    """Integrate one scan into maps ``first_map .. first_map + P - 1`` of ``maps`` (in place).
+) -> tuple[torch.Tensor, ...]:
+    """Integrate one scan into maps ``first_map .. first_map + P - 1`` of ``maps`` (in place);
+    returns the table entries whose tiles it wrote (int64 tensors, each sorted; one entry may
+    appear in more than one).
 
     ``poses: (P, 3)`` float64 world poses; ``free_points (F, 2)`` and ``hit_points (E, 2)``
     float32 robot-frame points (samples along the beams, endpoints of beams shorter than
@@ -200,18 +202,20 @@ def integrate_scan(
     q = acc_units(frac) if maps.acc is not None else quantize(frac)
     q = q.movedim(0, -1).reshape(-1, 2)  # (P * E, 2), as hit_idx
     if free_beams is not None:
-        dirty_idx = _count_beams(maps, free_idx, free_beams, hit_idx, q, fullness)
+        dirty_idx, entries = _count_beams(maps, free_idx, free_beams, hit_idx, q, fullness)
     else:
-        dirty_idx = _count_scan(maps, free_idx.reshape(-1), hit_idx, q, fullness)
-    if dirty_idx.numel():
-        recompute_targets(maps, geom, dirty_idx, table, fullness, by_centres)
+        dirty_idx, entries = _count_scan(maps, free_idx.reshape(-1), hit_idx, q, fullness)
+    if not dirty_idx.numel():
+        return (entries,)
+    return entries, recompute_targets(maps, geom, dirty_idx, table, fullness, by_centres)
 
 
 def mark_at(mark: torch.Tensor, index: torch.Tensor) -> None:
     """``mark[index] = True`` (in place) for a 1-D bool ``mark`` and an int64 ``index``."""
     # scatter_ from an expanded True: on the CPU some 1.5 times faster than index_fill_ for a
     # scan's ray samples (900k clustered indices: 2.3 ms against 3.5 ms).
-    mark.scatter_(0, index, torch.ones((), dtype=torch.bool, device=mark.device).expand(index.shape))
+    true = torch.ones((), dtype=torch.bool, device=mark.device)
+    mark.scatter_(0, index, true.expand(index.shape))
 
 
 def unique_entries(entries: torch.Tensor | tuple[torch.Tensor, ...], size: int) -> torch.Tensor:
@@ -274,9 +278,10 @@ def visit_pass(flat: torch.Tensor, phys: torch.Tensor, fullness: float) -> torch
     return occ0 & ~is_occupied(v1, h1, fullness)
 
 
-def _count_scan(maps: TileMaps, free_idx, hit_idx, q, fullness: float) -> torch.Tensor:
+def _count_scan(maps: TileMaps, free_idx, hit_idx, q, fullness: float):
     """``count: scan`` on ``free_idx (F',)`` / ``hit_idx (E',)`` logical cells (``q (E', 2)`` the
-    hits' sub-cell offsets); returns the cells whose match-field neighbourhood changed."""
+    hits' sub-cell offsets); returns ``(cells whose match-field neighbourhood changed, table
+    entries written)``."""
     size = maps.table.numel()
     entries = unique_entries((free_idx >> CELL_BITS, hit_idx >> CELL_BITS), size)
     maps.make_private(entries)
@@ -324,12 +329,13 @@ def _count_scan(maps: TileMaps, free_idx, hit_idx, q, fullness: float) -> torch.
         )
         moved = occ & (~before | (ntx != tx) | (nty != ty))
         dirty.append(cells[moved | (~occ & before)])
-    return torch.cat(dirty)
+    return torch.cat(dirty), entries
 
 
 def _count_beams(maps: TileMaps, free_idx, free_beams, hit_idx, q, fullness: float):
     """``count: beam`` (GMapping): ``free_idx (P, F)`` logical cells of the free samples,
-    ``free_beams (F,)`` their beams; a beam's consecutive samples in one cell are one crossing."""
+    ``free_beams (F,)`` their beams; a beam's consecutive samples in one cell are one crossing.
+    Returns what ``_count_scan`` returns."""
     beam = free_beams.to(free_idx.device)
     repeat = torch.zeros_like(free_idx, dtype=torch.bool)
     repeat[:, 1:] = (free_idx[:, 1:] == free_idx[:, :-1]) & (beam[1:] == beam[:-1])[None, :]
@@ -370,7 +376,7 @@ def _count_beams(maps: TileMaps, free_idx, free_beams, hit_idx, q, fullness: flo
     ntx, nty = torch.where(adopt, ntx, tx), torch.where(adopt, nty, ty)
     put(flat, phys, pack(vv, hh, has | adopt, ntx, nty))
     moved = adopt & (~before | (ntx != tx) | (nty != ty))
-    return cells[moved | (before & ~occ)]
+    return cells[moved | (before & ~occ)], entries
 
 
 def recompute_targets(
@@ -380,10 +386,11 @@ def recompute_targets(
     table: FieldTable,
     fullness: float,
     by_centres: bool = True,
-) -> None:
+) -> torch.Tensor:
     """Every non-occupied cell in the window of a ``changed (D,)`` cell (logical indices) takes as
     its target the mean hit point of the occupied cell in its own window nearest to it (none if
-    there is none): nearest by ``target_key``. Occupied cells keep their own mean."""
+    there is none): nearest by ``target_key``. Occupied cells keep their own mean. Returns the
+    table entries whose tiles it wrote (sorted int64, maybe empty)."""
     offs = table.offsets.to(changed.device)
     m, ix, iy = index_to_cell(changed, geom)
     cx = (ix[:, None] + offs[None, :, 0]).reshape(-1)
@@ -396,14 +403,16 @@ def recompute_targets(
     free = ~is_occupied(v, h, fullness)
     cells = cells[free]
     if not cells.numel():
-        return
+        return cells
     found, tx, ty = nearest_targets(maps, geom, cells, offs, fullness, by_centres)
     # Reads above see the maps before any of these writes (targets depend on occupancy only).
-    maps.make_private(unique_entries(cells >> CELL_BITS, maps.table.numel()))
+    written = unique_entries(cells >> CELL_BITS, maps.table.numel())
+    maps.make_private(written)
     flat = maps.tiles.view(-1)
     phys = maps.physical(cells)
     v, h = counts(take(flat, phys))
     put(flat, phys, pack(v, h, found, tx, ty))
+    return written
 
 
 def nearest_targets(

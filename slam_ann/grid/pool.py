@@ -118,6 +118,10 @@ class TileMaps:
         self.header[CAPACITY] = capacity
         self.peak_tiles = 0
         self.peak_live = 0
+        # Scans written so far: every kernels' ``integrate`` counts one, so what is derived from
+        # the words (the tensor kernels' score plane, ``slam_ann.rbpf.plane``) can tell whether
+        # it has seen every write.
+        self.version = 0
 
     # ------------------------------------------------------------------ geometry
     @property

@@ -31,6 +31,7 @@ from slam_ann.rbpf.likelihood import (
     seen_endpoints,
 )
 from slam_ann.rbpf.motion import motion_step
+from slam_ann.rbpf.plane import ScorePlane
 from slam_ann.rbpf.scanmatch import MOVES, climb_round, prior_penalty
 
 BACKENDS = ("auto", "native", "torch", "compile")
@@ -131,6 +132,11 @@ class Kernels:
             if centres
             else {True: None, False: None}
         )
+        # Eager on the CPU under ``centres``, the scan match reads score values from a plane kept
+        # beside the words (``slam_ann.rbpf.plane``); a compiled program fuses the lookup, and
+        # the graphs' update writes the words in place on the device.
+        eager_cpu = device.type == "cpu" and not use_compile and not cfg.cuda_graphs
+        self._plane = ScorePlane(self._values[True]) if centres and eager_cpu else None
         self._axes_key = None
         self._axes = None
         wrap = self._compile if use_compile else (lambda f: f)
@@ -180,7 +186,8 @@ class Kernels:
 
     def _pool(self, maps: TileMaps):
         """``(tiles (C*1024,), offsets (P*TT,))``: the pool's words and ``TileMaps.read_offsets``
-        in the reads' index dtype (built once per call: a write, resampling or growth moves them)."""
+        in the reads' index dtype (built once per call: a write, resampling or growth moves
+        them)."""
         dtype = index_dtype(maps.tiles, maps.table)
         return maps.tiles.view(-1), maps.read_offsets(dtype)
 
@@ -239,7 +246,7 @@ class Kernels:
         tiles, offsets = self._pool(maps)
         return self.match_core(
             self.match_shape(maps), tiles, offsets, self._acc(maps), self.origin(maps.grid), poses,
-            points, self.prior(sigma),
+            points, self.prior(sigma), None if self._plane is None else self._plane.read(maps),
         )  # fmt: skip
 
     def origin(self, grid: GridSpec) -> torch.Tensor:
@@ -257,10 +264,11 @@ class Kernels:
         return (g.resolution, g.width, g.height, maps.tiles_x, maps.tiles_per_map,
                 self._axes_of(maps))  # fmt: skip
 
-    def match_core(self, shape, tiles, offsets, acc, origin, poses, points, prior):
+    def match_core(self, shape, tiles, offsets, acc, origin, poses, points, prior, plane=None):
         """``scan_match`` from tensors alone: ``shape`` from ``match_shape``, ``tiles``/``offsets``
         as ``_pool`` gives them, ``acc`` the flat accumulators or None, ``origin (2,)`` float64,
-        ``prior`` ``(weight, sxy, sth)`` (floats, or the two stds as 0-d float64 tensors). It
+        ``prior`` ``(weight, sxy, sth)`` (floats, or the two stds as 0-d float64 tensors),
+        ``plane`` the pool's score plane (``ScorePlane.read``) to score from, or None. It
         makes no tensor from host data and, in the masked climb, reads no value back, so a CUDA
         graph can capture it (``slam_ann.rbpf.graphs``)."""
         cfg = self.cfg
@@ -274,19 +282,21 @@ class Kernels:
         weights = self._seen(tiles, offsets, ids, cur, points, origin, *dims, axes) if (
             self.skip_in_match
         ) else None  # fmt: skip
+        # Scores come from the plane where there is one; the seen test above needs the words.
+        src = tiles if plane is None else plane
         cur_score = self._scores(
-            tiles, offsets, ids, cur, points, *geo, True, 0.0, self.mean_hits, acc, weights, *look
+            src, offsets, ids, cur, points, *geo, True, 0.0, self.mean_hits, acc, weights, *look
         )
         if cfg.heading_search_steps > 0:
             cur, cur_score = self._heading_search(
-                tiles, offsets, geo, ids, cur, cur_score, points, acc, weights, prior, look
+                src, offsets, geo, ids, cur, cur_score, points, acc, weights, prior, look
             )
         best = torch.full_like(cur_score, -1.0)
         steps = self._steps.expand(P, 3).clone()
         refinements = torch.zeros(P, dtype=torch.int64, device=poses.device)
         climb = self._climb_compact if self.compact else self._climb_masked
         out_pose, out_score, rounds = climb(
-            tiles, offsets, geo, ids, cur, cur_score, best, steps, refinements, points, acc,
+            src, offsets, geo, ids, cur, cur_score, best, steps, refinements, points, acc,
             weights, prior, poses, (*look, self._moves),
         )  # fmt: skip
         if prior[0] != 0.0:  # report the score itself, not the objective
@@ -390,6 +400,8 @@ class Kernels:
         copy on write); ``free_beams (F,)`` the beam of each free sample (needed for
         ``count: beam``)."""
         cfg = self.cfg
+        version = maps.version
+        maps.version += 1
         if self.update is not None:
             self.update(maps, poses, free_points, hit_points, border)
             return
@@ -400,8 +412,9 @@ class Kernels:
         P = poses.shape[0]
         per = free_points.shape[0] + hit_points.shape[0]
         chunk = max(1, cfg.chunk_samples // max(1, per))
+        written = []
         for p0 in range(0, P, chunk):
-            integrate_scan(
+            written += integrate_scan(
                 maps,
                 poses[p0 : p0 + chunk],
                 origin,
@@ -416,6 +429,8 @@ class Kernels:
                 by_centres=cfg.match_target is MatchTarget.centres,
                 axes=self._axes_of(maps),
             )
+        if self._plane is not None:
+            self._plane.wrote(maps, written, version)
 
 
 def _prior(cfg: GMappingConfig, sigma) -> tuple[float, float, float]:
@@ -555,6 +570,7 @@ class NativeKernels:
     ) -> None:
         """Integrate one scan into every map of ``maps`` (in place, copy on write). The caller
         has reserved enough pool rows (``TileMaps.reserve``): C cannot move the pool."""
+        maps.version += 1
         rot, shift = self._frames(maps.grid, poses)
         free, hit = free_points.contiguous(), hit_points.contiguous()
         beams = _beams_for(self.cfg, free_beams, free_points)

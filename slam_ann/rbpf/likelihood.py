@@ -146,7 +146,9 @@ def endpoint_values(
     """Sum over beams of the per-endpoint value, each times ``weights (R, B)`` when given (0 or 1:
     ``seen_endpoints``).
 
-    ``tiles (C*1024,)`` int32 pool words and ``offsets (P*TT,)`` their ``TileMaps.read_offsets``
+    ``tiles (C*1024,)`` int32 pool words (or float32 their score values, a
+    ``slam_ann.rbpf.plane.ScorePlane``, read as they are) and ``offsets (P*TT,)`` their
+    ``TileMaps.read_offsets``
     (``slam_ann.grid.pool``), ``base (R, 1)`` int64 first table entry of each row's map,
     ``uv (2, R, B)`` float32 endpoints in cell units (``slam_ann.grid.frame.cell_planes``). At
     each of the four cell centres around an endpoint the value is ``exp(scale * d2)``
@@ -161,7 +163,10 @@ def endpoint_values(
     if axes is None:
         axes = cell_axes(width, tiles_x, height, device=uv.device)
     low, frac, w = corner_reads(tiles, offsets, base, uv, axes)
-    if values is not None and acc is None and not mean_hits:
+    if w.is_floating_point():
+        # ``tiles`` is a score plane (``slam_ann.rbpf.plane``): the reads are the values.
+        val = w
+    elif values is not None and acc is None and not mean_hits:
         # Under ``centres`` a word's value depends only on its target bit and bytes: one table
         # lookup replaces the decoding.
         val = take(values, w & TARGET_FIELDS)
@@ -236,8 +241,8 @@ def pose_scores(
 ) -> torch.Tensor:
     """Score (``is_score``) or log-likelihood of each pose against its particle's map.
 
-    ``tiles``/``offsets``: the pool's words and ``TileMaps.read_offsets``, ``acc``: its accumulators or
-    None (see ``endpoint_values``),
+    ``tiles``/``offsets``: the pool's words and ``TileMaps.read_offsets``, ``acc``: its
+    accumulators or None (see ``endpoint_values``),
     ``map_ids: (R,)``, ``poses: (R, 3)`` float64, ``points: (B, 2)`` float32 robot-frame endpoints,
     ``origin (2,)`` float64, ``weights (R, B)`` per-beam weights or None, ``axes``/``values`` as
     ``endpoint_values`` -> ``(R,)`` float32.

@@ -69,7 +69,8 @@ def climb_round(
 ):
     """One round of the batched hill climb for ``A`` active particles (pure: returns new state).
 
-    ``tiles``/``offsets``: the map pool's words and ``TileMaps.read_offsets`` (``slam_ann.grid.pool``);
+    ``tiles``/``offsets``: the map pool's words (or their score plane, see
+    ``likelihood.endpoint_values``) and ``TileMaps.read_offsets`` (``slam_ann.grid.pool``);
     ``ids (A,)`` map of each particle, ``cur (A, 3)`` float64 pose, ``cur_score (A,)`` its score,
     ``best (A,)`` the score at the start of the previous round, ``steps (A, 3)`` current
     (ldelta, ldelta, adelta), ``refinements (A,)`` int64; ``acc`` the pool's accumulators
