@@ -45,6 +45,7 @@ from slam_ann.grid.cells import (
     acc_target,
     acc_units,
     cell_axes,
+    clamp_planes,
     counts,
     flat_index,
     is_occupied,
@@ -103,8 +104,7 @@ def cell_coords(
     map first). ``axes``: ``cell_axes`` of the grid, whose bounds are on the device already."""
     uv = cell_planes(poses, points, origin, resolution)
     # [border, size - 1 - border] on each axis, from axes' [0, size - 2].
-    lo, hi = axes.lower + border, axes.upper + (1 - border)
-    return uv, torch.clamp(uv.floor(), planes(lo, 2), planes(hi, 2))
+    return uv, clamp_planes(uv.floor(), axes, border, 1 - border)
 
 
 def word_indices(

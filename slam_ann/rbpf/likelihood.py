@@ -34,6 +34,7 @@ from slam_ann.grid.cells import (
     CellAxes,
     acc_offset,
     cell_axes,
+    clamp_planes,
     flat_index,
     planes,
     take,
@@ -97,7 +98,7 @@ def corner_reads(
     """
     dims = uv.dim() - 1
     g = uv - 0.5
-    low = torch.clamp(g.floor(), planes(axes.lower, dims), planes(axes.upper, dims))
+    low = clamp_planes(g.floor(), axes, 0, 0)
     frac = (g - low).clamp(0.0, 1.0)
     # (2 offsets, 2 axes, R, B): every corner's column part and row part in one gather.
     parts = take(axes.cells, low.to(axes.cells.dtype)[None] + planes(axes.corners, dims))
