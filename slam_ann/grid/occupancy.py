@@ -50,7 +50,6 @@ from slam_ann.grid.cells import (
     flat_index,
     is_occupied,
     pack,
-    planes,
     put,
     quantize,
     take,
@@ -107,15 +106,36 @@ def cell_coords(
     return uv, clamp_planes(uv.floor(), axes, border, 1 - border)
 
 
+def free_cells(
+    poses: torch.Tensor,
+    points: torch.Tensor,
+    origin: torch.Tensor,
+    resolution: float,
+    axes: CellAxes,
+    border: int,
+) -> torch.Tensor:
+    """``cell_coords``' cells ``(2, P, L)`` as integers (``axes.cells``' dtype), for samples
+    whose sub-cell position is not needed (the free samples). Clamping between the integer
+    bounds first and truncating after gives what flooring first and clamping after gives (for
+    integer bounds ``clamp(floor(u)) == floor(clamp(u))``, and the clamped value is not
+    negative): one pass fewer over the scan's largest array."""
+    uv = clamp_planes(cell_planes(poses, points, origin, resolution), axes, border, 1 - border)
+    return uv.to(axes.cells.dtype)
+
+
 def word_indices(
     cell: torch.Tensor, geom: MapGeometry, axes: CellAxes, first_map: int = 0
 ) -> torch.Tensor:
-    """Flat word indices ``(P, L)`` int64 of ``cell (2, P, L)`` in maps ``first_map + p``;
-    ``axes``: ``cell_axes`` of the grid (the in-map part from two gathers)."""
-    parts = take(axes.cells, cell.to(axes.cells.dtype) + planes(axes.corners[0], 2))
-    flat = (parts[0] + parts[1]).to(torch.int64)
+    """Flat word indices ``(P, L)`` int64 of ``cell (2, P, L)`` (float32 from ``cell_coords``,
+    or integers from ``free_cells``) in maps ``first_map + p``; ``axes``: ``cell_axes`` of the
+    grid (the in-map part from one gather per axis)."""
+    cell = cell.to(axes.cells.dtype)
+    width = geom.width
+    # The column and row parts from their own halves of the table (``cells`` holds the W
+    # column parts, then the H row parts): no index offset per plane.
+    flat = take(axes.cells[:width], cell[0]) + take(axes.cells[width:], cell[1])
     maps = torch.arange(cell.shape[1], device=cell.device, dtype=torch.int64) + first_map
-    return maps[:, None] * geom.map_words + flat
+    return (maps * geom.map_words)[:, None] + flat.to(torch.int64)
 
 
 def index_to_cell(idx: torch.Tensor, geom: MapGeometry):
@@ -194,7 +214,7 @@ def integrate_scan(
     geom = MapGeometry(maps.grid.width, maps.grid.height)
     if axes is None:
         axes = cell_axes(geom.width, geom.tiles_x, geom.height, device=poses.device)
-    _, fcell = cell_coords(poses, free_points, origin, resolution, axes, border)
+    fcell = free_cells(poses, free_points, origin, resolution, axes, border)
     huv, hcell = cell_coords(poses, hit_points, origin, resolution, axes, border)
     free_idx = word_indices(fcell, geom, axes, first_map)
     hit_idx = word_indices(hcell, geom, axes, first_map).reshape(-1)
