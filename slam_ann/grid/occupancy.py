@@ -295,7 +295,8 @@ def visit_pass(flat: torch.Tensor, phys: torch.Tensor, fullness: float) -> torch
     v1 = torch.where(sat, v1 >> 1, v1)
     h1 = torch.where(sat, h >> 1, h)
     put(flat, phys, with_counts(words, v1, h1))
-    return occ0 & ~is_occupied(v1, h1, fullness)
+    # ``is_occupied`` without its ``visits > 0``: a visited cell has at least one visit.
+    return occ0 & ~(h1.to(torch.float32) > fullness * v1.to(torch.float32))
 
 
 def _count_scan(maps: TileMaps, free_idx, hit_idx, q, fullness: float):

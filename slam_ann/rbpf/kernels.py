@@ -356,13 +356,16 @@ class Kernels:
                 cfg.iterations, self.mean_hits, acc, w, start, prior, *look,
             )  # fmt: skip
             if not bool(keep.all()):
-                done = ~keep
-                out_pose[ids[done]] = cur[done]
-                out_score[ids[done]] = cur_score[done]
-                ids, cur, cur_score = ids[keep], cur[keep], cur_score[keep]
-                best, steps, ref = best[keep], steps[keep], ref[keep]
-                w = None if w is None else w[keep]
-                start = start[keep]
+                # Positions once, then one index_select per tensor: a boolean mask would find
+                # its positions again for each of them.
+                stay, gone = keep.nonzero().flatten(), (~keep).nonzero().flatten()
+                at = ids.index_select(0, gone)
+                out_pose.index_copy_(0, at, cur.index_select(0, gone))
+                out_score.index_copy_(0, at, cur_score.index_select(0, gone))
+                ids, cur, cur_score, best, steps, ref, start = (
+                    t.index_select(0, stay) for t in (ids, cur, cur_score, best, steps, ref, start)
+                )
+                w = None if w is None else w.index_select(0, stay)
         if ids.numel():  # hit max_rounds: keep the best pose found so far
             out_pose[ids] = cur
             out_score[ids] = cur_score
