@@ -183,6 +183,9 @@ def parse_against(text: str, work: Path) -> Build:
             f"error: --against: {text!r} is neither key=value overrides nor a revision"
         )
     sha = rev.stdout.strip()
+    # Absolute: git runs in the repository (``-C``) and a link's target is read from the link's
+    # folder, so a relative ``work`` would put the tree and the links in different places.
+    work = work.resolve()
     tree = work / f"rev-{sha[:10]}"
     if not tree.is_dir():
         subprocess.run(
@@ -195,6 +198,8 @@ def parse_against(text: str, work: Path) -> Build:
     shim.mkdir(exist_ok=True)
     for name, src in (("slam_ann", "slam_ann"), ("slam_ann_configs", "configs")):
         link = shim / name
+        if link.is_symlink() and not link.exists():
+            link.unlink()  # dangling: made from a relative ``work`` before it was resolved
         if not link.exists():
             link.symlink_to(tree / src)
     # Before slam-ann-slam's multirun jobs had folders of their own (its slam_app.yaml names the
