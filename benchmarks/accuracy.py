@@ -215,7 +215,14 @@ def slam_command(build: Build) -> tuple[list[str], dict]:
         exe = Path(sys.executable).with_name("slam-ann-slam")
         return [str(exe)], env
     env["PYTHONPATH"] = str(build.pythonpath)
-    return [sys.executable, "-c", "from slam_ann.cli.slam import main; main()"], env
+    # ``python -c`` puts the working folder first on sys.path: run from this checkout, it would
+    # import the checkout's package in the revision's place.
+    code = "import sys; sys.path[:] = [p for p in sys.path if p]; " + REVISION_MAIN
+    return [sys.executable, "-c", code], env
+
+
+#: What a revision build's interpreter runs (``slam_command``).
+REVISION_MAIN = "from slam_ann.cli.slam import main; main()"
 
 
 def run_group(build: Build, inputs: list[Input], seed: int, trials: int, folder: Path) -> dict:

@@ -17,16 +17,20 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 @pytest.mark.skipif(not (ROOT / ".git").exists(), reason="needs the repository's git checkout")
 def test_a_revision_build_imports_the_revisions_package(tmp_path, monkeypatch):
-    from accuracy import parse_against, slam_command
+    from accuracy import REVISION_MAIN, parse_against, slam_command
 
     monkeypatch.chdir(tmp_path)
     build = parse_against("HEAD", Path("work"))  # relative, as a user types it
     try:
-        _, env = slam_command(build)
+        cmd, env = slam_command(build)
+        # The build's own interpreter line, asked where it imports slam_ann from, run from the
+        # checkout (whose package is first on the path of a plain ``python -c`` there).
+        probe = cmd[-1].replace(REVISION_MAIN, "import slam_ann; print(slam_ann.__file__)")
+        assert probe != cmd[-1]
         out = subprocess.run(
-            [sys.executable, "-c", "import slam_ann; print(slam_ann.__file__)"],
+            [*cmd[:-1], probe],
             env=env,
-            cwd=tmp_path,
+            cwd=ROOT,
             capture_output=True,
             text=True,
             check=True,
