@@ -132,11 +132,11 @@ class Kernels:
             if centres
             else {True: None, False: None}
         )
-        # Eager on the CPU under ``centres``, the scan match reads score values from a plane kept
-        # beside the words (``slam_ann.rbpf.plane``); a compiled program fuses the lookup, and
-        # the graphs' update writes the words in place on the device.
-        eager_cpu = device.type == "cpu" and not use_compile and not cfg.cuda_graphs
-        self._plane = ScorePlane(self._values[True]) if centres and eager_cpu else None
+        # On the CPU under ``centres``, the scan match reads score values from a plane kept
+        # beside the words (``slam_ann.rbpf.plane``), eager or compiled: one gather fewer per
+        # corner either way. The graphs' update writes the words in place on the device.
+        on_cpu = device.type == "cpu" and not cfg.cuda_graphs
+        self._plane = ScorePlane(self._values[True]) if centres and on_cpu else None
         self._axes_key = None
         self._axes = None
         wrap = self._compile if use_compile else (lambda f: f)

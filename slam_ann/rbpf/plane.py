@@ -1,12 +1,13 @@
-"""The score of every pool word, kept beside the words, for the eager tensor scan match.
+"""The score of every pool word, kept beside the words, for the tensor scan match on the CPU.
 
 Under ``match_target: centres`` a word's score value depends on its target fields alone
 (``slam_ann.rbpf.likelihood.centre_values``), so the scan match reads a word and then looks its
 value up: a mask and a second gather for each of the four corners of every endpoint, a sixth of
 an eager round's time on the CPU. A plane of those values, one float32 per pool word, lets the
-match gather the value directly. It is rewritten only for the tiles a scan's map update wrote
-(about a thousand rows a scan on MIT CSAIL at 30 particles, against the ~1.6 million endpoints
-the match reads), and rebuilt from the live rows when the pool was written by other means.
+match gather the value directly, eager or compiled (``backend=compile`` on MIT CSAIL: 10 % less
+CPU for the whole run). It is rewritten only for the tiles a scan's map update wrote (about a
+thousand rows a scan on MIT CSAIL at 30 particles, against the ~1.6 million endpoints the match
+reads), and rebuilt from the live rows when the pool was written by other means.
 """
 
 from __future__ import annotations
