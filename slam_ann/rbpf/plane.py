@@ -37,14 +37,15 @@ class ScorePlane:
         self._maps = None  # weak reference: a pool that is gone cannot be mistaken for a new one
         self._key = None
 
-    def _key_of(self, maps: TileMaps):
-        return (maps.tiles.data_ptr(), tuple(maps.tiles.shape), maps.version)
+    @staticmethod
+    def _key_of(maps: TileMaps, version: int):
+        return (maps.tiles.data_ptr(), tuple(maps.tiles.shape), version)
 
     def _follows(self, maps: TileMaps, version: int) -> bool:
         return (
             self._maps is not None
             and self._maps() is maps
-            and self._key == (maps.tiles.data_ptr(), tuple(maps.tiles.shape), version)
+            and self._key == self._key_of(maps, version)
         )
 
     def read(self, maps: TileMaps) -> torch.Tensor:
@@ -65,7 +66,7 @@ class ScorePlane:
             # update every written entry names a row its map owns.
             written = unique_entries(parts, maps.table.numel())
             self._write(maps, maps.table.view(-1)[written].to(torch.int64))
-        self._key = self._key_of(maps)
+        self._key = self._key_of(maps, maps.version)
 
     def _rebuild(self, maps: TileMaps) -> None:
         # Lazily zeroed on the CPU, as the pool: rows never written cost no memory.
@@ -75,7 +76,7 @@ class ScorePlane:
         if live.numel():
             self._write(maps, live)
         self._maps = weakref.ref(maps)
-        self._key = self._key_of(maps)
+        self._key = self._key_of(maps, maps.version)
 
     def _write(self, maps: TileMaps, rows: torch.Tensor) -> None:
         words = maps.tiles.index_select(0, rows)  # (n, 1024)

@@ -4,7 +4,6 @@ work folder is given as a relative path."""
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -42,5 +41,4 @@ def test_a_revision_build_imports_the_revisions_package(tmp_path, monkeypatch):
         subprocess.run(
             ["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
             capture_output=True,
-            env={**os.environ},
         )
