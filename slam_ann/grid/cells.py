@@ -149,15 +149,13 @@ class CellAxes(NamedTuple):
     axis ``a`` (x, y) in ``cells`` is ``cell + corners[o, a]``; ``upper (2,)`` float32: the
     highest low corner on each axis (``W - 2``, ``H - 2``), ``lower (2,)`` zeros. Tensors, so
     one operation clamps or offsets both axes at once; ``size`` ``(W, H)`` on the host, for
-    ``clamp_planes``; ``edges (1024,)`` bool, by a cell's word in its tile: it lies in the
-    tile's last column or row (``slam_ann.rbpf.likelihood.quad_reads``)."""
+    ``clamp_planes``."""
 
     cells: torch.Tensor
     corners: torch.Tensor
     lower: torch.Tensor
     upper: torch.Tensor
     size: tuple[int, int] = (0, 0)
-    edges: torch.Tensor | None = None
 
 
 def cell_axes(width: int, tiles_x: int, height: int, device=None, dtype=torch.int64) -> CellAxes:
@@ -167,9 +165,7 @@ def cell_axes(width: int, tiles_x: int, height: int, device=None, dtype=torch.in
     corners = torch.tensor([[0, width], [1, width + 1]], dtype=dtype, device=device)
     upper = torch.tensor([width - 2, height - 2], dtype=torch.float32, device=device)
     lower = torch.zeros_like(upper)
-    inner = torch.arange(TILE_CELLS, device=device)
-    edges = ((inner & (TILE - 1)) == TILE - 1) | (inner >= TILE_CELLS - TILE)
-    return CellAxes(torch.cat([xcells, ycells]), corners, lower, upper, (width, height), edges)
+    return CellAxes(torch.cat([xcells, ycells]), corners, lower, upper, (width, height))
 
 
 def clamp_planes(x: torch.Tensor, axes: CellAxes, low: int, high: int) -> torch.Tensor:

@@ -136,9 +136,7 @@ class Kernels:
         # beside the words (``slam_ann.rbpf.plane``), eager or compiled: one gather fewer per
         # corner either way. The graphs' update writes the words in place on the device.
         on_cpu = device.type == "cpu" and not cfg.cuda_graphs
-        self._plane = (
-            ScorePlane(self._values[True], quads=not use_compile) if centres and on_cpu else None
-        )
+        self._plane = ScorePlane(self._values[True]) if centres and on_cpu else None
         self._axes_key = None
         self._axes = None
         wrap = self._compile if use_compile else (lambda f: f)

@@ -30,7 +30,6 @@ from slam_ann.grid.cells import (
     SUBCELL,
     TARGET_BIT,
     TARGET_FIELDS,
-    TILE,
     TILE_CELLS,
     CellAxes,
     acc_offset,
@@ -111,54 +110,6 @@ def corner_reads(
     return low, frac, take(tiles, cell + take(offsets, cell >> CELL_BITS))
 
 
-def quad_reads(
-    quads: torch.Tensor,
-    offsets: torch.Tensor,
-    base: torch.Tensor,
-    uv: torch.Tensor,
-    axes: CellAxes,
-    tiles_x: int,
-):
-    """``corner_reads``' four values, from a quad plane (``slam_ann.rbpf.plane.ScorePlane`` with
-    ``quads``): ``quads (C*1024 + 1024, 4)`` float32 holds for every pool word the score values
-    of its cell and of the cells at +x, +y and +x+y ([y][x]) where those lie in the same tile.
-    One index and one 16-byte gather per endpoint replace four of each. An endpoint whose low
-    corner lies in a tile's last row or column (1 - (31/32)^2, about 6 %) has a neighbour in
-    another tile, which another map may hold in another row: its four cells are found from the
-    low corner's logical index and read one by one (each word's own value, the quad's first).
-    ``offsets``, ``base``, ``uv`` and ``axes`` as ``corner_reads``, ``tiles_x`` the grid's tiles
-    per row. Returns ``(low, frac, values)``, ``values (..., 4)`` float32 for ``uv``'s trailing
-    shape ``(...)``: the floats ``corner_reads`` gives, in its order."""
-    dims = uv.dim() - 1
-    g = uv - 0.5
-    low = clamp_planes(g.floor(), axes, 0, 0)
-    frac = (g - low).clamp(0.0, 1.0)
-    parts = take(axes.cells, low.to(axes.cells.dtype) + planes(axes.corners[0], dims))
-    cell = (parts[0] + (parts[1] + (base.to(parts.dtype) << CELL_BITS))).reshape(-1)
-    # A quad is 16 bytes: gathered as one complex128 element, a plain copy of its four floats.
-    flat = quads.view(torch.complex128).view(-1)
-    word = cell + take(offsets, cell >> CELL_BITS)
-    values = flat.index_select(0, word).view(torch.float32).view(-1, 4)
-    at = take(axes.edges, cell & (TILE_CELLS - 1)).nonzero().flatten()
-    if at.numel():
-        low_cell = cell.index_select(0, at)
-        inner = low_cell & (TILE_CELLS - 1)
-        # The next cell in x (y) is the next word, or the first column (row) of the next tile:
-        # entry + 1 (entry + tiles_x), as ``flat_index`` lays tiles out.
-        one = torch.ones_like(inner)
-        dx = torch.where((inner & (TILE - 1)) == TILE - 1, one * (TILE_CELLS - TILE + 1), one)
-        dy = torch.where(
-            inner >= TILE_CELLS - TILE,
-            one * (tiles_x * TILE_CELLS - (TILE_CELLS - TILE)),
-            one * TILE,
-        )
-        cells = torch.stack([low_cell, low_cell + dx, low_cell + dy, low_cell + dx + dy], 1)
-        words = cells + take(offsets, cells >> CELL_BITS)  # (n, 4)
-        own = flat.index_select(0, words.reshape(-1)).view(torch.float32).view(-1, 4)[:, 0]
-        values.index_copy_(0, at, own.view(-1, 4))
-    return low, frac, values.view(*uv.shape[1:], 4)
-
-
 def accumulated_d2(u, v, cx, cy, w, acc, offsets, base, tiles_x) -> torch.Tensor:
     """Squared distance (cells^2) from endpoints ``(u, v)`` to the accumulated mean hit point
     (``match_target: gmapping_mean``) of the occupied cell the words ``w`` of cells ``(cx, cy)``
@@ -212,18 +163,6 @@ def endpoint_values(
     """
     if axes is None:
         axes = cell_axes(width, tiles_x, height, device=uv.device)
-    if tiles.dim() == 2:
-        # A quad plane (``quad_reads``): the values come [y][x] in the last dimension; the
-        # same bilinear operations in the same order.
-        _, frac, quad = quad_reads(tiles, offsets, base, uv, axes, tiles_x)
-        pairs = quad.unflatten(-1, (2, 2))  # (..., y, x)
-        left = pairs[..., 0]
-        row = left + frac[0][..., None] * (pairs[..., 1] - left)
-        bottom = row[..., 0]
-        out = bottom + frac[1] * (row[..., 1] - bottom)
-        if weights is not None:
-            out = out * weights
-        return out.sum(-1)
     low, frac, w = corner_reads(tiles, offsets, base, uv, axes)
     if w.is_floating_point():
         # ``tiles`` is a score plane (``slam_ann.rbpf.plane``): the reads are the values.

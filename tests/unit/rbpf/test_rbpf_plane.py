@@ -1,21 +1,18 @@
 """The score plane (``slam_ann.rbpf.plane``): the eager CPU scan match reads score values from a
-plane beside the pool's words (each word's quad of values, eager); it must equal the values of
-the words after every map update of a run (resampling, copy on write, row reuse), follow the
-updates without rebuilding, read an endpoint's four corners as the words give them (tile edges
-included), and give the scan match the result it gets from the words."""
+plane beside the pool's words; it must equal the values of the words after every map update of
+a run (resampling, copy on write, row reuse), follow the updates without rebuilding, and give
+the scan match the result it gets from the words."""
 
 from __future__ import annotations
 
 import torch
 
-from slam_ann.grid.cells import TARGET_FIELDS, TILE
-from slam_ann.grid.frame import cell_planes
+from slam_ann.grid.cells import TARGET_FIELDS
 from slam_ann.rbpf import native
 from slam_ann.rbpf.config import GMappingConfig
 from slam_ann.rbpf.filter import RBPF
 from slam_ann.rbpf.kernels import Kernels, NativeKernels
-from slam_ann.rbpf.likelihood import corner_reads, index_dtype, quad_reads
-from slam_ann.rbpf.plane import ScorePlane, quads_of
+from slam_ann.rbpf.plane import ScorePlane
 from slam_ann.rbpf.scan import prepare_scan
 
 LDS = dict(max_range=3.5, max_urange=3.5, linear_update=0.3, angular_update=0.1)
@@ -31,12 +28,6 @@ def words_values(kernels: Kernels, maps) -> tuple[torch.Tensor, torch.Tensor]:
     rows = torch.unique(table[table >= 0]).to(torch.int64)
     lut = kernels._values[True]
     return rows, lut[maps.tiles[rows] & TARGET_FIELDS]
-
-
-def plane_rows(kernels: Kernels, maps, rows: torch.Tensor) -> torch.Tensor:
-    """The plane's rows ``rows`` as ``words_values`` gives them: each word's quad of values."""
-    assert kernels._plane.quads
-    return kernels._plane.read(maps).view(*maps.tiles.shape, 4)[rows]
 
 
 def test_the_plane_follows_every_map_update_of_a_run(tb3_run, monkeypatch):
@@ -55,8 +46,9 @@ def test_the_plane_follows_every_map_update_of_a_run(tb3_run, monkeypatch):
     match = k.scan_match
 
     def checked_match(maps, *args, **kwargs):
+        plane = k._plane.read(maps).view(maps.tiles.shape)
         rows, want = words_values(k, maps)
-        assert torch.equal(plane_rows(k, maps, rows), quads_of(want))
+        assert torch.equal(plane[rows], want)
         checked.append(rows.numel())
         return match(maps, *args, **kwargs)
 
@@ -79,42 +71,10 @@ def test_matching_from_the_plane_equals_matching_from_the_words(tb3_run):
     args = (k.match_shape(maps), tiles, offsets, None, k.origin(maps.grid), poses, points,
             k.prior(None))  # fmt: skip
     from_words = k.match_core(*args)
-    from_quads = k.match_core(*args, k._plane.read(maps))
-    one_value = ScorePlane(k._values[True], quads=False)  # the plane compiled code reads
-    from_plane = k.match_core(*args, one_value.read(maps))
+    from_plane = k.match_core(*args, k._plane.read(maps))
     assert int(from_words[2]) > 1
-    for a, b, c in zip(from_words, from_quads, from_plane, strict=True):
-        assert torch.equal(a, b) and torch.equal(a, c)
-
-
-def test_quad_reads_give_the_four_corners_at_tile_edges_too(tb3_run):
-    log = tb3_run.log.select(slice(0, 200))
-    rbpf = RBPF(small_cfg(resample_threshold=1.0), log.laser, log.angles, trials=2, seed=4,
-                backend="torch")  # fmt: skip
-    rbpf.run(log)
-    k, maps = rbpf.kernels, rbpf.state.maps
-    dtype = index_dtype(maps.tiles, maps.table)
-    axes, offsets = k._axes_of(maps), maps.read_offsets(dtype)
-    one_value = ScorePlane(k._values[True], quads=False).read(maps)
-    quads = k._plane.read(maps)
-    # A scan's endpoints from 16 poses near each map's particle: on the walls, where the values
-    # are not zero, and about 6 % with their low corner in a tile's last column or row, where a
-    # neighbour lies in the next tile.
-    points = prepare_scan(log.ranges[190], log.angles, log.laser, k.cfg).match_points
-    gen = torch.Generator().manual_seed(0)
-    poses = rbpf.state.poses.reshape(maps.maps, 1, 3) + 0.1 * torch.randn(
-        maps.maps, 16, 3, generator=gen, dtype=torch.float64
-    )
-    uv = cell_planes(poses.reshape(-1, 3), points, k.origin(maps.grid), maps.grid.resolution)
-    R = uv.shape[1]
-    base = (torch.arange(R) // 16 * maps.tiles_per_map)[:, None]
-    low, frac, want = corner_reads(one_value, offsets, base, uv, axes)
-    qlow, qfrac, got = quad_reads(quads, offsets, base, uv, axes, maps.tiles_x)
-    assert torch.equal(low, qlow) and torch.equal(frac, qfrac)
-    assert torch.equal(got, want.movedim(0, -1))
-    edge = ((low.to(torch.int64) % TILE) == TILE - 1).any(0)
-    differs = (want.movedim(0, -1) != 0).any(-1)
-    assert int((edge & differs).sum()) > 100  # the edge reads were exercised on real values
+    for a, b in zip(from_words, from_plane, strict=True):
+        assert torch.equal(a, b)
 
 
 def test_a_pool_written_by_other_kernels_is_rebuilt_before_it_is_read(tb3_run):
@@ -134,5 +94,6 @@ def test_a_pool_written_by_other_kernels_is_rebuilt_before_it_is_read(tb3_run):
     maps.reserve(256)  # rows for the C kernels' copies, without moving the pool
     other.integrate(maps, poses, scan.free_points, scan.hit_points, 8)
     assert maps.tiles.data_ptr() == ptr  # the plane cannot tell the write from a moved pool
+    plane = k._plane.read(maps).view(maps.tiles.shape)
     rows, want = words_values(k, maps)
-    assert torch.equal(plane_rows(k, maps, rows), quads_of(want))
+    assert torch.equal(plane[rows], want)
