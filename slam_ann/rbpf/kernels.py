@@ -20,7 +20,7 @@ from slam_ann.grid.frame import grid_transform
 from slam_ann.grid.occupancy import integrate_scan
 from slam_ann.grid.pool import TileMaps
 from slam_ann.grid.spec import GridSpec
-from slam_ann.rbpf import native
+from slam_ann.rbpf import fused, native
 from slam_ann.rbpf.config import CountMode, GMappingConfig, MatchTarget, UnseenEndpoints
 from slam_ann.rbpf.graphs import GraphedFunction, GraphedMatch, GraphedUpdate
 from slam_ann.rbpf.likelihood import (
@@ -139,10 +139,14 @@ class Kernels:
         self._plane = ScorePlane(self._values[True]) if centres and on_cpu else None
         self._axes_key = None
         self._axes = None
-        wrap = self._compile if use_compile else (lambda f: f)
-        self._scores = wrap(pose_scores)
-        self._round = wrap(climb_round)
-        self._seen = wrap(seen_endpoints)
+        # Compiled, the scoring is written per endpoint (``slam_ann.rbpf.fused``: the layout
+        # Inductor fuses); eager, with planes and corners leading (one pass per operation).
+        if use_compile:
+            self._scores = self._compile(fused.pose_scores)
+            self._round = self._compile(fused.round_of_climb)
+            self._seen = self._compile(fused.seen_endpoints)
+        else:
+            self._scores, self._round, self._seen = pose_scores, climb_round, seen_endpoints
 
     @staticmethod
     def _compile(fn):
