@@ -55,6 +55,25 @@ def _unviewed(value):
     return value
 
 
+# Dimensions up to this size are the programs' fixed ones (3 pose fields, 6 moves, 2 axes);
+# every larger one is a batch size (particles, poses, beams, pool words) that changes from scan
+# to scan.
+FIXED_DIM = 8
+
+
+def _mark_batch_dims(args: tuple) -> None:
+    """Mark every dimension above ``FIXED_DIM`` of the tensors in ``args`` dynamic for
+    ``torch.compile`` (``torch._dynamo.maybe_mark_dynamic``: a hint, never an error), so the
+    first compilation already holds for the sizes of later scans."""
+    for a in args:
+        if isinstance(a, torch.Tensor):
+            for d, n in enumerate(a.shape):
+                if n > FIXED_DIM:
+                    torch._dynamo.maybe_mark_dynamic(a, d)
+        elif isinstance(a, tuple):  # the grid's ``CellAxes``
+            _mark_batch_dims(a)
+
+
 def check_cuda_graphs(cfg: GMappingConfig, device: torch.device) -> None:
     """Raise ``ConfigError`` when ``cfg`` asks for CUDA graphs on a device without them."""
     if cfg.cuda_graphs and device.type != "cuda":
@@ -150,10 +169,11 @@ class Kernels:
 
     @staticmethod
     def _compile(fn):
-        # Automatic dynamic shapes: the first call compiles for its sizes, a later call with
-        # other sizes once more with just those dimensions symbolic. ``dynamic=True`` would make
-        # every dimension symbolic, the fixed ones too (2 planes, 6 moves, 3 pose fields), and
-        # index arithmetic on them costs the compiled climb some 15 % of its speed.
+        # Automatic dynamic shapes, with the batch dimensions symbolic from the first call
+        # (``_mark_batch_dims``): one compilation per function and input dtype. Without the
+        # marks the first call compiles for its sizes and each later size change once more.
+        # ``dynamic=True`` would make every dimension symbolic, the fixed ones too (6 moves, 3
+        # pose fields), whose index arithmetic then runs on symbols in the compiled loops.
         compiled = torch.compile(fn, dynamic=None)
 
         def call(*args, **kwargs):
@@ -162,6 +182,7 @@ class Kernels:
             # guards on a view's base and would recompile at each such change. The functions
             # only read them, so they get the tensors without the view relation.
             args = tuple(_unviewed(a) for a in args)
+            _mark_batch_dims(args)
             # Sizes that happen to coincide (30 particles, 30 rows) must not share one symbol,
             # or a later scan where they differ recompiles. torch has no public switch for
             # duck shaping (torch.compile takes no such option), so its private config is
