@@ -4,8 +4,8 @@ The eager programs (``slam_ann.rbpf.likelihood``, ``slam_ann.rbpf.scanmatch``) l
 planes and the four corners in leading dimensions, ``(2, ..., B)`` and ``(4, ..., B)``, so that
 each eager operation is one contiguous pass serving both axes or all corners. Inductor fuses by
 iteration space instead: with those leading dimensions it emits a loop nest per layout and keeps
-the planes and indices in memory between them, and the compiled climb ran slower than the eager
-one. Here every intermediate has the endpoints' own shape ``(..., B)`` (x and y, the four
+the planes and indices in memory between them, which compiles the climb into something slower
+than the eager one (docs/benchmarks.md, "Tensor path"). Here every intermediate has the endpoints' own shape ``(..., B)`` (x and y, the four
 corners, their values), so Inductor fuses the transform, the corner reads, the bilinear weights
 and the beam sum into a few vectorised loops over the endpoints.
 
