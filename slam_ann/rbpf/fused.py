@@ -5,9 +5,10 @@ planes and the four corners in leading dimensions, ``(2, ..., B)`` and ``(4, ...
 each eager operation is one contiguous pass serving both axes or all corners. Inductor fuses by
 iteration space instead: with those leading dimensions it emits a loop nest per layout and keeps
 the planes and indices in memory between them, which compiles the climb into something slower
-than the eager one (docs/benchmarks.md, "Tensor path"). Here every intermediate has the endpoints' own shape ``(..., B)`` (x and y, the four
-corners, their values), so Inductor fuses the transform, the corner reads, the bilinear weights
-and the beam sum into a few vectorised loops over the endpoints.
+than the eager one (docs/benchmarks.md, "Tensor path"). Here every intermediate has the
+endpoints' own shape ``(..., B)`` (x and y, the four corners, their values), so Inductor fuses
+the transform, the corner reads, the bilinear weights and the beam sum into a few vectorised
+loops over the endpoints.
 
 The floating-point operations are those of the eager programs, in the same order (the transform
 of ``slam_ann.grid.frame.cell_planes``, the clamps of ``slam_ann.grid.cells.clamp_planes``, the
@@ -25,7 +26,7 @@ import torch
 from slam_ann.grid.cells import TARGET_FIELDS, CellAxes, cell_axes
 from slam_ann.grid.pool import CELL_BITS
 from slam_ann.rbpf import likelihood
-from slam_ann.rbpf.scanmatch import MOVES, climb_round, prior_penalty
+from slam_ann.rbpf.scanmatch import climb_round, round_candidates, take_best_move
 
 
 def endpoint_cells(poses: torch.Tensor, points: torch.Tensor, origin: torch.Tensor, resolution):
@@ -131,26 +132,16 @@ def round_of_climb(
             resolution, width, height, tiles_x, tiles_per_map, scale, iterations, mean_hits,
             acc, weights, start, prior, axes, values, moves,
         )  # fmt: skip
-    A = cur.shape[0]
-    halve = best >= cur_score
-    refinements = refinements + halve.to(refinements.dtype)
-    steps = torch.where(halve[:, None], steps * 0.5, steps)
-    best = cur_score
-    if moves is None:
-        moves = torch.tensor(MOVES, dtype=cur.dtype, device=cur.device)
+    cand, best, steps, refinements = round_candidates(
+        cur, cur_score, best, steps, refinements, moves
+    )
     if axes is None:
         axes = cell_axes(width, tiles_x, height, device=cur.device)
-    cand = cur[:, None, :] + moves * steps[:, None, :]  # (A, 6, 3)
     u, v = endpoint_cells(cand, points, origin, resolution)  # (A, 6, B) each
     base = (ids.to(torch.int64) * tiles_per_map)[:, None, None]
     w = None if weights is None else weights[:, None, :]
     scores = bilinear_sum(tiles, offsets, base, u, v, width, height, axes, values, w)  # (A, 6)
-    if prior[0] != 0.0:
-        scores = scores - prior_penalty(cand, start[:, None, :], *prior)
-    top, arg = scores.max(dim=1)
-    gain = top > cur_score
-    picked = torch.gather(cand, 1, arg[:, None, None].expand(A, 1, 3))[:, 0]
-    cur = torch.where(gain[:, None], picked, cur)
-    cur_score = torch.where(gain, top, cur_score)
-    keep = (cur_score > best) | (refinements < iterations)
+    cur, cur_score, keep = take_best_move(
+        cand, scores, cur, cur_score, best, refinements, iterations, start, prior
+    )
     return cur, cur_score, best, steps, refinements, keep

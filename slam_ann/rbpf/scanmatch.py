@@ -82,14 +82,9 @@ def climb_round(
     ``MOVES`` on the poses' device (built when None). Returns
     ``(cur, cur_score, best, steps, refinements, keep)`` with ``keep (A,)`` bool: still climbing.
     """
-    A = cur.shape[0]
-    halve = best >= cur_score
-    refinements = refinements + halve.to(refinements.dtype)
-    steps = torch.where(halve[:, None], steps * 0.5, steps)
-    best = cur_score
-    if moves is None:
-        moves = torch.tensor(MOVES, dtype=cur.dtype, device=cur.device)
-    cand = cur[:, None, :] + moves * steps[:, None, :]  # (A, 6, 3)
+    cand, best, steps, refinements = round_candidates(
+        cur, cur_score, best, steps, refinements, moves
+    )
     # All six candidates of every particle in one read: (A, 6, B) endpoints against the
     # particle's map, broadcast over the candidates.
     uv = cell_planes(cand, points, origin, resolution)
@@ -98,12 +93,37 @@ def climb_round(
         tiles, offsets, base, uv, width, height, tiles_x, scale, True, 0.0, mean_hits, acc,
         None if weights is None else weights[:, None, :], axes, values,
     )  # fmt: skip
+    cur, cur_score, keep = take_best_move(
+        cand, scores, cur, cur_score, best, refinements, iterations, start, prior
+    )
+    return cur, cur_score, best, steps, refinements, keep
+
+
+def round_candidates(cur, cur_score, best, steps, refinements, moves=None):
+    """The start of a climb round for ``A`` particles: one whose last round gained nothing
+    (``best >= cur_score``) counts a refinement and halves its steps. Returns ``(cand (A, 6,
+    3), best, steps, refinements)``: the six moves from ``cur (A, 3)`` (``moves (6, 3)``,
+    ``MOVES`` when None) and the new state, ``best`` the score at this round's start."""
+    halve = best >= cur_score
+    refinements = refinements + halve.to(refinements.dtype)
+    steps = torch.where(halve[:, None], steps * 0.5, steps)
+    if moves is None:
+        moves = torch.tensor(MOVES, dtype=cur.dtype, device=cur.device)
+    return cur[:, None, :] + moves * steps[:, None, :], cur_score, steps, refinements
+
+
+def take_best_move(cand, scores, cur, cur_score, best, refinements, iterations, start, prior):
+    """The end of a climb round: each particle takes its best-scoring candidate of ``cand (A, 6,
+    3)`` (``scores (A, 6)``, less the motion prior's penalty from ``start (A, 3)`` when
+    ``prior`` has a weight; ties to the first) if it beats ``cur_score``. Returns ``(cur,
+    cur_score, keep)`` with ``keep (A,)`` bool: still climbing."""
     if prior[0] != 0.0:
         scores = scores - prior_penalty(cand, start[:, None, :], *prior)
     top, arg = scores.max(dim=1)
     gain = top > cur_score
+    A = cand.shape[0]
     picked = torch.gather(cand, 1, arg[:, None, None].expand(A, 1, 3))[:, 0]
     cur = torch.where(gain[:, None], picked, cur)
     cur_score = torch.where(gain, top, cur_score)
     keep = (cur_score > best) | (refinements < iterations)
-    return cur, cur_score, best, steps, refinements, keep
+    return cur, cur_score, keep
