@@ -57,7 +57,8 @@ def _unviewed(value):
 
 # Dimensions up to this size are the programs' fixed ones (3 pose fields, 6 moves, 2 axes);
 # every larger one is a batch size (particles, poses, beams, pool words) that changes from scan
-# to scan.
+# to scan. A batch of 8 or fewer compiles static first and, when it changes, once more with it
+# symbolic (automatic dynamic shapes).
 FIXED_DIM = 8
 
 

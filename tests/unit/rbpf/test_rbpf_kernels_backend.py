@@ -47,3 +47,19 @@ def test_compiled_calls_get_views_detached_and_named_tuples_whole(monkeypatch):
     out = kernels.Kernels._compile(fn)(pool.view(-1), axes)
     assert seen["base"] is None and isinstance(seen["axes"], CellAxes)
     assert torch.equal(seen["axes"].cells, axes.cells) and float(out) == 68 + 38
+
+
+def test_compiled_calls_mark_the_batch_dimensions_dynamic(monkeypatch):
+    # Every dimension above FIXED_DIM (particles, beams, pool words), in the CellAxes too, is
+    # marked before the call; the fixed ones (6 moves, 3 pose fields) are not.
+    from slam_ann.grid.cells import cell_axes
+
+    monkeypatch.setattr(torch, "compile", lambda fn, **kw: fn)
+    marked = []
+    monkeypatch.setattr(
+        torch._dynamo, "maybe_mark_dynamic", lambda t, d: marked.append((tuple(t.shape), d))
+    )
+    call = kernels.Kernels._compile(lambda *a: None)
+    axes = cell_axes(40, 2, 30)
+    call(torch.zeros(30, 3), torch.zeros(6, 3), torch.zeros(4, 361), axes, 0.05)
+    assert sorted(marked) == sorted([((30, 3), 0), ((4, 361), 1), ((70,), 0)])
