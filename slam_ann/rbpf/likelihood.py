@@ -99,7 +99,7 @@ def corner_reads(
     dims = uv.dim() - 1
     g = uv - 0.5
     low = clamp_planes(g.floor(), axes, 0, 0)
-    frac = (g - low).clamp(0.0, 1.0)
+    frac = g.sub_(low).clamp_(0.0, 1.0)  # in place: g is not read again
     # (2 offsets, 2 axes, R, B): every corner's column part and row part in one gather.
     parts = take(axes.cells, low.to(axes.cells.dtype)[None] + planes(axes.corners, dims))
     # The row part carries the map's first logical word, so each corner's index names its table
@@ -107,7 +107,7 @@ def corner_reads(
     # than adding the entry's base and splitting the index into tile and cell.
     row_part = parts[:, 1] + (base.to(parts.dtype) << CELL_BITS)
     cell = (row_part[:, None] + parts[None, :, 0]).flatten(0, 1)  # (4, R, B): [y][x]
-    return low, frac, take(tiles, cell + take(offsets, cell >> CELL_BITS))
+    return low, frac, take(tiles, take(offsets, cell >> CELL_BITS).add_(cell))
 
 
 def accumulated_d2(u, v, cx, cy, w, acc, offsets, base, tiles_x) -> torch.Tensor:
@@ -183,13 +183,15 @@ def endpoint_values(
         val = torch.where((w & TARGET_BIT) != 0, value, torch.full_like(value, none))
     # Bilinear, in kernels.c's order: along x on both rows at once (v00 + fx (v10 - v00) and
     # v01 + fx (v11 - v01)), then along y.
+    # In place where an operand is this function's own temporary: each pass then writes one
+    # result and allocates nothing (the same operations, so the same bits).
     pairs = val.unflatten(0, (2, 2))  # [y][x]
     left = pairs[:, 0]
-    row = left + frac[0] * (pairs[:, 1] - left)
+    row = (pairs[:, 1] - left).mul_(frac[0]).add_(left)
     bottom = row[0]
-    out = bottom + frac[1] * (row[1] - bottom)
+    out = (row[1] - bottom).mul_(frac[1]).add_(bottom)
     if weights is not None:
-        out = out * weights
+        out.mul_(weights)
     return out.sum(-1)
 
 
