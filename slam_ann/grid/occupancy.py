@@ -133,9 +133,10 @@ def word_indices(
     width = geom.width
     # The column and row parts from their own halves of the table (``cells`` holds the W
     # column parts, then the H row parts): no index offset per plane.
-    flat = take(axes.cells[:width], cell[0]) + take(axes.cells[width:], cell[1])
+    flat = take(axes.cells[:width], cell[0]).add_(take(axes.cells[width:], cell[1]))
     maps = torch.arange(cell.shape[1], device=cell.device, dtype=torch.int64) + first_map
-    return (maps * geom.map_words)[:, None] + flat.to(torch.int64)
+    # In place on this function's own temporaries (``to`` copies unless the table is int64).
+    return flat.to(torch.int64).add_((maps * geom.map_words)[:, None])
 
 
 def index_to_cell(idx: torch.Tensor, geom: MapGeometry):
@@ -255,25 +256,32 @@ def distinct(
     entries: torch.Tensor,
     size: int,
     inverse: bool = False,
+    tiles: tuple[torch.Tensor, ...] | None = None,
 ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
     """``torch.unique(logical)`` (sorted) for int64 cell indices ``logical (M,)`` (or a tuple of
     such tensors, taken together) whose tiles are ``entries (E,)`` (their ``unique_entries`` in a
     table of ``size`` entries); with ``inverse`` also ``inv (M,)`` int64, each index's position
-    in the result (``return_inverse``; a single tensor only). A bitmap over only those tiles'
-    ``E * 1024`` words marks them, so the cost is linear in ``M`` and ``E`` where
+    in the result (``return_inverse``; a single tensor only). ``tiles``: each part's table
+    entries (``part >> CELL_BITS``) where the caller has them already. A bitmap over only those
+    tiles' ``E * 1024`` words marks them, so the cost is linear in ``M`` and ``E`` where
     ``torch.unique`` sorts ``M``; for a few thousand indices ``torch.unique`` is the faster."""
     parts = logical if isinstance(logical, tuple) else (logical,)
+    if tiles is None:
+        tiles = tuple(part >> CELL_BITS for part in parts)
     dev = parts[0].device
-    # Each tile's slot in ``entries``; only the entries written here are ever read.
-    slot = torch.empty(size, dtype=torch.int64, device=dev)
-    put(slot, entries, torch.arange(entries.numel(), device=dev))
-    inner = TILE_CELLS - 1
+    # A cell's bitmap word is its logical index moved from its table entry's block of 1024
+    # words to its slot's: one gather and one add per index (``into`` holds, for each entry
+    # written here, ``(slot - entry) << CELL_BITS``; only those are ever read).
+    slots = torch.arange(entries.numel(), device=dev)
+    into = torch.empty(size, dtype=torch.int64, device=dev)
+    put(into, entries, (slots << CELL_BITS) - (entries << CELL_BITS))
     mark = torch.zeros(entries.numel() * TILE_CELLS, dtype=torch.bool, device=dev)
-    for part in parts:
-        local = (take(slot, part >> CELL_BITS) << CELL_BITS) | (part & inner)
+    for part, tile in zip(parts, tiles, strict=True):
+        local = take(into, tile).add_(part)
         mark_at(mark, local)
     found = torch.nonzero(mark).flatten()
-    cells = (take(entries, found >> CELL_BITS) << CELL_BITS) | (found & inner)
+    # And back: a bitmap word's slot names its entry.
+    cells = take((entries << CELL_BITS) - (slots << CELL_BITS), found >> CELL_BITS).add_(found)
     if not inverse:
         return cells
     # A marked word's position among the marked ones, written at the marked words only: the
@@ -304,12 +312,13 @@ def _count_scan(maps: TileMaps, free_idx, hit_idx, q, fullness: float):
     hits' sub-cell offsets); returns ``(cells whose match-field neighbourhood changed, table
     entries written)``."""
     size = maps.table.numel()
-    entries = unique_entries((free_idx >> CELL_BITS, hit_idx >> CELL_BITS), size)
+    tiles = (free_idx >> CELL_BITS, hit_idx >> CELL_BITS)
+    entries = unique_entries(tiles, size)
     maps.make_private(entries)
     flat = maps.tiles.view(-1)
     # A scan's samples name each cell about three times (rays converge near the robot): the
     # visit pass runs over the distinct cells, once each.
-    cells = distinct((free_idx, hit_idx), entries, size)
+    cells = distinct((free_idx, hit_idx), entries, size, tiles=tiles)
     phys = maps.physical(cells)
     if hit_idx.numel():
         # A few thousand endpoints: sorting them beats a bitmap over every tile of the scan.
@@ -362,9 +371,10 @@ def _count_beams(maps: TileMaps, free_idx, free_beams, hit_idx, q, fullness: flo
     repeat[:, 1:] = (free_idx[:, 1:] == free_idx[:, :-1]) & (beam[1:] == beam[:-1])[None, :]
     crossed = free_idx[~repeat]
     every = torch.cat([crossed, hit_idx])
-    entries = unique_entries(every >> CELL_BITS, maps.table.numel())
+    tiles = every >> CELL_BITS
+    entries = unique_entries(tiles, maps.table.numel())
     maps.make_private(entries)
-    cells, inv = distinct(every, entries, maps.table.numel(), inverse=True)
+    cells, inv = distinct(every, entries, maps.table.numel(), inverse=True, tiles=(tiles,))
     phys = maps.physical(cells)
     U = cells.shape[0]
     dev = every.device
@@ -419,7 +429,8 @@ def recompute_targets(
     mm = m[:, None].expand(-1, offs.shape[0]).reshape(-1)
     window = mm * geom.map_words + flat_index(cx, cy, geom.tiles_x)
     size = maps.table.numel()
-    cells = distinct(window, unique_entries(window >> CELL_BITS, size), size)
+    tiles = window >> CELL_BITS
+    cells = distinct(window, unique_entries(tiles, size), size, tiles=(tiles,))
     v, h, *_ = unpack(maps.read(cells))
     free = ~is_occupied(v, h, fullness)
     cells = cells[free]
