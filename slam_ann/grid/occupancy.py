@@ -28,6 +28,7 @@ result is deterministic on any device.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -53,6 +54,7 @@ from slam_ann.grid.cells import (
     put,
     quantize,
     take,
+    target_units,
     tiles_for,
     unpack,
     with_counts,
@@ -137,6 +139,24 @@ def word_indices(
     maps = torch.arange(cell.shape[1], device=cell.device, dtype=torch.int64) + first_map
     # In place on this function's own temporaries (``to`` copies unless the table is int64).
     return flat.to(torch.int64).add_((maps * geom.map_words)[:, None])
+
+
+def window_cells(cells: torch.Tensor, offs: torch.Tensor, geom: MapGeometry) -> torch.Tensor:
+    """Logical indices ``(O, M)`` of the window ``offs (O, 2)`` around each of ``cells (M,)``
+    (logical), in ``field_table``'s order (a full square, ``dx`` outer, ``dy`` inner).
+
+    A word index is a column part plus a row part (``axis_cells``), so the window is one
+    broadcast sum of ``(2k+1, M)`` parts, one pass where ``flat_index`` takes nine. The window
+    leads: every operation on it then runs along the cells, where a trailing window of 9 or 49
+    runs several times slower on the CPU (one MIT CSAIL scan's 19k cells: 1.1 ms against about
+    0.1 ms for the sum alone)."""
+    side = math.isqrt(offs.shape[0])
+    m, ix, iy = index_to_cell(cells, geom)
+    nx = offs[::side, 0, None] + ix  # (side, M): the dx of each window row
+    ny = offs[:side, 1, None] + iy  # (side, M): the dy of each window column
+    cols = flat_index(nx, torch.zeros_like(nx), geom.tiles_x)
+    rows = flat_index(torch.zeros_like(ny), ny, geom.tiles_x) + m * geom.map_words
+    return (cols[:, None, :] + rows[None, :, :]).reshape(-1, cells.shape[0])
 
 
 def index_to_cell(idx: torch.Tensor, geom: MapGeometry):
@@ -423,11 +443,7 @@ def recompute_targets(
     there is none): nearest by ``target_key``. Occupied cells keep their own mean. Returns the
     table entries whose tiles it wrote (sorted int64, maybe empty)."""
     offs = table.offsets.to(changed.device)
-    m, ix, iy = index_to_cell(changed, geom)
-    cx = (ix[:, None] + offs[None, :, 0]).reshape(-1)
-    cy = (iy[:, None] + offs[None, :, 1]).reshape(-1)
-    mm = m[:, None].expand(-1, offs.shape[0]).reshape(-1)
-    window = mm * geom.map_words + flat_index(cx, cy, geom.tiles_x)
+    window = window_cells(changed, offs, geom).reshape(-1)
     size = maps.table.numel()
     tiles = window >> CELL_BITS
     cells = distinct(window, unique_entries(tiles, size), size, tiles=(tiles,))
@@ -458,26 +474,36 @@ def nearest_targets(
     """The target each of ``cells (M,)`` (logical) takes from its window ``offs (O, 2)``:
     ``(found (M,) bool, tx (M,), ty (M,) int32)``, the mean hit point of the occupied cell
     nearest by ``target_key`` (0 where there is none)."""
-    m, cx, cy = index_to_cell(cells, geom)
-    nx = cx[:, None] + offs[None, :, 0]
-    ny = cy[:, None] + offs[None, :, 1]
-    nq = m[:, None] * geom.map_words + flat_index(nx, ny, geom.tiles_x)
-    qv, qh, _, qtx, qty = unpack(maps.read(nq))
-    occupied = is_occupied(qv, qh, fullness)
-    vx = offs[None, :, 0].to(torch.int32) * SUBCELL + qtx
-    vy = offs[None, :, 1].to(torch.int32) * SUBCELL + qty
-    key = target_key(offs[None, :, 0], offs[None, :, 1], vx, vy, by_centres)
-    d2 = torch.where(occupied, key, torch.full_like(key, NO_TARGET))
-    pick = d2.argmin(dim=1, keepdim=True)
-    found = occupied.any(dim=1)
-    tx = vx.gather(1, pick)[:, 0]
+    nq = window_cells(cells, offs, geom)  # (O, M)
+    # One offset per table entry (``read_offsets``) reads the window words with two gathers
+    # and no mask: fewer passes than ``TileMaps.read``'s, for this many reads.
+    w = take(maps.tiles.view(-1), take(maps.read_offsets(), nq >> CELL_BITS).add_(nq))
+    qtx, qty = target_units(w)
+    occupied = is_occupied(*counts(w), fullness)
+    dx, dy = offs[:, 0, None], offs[:, 1, None]  # (O, 1)
+    vx = dx.to(torch.int32) * SUBCELL + qtx
+    vy = dy.to(torch.int32) * SUBCELL + qty
+    # The key with the window position below it: the smallest is the nearest target, the
+    # first of equal keys in window order winning, as in GMapping's scan order. One int32
+    # minimum along the window finds it: an argmin there, or any int64 reduction, has no
+    # vectorised CPU kernel and took 2.5-4.5 ms on one MIT CSAIL scan's cells against 0.03.
+    bits = max(1, (offs.shape[0] - 1).bit_length())
+    order = torch.arange(offs.shape[0], dtype=torch.int32, device=offs.device)[:, None]
+    packed = (target_key(dx, dy, vx, vy, by_centres) << bits) | order
+    best = packed.masked_fill_(~occupied, NO_TARGET).amin(dim=0)
+    found = best != NO_TARGET
+    pick = (best & ((1 << bits) - 1)).to(torch.int64)[None]  # (1, M)
+    tx = vx.gather(0, pick)[0]
     zero = torch.zeros_like(tx)
-    return found, torch.where(found, tx, zero), torch.where(found, vy.gather(1, pick)[:, 0], zero)
+    return found, torch.where(found, tx, zero), torch.where(found, vy.gather(0, pick)[0], zero)
 
 
 # Ranks a candidate target: centre distance (cells^2, at most 2 * 3^2) above, the mean-hit
 # distance (1/SUBCELL units squared, below 2 * (3.5 * SUBCELL)^2 < 2^16) below.
 KEY_SHIFT = 16
+# Above every key, also with a window position of up to 6 bits (49 cells) packed below it (a
+# key is under (2 * 3^2 + 1) << KEY_SHIFT < 2^21), and with its own low bits zero: it reads as
+# window position 0.
 NO_TARGET = 1 << 30
 
 

@@ -182,7 +182,9 @@ class TileMaps:
         the next write, resampling or growth; ``dtype`` must hold ``(capacity + 1) * 1024`` and
         ``P * TT * 1024``."""
         t = self.table.view(-1)
-        rows = torch.where(t >= 0, t, self.capacity).to(dtype)
+        # The zero row is the pool's last: taken from the shape, not read from the header, so
+        # a CUDA graph can capture this.
+        rows = torch.where(t >= 0, t, self.tiles.shape[0] - 1).to(dtype)
         entry = torch.arange(t.numel(), dtype=dtype, device=t.device)
         return (rows - entry) * TILE_CELLS
 
