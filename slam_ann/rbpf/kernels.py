@@ -75,6 +75,19 @@ def _mark_batch_dims(args: tuple) -> None:
             _mark_batch_dims(a)
 
 
+def _compile_advice(said: str) -> str:
+    """What to do after a failed compile whose error reads ``said``."""
+    if "CppCompileError" in said:
+        # Seen on a machine whose Inductor cache had served earlier runs: the generated C++
+        # failed against the cache's precompiled header, and an empty cache compiled the same
+        # code.
+        return (
+            "if it compiled before, retry with an empty cache (TORCHINDUCTOR_CACHE_DIR set to "
+            "a new folder), else use backend=torch"
+        )
+    return "use backend=torch"
+
+
 def check_cuda_graphs(cfg: GMappingConfig, device: torch.device) -> None:
     """Raise ``ConfigError`` when ``cfg`` asks for CUDA graphs on a device without them."""
     if cfg.cuda_graphs and device.type != "cuda":
@@ -192,9 +205,9 @@ class Kernels:
                 with torch.fx.experimental._config.patch(use_duck_shape=False):
                     return compiled(*args, **kwargs)
             except Exception as err:  # noqa: BLE001 - any compiler failure, said in one line
-                detail = " ".join(f"{type(err).__name__}: {err}".split())[:200]
+                said = " ".join(f"{type(err).__name__}: {err}".split())
                 raise ConfigError(
-                    f"backend=compile: torch.compile failed ({detail}); use backend=torch"
+                    f"backend=compile: torch.compile failed ({said[:200]}); {_compile_advice(said)}"
                 ) from None
 
         return call

@@ -23,6 +23,22 @@ def test_a_failing_compile_says_so_in_one_line(monkeypatch):
     assert "backend=torch" in msg and "\n" not in msg
 
 
+def test_a_cpp_compile_error_points_to_the_cache(monkeypatch):
+    class CppCompileError(RuntimeError):
+        pass
+
+    def broken(*args, **kwargs):
+        raise CppCompileError("C++ compile error\nCommand: g++ kernel.cpp")
+
+    monkeypatch.setattr(torch, "compile", lambda fn, **kw: broken)
+    call = kernels.Kernels._compile(lambda x: x + 1)
+    with pytest.raises(ConfigError) as err:
+        call(torch.zeros(3))
+    msg = str(err.value)
+    assert msg.startswith("backend=compile: torch.compile failed (CppCompileError: C++ compile")
+    assert "TORCHINDUCTOR_CACHE_DIR" in msg and "backend=torch" in msg and "\n" not in msg
+
+
 def test_compile_without_a_compiler_is_refused(monkeypatch):
     monkeypatch.setattr(kernels, "compiler_available", lambda device: False)
     with pytest.raises(ConfigError, match="backend=compile needs a C\\+\\+ compiler"):
