@@ -10,33 +10,32 @@ from slam_ann.errors import ConfigError
 from slam_ann.rbpf import kernels
 
 
-def test_a_failing_compile_says_so_in_one_line(monkeypatch):
+class CppCompileError(RuntimeError):
+    """Named as Inductor's C++ compile failure, which the error line recognises by name."""
+
+
+@pytest.mark.parametrize(
+    "error, said, advice",
+    [
+        (RuntimeError("no\ntoolchain"), "RuntimeError: no toolchain", "use backend=torch"),
+        (
+            CppCompileError("C++ compile error\nCommand: g++ kernel.cpp"),
+            "CppCompileError: C++ compile error Command: g++ kernel.cpp",
+            "retry with an empty cache (TORCHINDUCTOR_CACHE_DIR",
+        ),
+    ],
+)
+def test_a_failing_compile_says_so_in_one_line(monkeypatch, error, said, advice):
     def broken(*args, **kwargs):
-        raise RuntimeError("no\ntoolchain")
+        raise error
 
     monkeypatch.setattr(torch, "compile", lambda fn, **kw: broken)
     call = kernels.Kernels._compile(lambda x: x + 1)
     with pytest.raises(ConfigError) as err:
         call(torch.zeros(3))
     msg = str(err.value)
-    assert msg.startswith("backend=compile: torch.compile failed (RuntimeError: no toolchain)")
-    assert "backend=torch" in msg and "\n" not in msg
-
-
-def test_a_cpp_compile_error_points_to_the_cache(monkeypatch):
-    class CppCompileError(RuntimeError):
-        pass
-
-    def broken(*args, **kwargs):
-        raise CppCompileError("C++ compile error\nCommand: g++ kernel.cpp")
-
-    monkeypatch.setattr(torch, "compile", lambda fn, **kw: broken)
-    call = kernels.Kernels._compile(lambda x: x + 1)
-    with pytest.raises(ConfigError) as err:
-        call(torch.zeros(3))
-    msg = str(err.value)
-    assert msg.startswith("backend=compile: torch.compile failed (CppCompileError: C++ compile")
-    assert "TORCHINDUCTOR_CACHE_DIR" in msg and "backend=torch" in msg and "\n" not in msg
+    assert msg.startswith(f"backend=compile: torch.compile failed ({said})")
+    assert advice in msg and "backend=torch" in msg and "\n" not in msg
 
 
 def test_compile_without_a_compiler_is_refused(monkeypatch):
