@@ -485,7 +485,7 @@ def nearest_targets(
     vy = dy.to(torch.int32) * SUBCELL + qty
     # The key with the window position below it: the smallest is the nearest target, the
     # first of equal keys in window order winning, as in GMapping's scan order. One int32
-    # minimum along the window finds it: an argmin there, or any int64 reduction, has no
+    # minimum along the window finds it: an argmin there, or an int64 minimum, has no
     # vectorised CPU kernel and took 2.5-4.5 ms on one MIT CSAIL scan's cells against 0.03.
     bits = max(1, (offs.shape[0] - 1).bit_length())
     order = torch.arange(offs.shape[0], dtype=torch.int32, device=offs.device)[:, None]
