@@ -148,8 +148,8 @@ def window_cells(cells: torch.Tensor, offs: torch.Tensor, geom: MapGeometry) -> 
     A word index is a column part plus a row part (``axis_cells``), so the window is one
     broadcast sum of ``(2k+1, M)`` parts, one pass where ``flat_index`` takes nine. The window
     leads: every operation on it then runs along the cells, where a trailing window of 9 or 49
-    runs several times slower on the CPU (one MIT CSAIL scan's 19k cells: 1.1 ms against about
-    0.1 ms for the sum alone)."""
+    runs several times slower on the CPU (one MIT CSAIL scan's 19k cells, under the profiler:
+    1.1 ms against 0.14 ms for the sum alone)."""
     side = math.isqrt(offs.shape[0])
     m, ix, iy = index_to_cell(cells, geom)
     nx = offs[::side, 0, None] + ix  # (side, M): the dx of each window row
@@ -293,15 +293,16 @@ def distinct(
     # words to its slot's: one gather and one add per index (``into`` holds, for each entry
     # written here, ``(slot - entry) << CELL_BITS``; only those are ever read).
     slots = torch.arange(entries.numel(), device=dev)
+    moved = (slots << CELL_BITS) - (entries << CELL_BITS)  # (E,): per slot
     into = torch.empty(size, dtype=torch.int64, device=dev)
-    put(into, entries, (slots << CELL_BITS) - (entries << CELL_BITS))
+    put(into, entries, moved)
     mark = torch.zeros(entries.numel() * TILE_CELLS, dtype=torch.bool, device=dev)
     for part, tile in zip(parts, tiles, strict=True):
         local = take(into, tile).add_(part)
         mark_at(mark, local)
     found = torch.nonzero(mark).flatten()
-    # And back: a bitmap word's slot names its entry.
-    cells = take((entries << CELL_BITS) - (slots << CELL_BITS), found >> CELL_BITS).add_(found)
+    # And back: a bitmap word less its slot's move.
+    cells = found - take(moved, found >> CELL_BITS)
     if not inverse:
         return cells
     # A marked word's position among the marked ones, written at the marked words only: the
@@ -486,7 +487,8 @@ def nearest_targets(
     # The key with the window position below it: the smallest is the nearest target, the
     # first of equal keys in window order winning, as in GMapping's scan order. One int32
     # minimum along the window finds it: an argmin there, or an int64 minimum, has no
-    # vectorised CPU kernel and took 2.5-4.5 ms on one MIT CSAIL scan's cells against 0.03.
+    # vectorised CPU kernel. On a (9, 19k) window, one MIT CSAIL scan's: argmin 2.5-4.7 ms,
+    # an int64 minimum 4.6 ms, this int32 one 0.03 ms.
     bits = max(1, (offs.shape[0] - 1).bit_length())
     order = torch.arange(offs.shape[0], dtype=torch.int32, device=offs.device)[:, None]
     packed = (target_key(dx, dy, vx, vy, by_centres) << bits) | order
